@@ -1,0 +1,142 @@
+"""Starts the roles of one mission as separate OS processes and looks after them.
+
+Each role runs in its own session (process group) so that a whole role, with anything it spawned,
+is stopped at once. The orchestrator owns no mission logic: the RC decides when the mission ends
+(it exits 0 after writing ``summary.json``); the orchestrator only notices deaths, relays progress
+from ``mission.jsonl`` and stops the rest.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, TextIO
+
+
+@dataclass
+class Role:
+    """One process of the mission. ``essential``: the mission cannot go on without it."""
+
+    name: str
+    argv: list[str]
+    essential: bool = True
+    process: subprocess.Popen | None = field(default=None, repr=False)
+    log_path: Path | None = None
+    reported_dead: bool = False
+
+
+def _tail(path: Path, lines: int = 8) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return ""
+
+
+class Supervisor:
+    """Start roles, watch them, stop them all. Use as a context manager so nothing outlives it."""
+
+    def __init__(self, log_dir: Path, *, out: TextIO = sys.stderr, env: dict[str, str] | None = None):
+        self.log_dir = log_dir
+        self.out = out
+        self.env = {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}
+        self.roles: list[Role] = []
+
+    def start(self, role: Role) -> Role:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        role.log_path = self.log_dir / f"{role.name}.log"
+        log = open(role.log_path, "wb")
+        role.process = subprocess.Popen(role.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                        env=self.env, start_new_session=True)
+        log.close()
+        self.roles.append(role)
+        return role
+
+    def check(self) -> Role | None:
+        """Report each role that has died since the last call; return an essential one that did."""
+        fatal = None
+        for role in self.roles:
+            rc = role.process.poll()
+            if rc is None or role.reported_dead:
+                continue
+            role.reported_dead = True
+            why = f"exit status {rc}" if rc >= 0 else f"killed by signal {signal.Signals(-rc).name}"
+            print(f"[d3arc] {role.name} stopped ({why}); its log: {role.log_path}", file=self.out)
+            if rc != 0:
+                tail = _tail(role.log_path)
+                if tail:
+                    print("    " + tail.replace("\n", "\n    "), file=self.out)
+            if role.essential:
+                fatal = role
+        return fatal
+
+    def stop_all(self, grace_s: float = 5.0) -> None:
+        """SIGINT each role's process group, then SIGTERM, then SIGKILL for what is still there."""
+        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 1.0)):
+            alive = [r for r in self.roles if r.process.poll() is None]
+            if not alive:
+                return
+            for role in alive:
+                try:
+                    os.killpg(role.process.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + wait
+            while time.monotonic() < deadline and any(r.process.poll() is None for r in alive):
+                time.sleep(0.05)
+
+    def __enter__(self) -> "Supervisor":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop_all()
+
+
+class JsonlFollower:
+    """Reads the lines appended to a growing JSONL file since the last call."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.offset = 0
+        self.partial = b""
+
+    def read(self) -> list[dict]:
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self.offset)
+                chunk = f.read()
+        except OSError:
+            return []
+        self.offset += len(chunk)
+        data = self.partial + chunk
+        lines = data.split(b"\n")
+        self.partial = lines.pop()
+        records = []
+        for line in lines:
+            if line.strip():
+                try:
+                    records.append(json.loads(line))
+                except json.JSONDecodeError:
+                    continue  # the RC writes whole lines; a torn line is only possible mid-crash
+        return records
+
+
+def supervise(supervisor: Supervisor, *, done: Callable[[], bool], on_tick: Callable[[], None],
+              poll_s: float = 0.2) -> str:
+    """Wait until ``done()`` or an essential role dies or Ctrl-C; return why: done|died|interrupted."""
+    try:
+        while True:
+            on_tick()
+            if supervisor.check() is not None:
+                return "died"
+            if done():
+                return "done"
+            time.sleep(poll_s)
+    except KeyboardInterrupt:
+        print("[d3arc] interrupted: stopping every role", file=supervisor.out)
+        return "interrupted"

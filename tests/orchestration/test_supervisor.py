@@ -1,0 +1,67 @@
+"""The process supervisor behind ``d3arc run``: deaths are noticed and named, and nothing outlives it."""
+
+import io
+import json
+import os
+import sys
+import time
+
+from d3arc.orchestrator import JsonlFollower, Role, Supervisor, supervise
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_essential_death_is_reported_with_its_log(tmp_path):
+    out = io.StringIO()
+    with Supervisor(tmp_path, out=out) as sup:
+        sup.start(Role("sleeper", [sys.executable, "-c", "import time; time.sleep(60)"]))
+        sup.start(Role("crasher", [sys.executable, "-c", "print('boom: bad wiring'); raise SystemExit(3)"]))
+        why = supervise(sup, done=lambda: False, on_tick=lambda: None, poll_s=0.05)
+        sleeper = sup.roles[0].process.pid
+    assert why == "died"
+    assert "crasher stopped (exit status 3)" in out.getvalue() and "boom: bad wiring" in out.getvalue()
+    time.sleep(0.2)
+    assert not _alive(sleeper)
+
+
+def test_non_essential_death_does_not_stop_the_mission(tmp_path):
+    out = io.StringIO()
+    with Supervisor(tmp_path, out=out) as sup:
+        sup.start(Role("agent-1", [sys.executable, "-c", "raise SystemExit(1)"], essential=False))
+        ticks = []
+        why = supervise(sup, done=lambda: len(ticks) > 20, on_tick=lambda: ticks.append(1), poll_s=0.02)
+    assert why == "done" and "agent-1 stopped (exit status 1)" in out.getvalue()
+
+
+def test_children_of_a_role_are_stopped_too(tmp_path):
+    pidfile = tmp_path / "child.pid"
+    code = ("import subprocess, sys, time;"
+            "p = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']);"
+            f"open({str(pidfile)!r}, 'w').write(str(p.pid)); time.sleep(60)")
+    with Supervisor(tmp_path) as sup:
+        sup.start(Role("parent", [sys.executable, "-c", code]))
+        deadline = time.time() + 10
+        while not pidfile.exists() or not pidfile.read_text():
+            assert time.time() < deadline
+            time.sleep(0.05)
+    child = int(pidfile.read_text())
+    time.sleep(0.2)
+    assert not _alive(child)
+
+
+def test_jsonl_follower_reads_only_whole_new_lines(tmp_path):
+    path = tmp_path / "m.jsonl"
+    follower = JsonlFollower(path)
+    assert follower.read() == []
+    with open(path, "w") as f:
+        f.write(json.dumps({"a": 1}) + "\n" + '{"b": ')
+    assert follower.read() == [{"a": 1}]
+    with open(path, "a") as f:
+        f.write("2}\n")
+    assert follower.read() == [{"b": 2}]
