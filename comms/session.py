@@ -1,0 +1,83 @@
+"""Zenoh sessions for the stack: loopback by default, explicit endpoints, no multicast scouting.
+
+Topology. One process runs a *router* (normally flight-sim, which also hosts the time master; or
+``d3arc router``); every other process is a *client* of it. Clients never link to each other, so
+there is nothing for gossip to discover and no interface other than the ones named here is used.
+A peer-to-peer mesh is possible (``mode="peer"``) but then every peer needs its own loopback listen
+endpoint: without gossip, peers do not relay for each other.
+
+Several hosts: point clients at the router's address with ``D3ARC_ZENOH_CONNECT`` (comma separated
+endpoints, e.g. ``tcp/10.0.0.1:7447``) and give the router ``D3ARC_ZENOH_LISTEN``; see README.md for
+TLS and access control.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+
+import zenoh
+
+DEFAULT_PORT = 7447
+LOOPBACK = "127.0.0.1"
+
+
+def loopback_endpoint(port: int = DEFAULT_PORT) -> str:
+    return f"tcp/{LOOPBACK}:{port}"
+
+
+def _env_endpoints(name: str) -> list[str] | None:
+    raw = os.environ.get(name, "").strip()
+    return [e.strip() for e in raw.split(",") if e.strip()] or None
+
+
+@dataclass(frozen=True)
+class SessionSpec:
+    """What a Zenoh session listens on and connects to.
+
+    ``extra`` holds further json5 settings by dotted path (e.g. ``{"transport/link/tls/root_ca_certificate":
+    "/etc/d3arc/ca.pem"}``), which is how TLS and access control are switched on without code changes.
+    """
+
+    mode: str = "client"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    extra: dict = field(default_factory=dict)
+
+    def to_config(self) -> zenoh.Config:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        # Gossip would make clients and peers try every address a router advertises; with explicit
+        # endpoints it has nothing to add and could reach beyond loopback.
+        conf.insert_json5("scouting/gossip/enabled", "false")
+        conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        for path, value in self.extra.items():
+            conf.insert_json5(path, json.dumps(value))
+        return conf
+
+
+def router_spec(port: int = DEFAULT_PORT, **extra) -> SessionSpec:
+    listen = _env_endpoints("D3ARC_ZENOH_LISTEN") or [loopback_endpoint(port)]
+    return SessionSpec(mode="router", listen=tuple(listen), extra=extra)
+
+
+def client_spec(port: int = DEFAULT_PORT, **extra) -> SessionSpec:
+    connect = _env_endpoints("D3ARC_ZENOH_CONNECT") or [loopback_endpoint(port)]
+    return SessionSpec(mode="client", connect=tuple(connect), extra=extra)
+
+
+def open_session(spec: SessionSpec) -> zenoh.Session:
+    return zenoh.open(spec.to_config())
+
+
+def open_router(port: int = DEFAULT_PORT) -> zenoh.Session:
+    """A router session: the process that hosts it is the hub every client connects to."""
+    return open_session(router_spec(port))
+
+
+def open_client(port: int = DEFAULT_PORT) -> zenoh.Session:
+    """A client session of the router on ``port`` (loopback unless ``D3ARC_ZENOH_CONNECT`` says otherwise)."""
+    return open_session(client_spec(port))
