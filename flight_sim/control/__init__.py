@@ -1,0 +1,83 @@
+"""Flight control shaped like PX4's multicopter stack: position -> velocity -> attitude -> rates -> mixer.
+
+Contract (see flight_sim/README.md): ``FlightController.update(dt, state, setpoint, mode)`` with dt in
+seconds, the body state (world ENU position/velocity, NED attitude, FRD rates, as
+:class:`flight_sim.physics.BodyState`) and a :class:`Setpoint` in world NED returns the four rotor speed
+commands (0..1, PX4 quad-X order).
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..physics.model import QuadParams
+from ..physics.quad import BodyState
+from .attitude import AttitudeControl, RateControl, attitude_from_thrust
+from .limits import ControlLimits
+from .mathutil import quat_from_euler, wrap_pi
+from .mixer import Mixer
+from .position import PositionControl, Setpoint
+
+__all__ = ["ControlLimits", "FlightController", "Setpoint"]
+
+
+class FlightController:
+    def __init__(self, params: QuadParams, limits: ControlLimits | None = None):
+        self.params = params
+        self.limits = limits or ControlLimits()
+        n = len(params.rotors)
+        self.pos = PositionControl(params.mass_kg, params.max_thrust_n * n, self.limits)
+        self.att = AttitudeControl(self.limits)
+        self.rate = RateControl(params.inertia)
+        self.mixer = Mixer(params.rotors, params.torque_per_thrust_m, params.max_thrust_n, params.idle_command)
+        self.idle = [params.idle_command] * n
+        self.off = [0.0] * n
+        self.yaw_sp = 0.0
+        self.thrust_n = 0.0   # last collective, for the land detector
+
+    def reset(self, yaw: float) -> None:
+        self.pos.reset()
+        self.rate.reset()
+        self.yaw_sp = yaw
+
+    def update(self, dt: float, s: BodyState, sp: Setpoint, flying: bool) -> list[float]:
+        """One control step. ``flying`` False gives armed idle (on the ground, loops reset)."""
+        if not flying:
+            self.pos.reset()
+            self.rate.reset()
+            self.yaw_sp = s.yaw
+            self.thrust_n = 0.0
+            return self.idle
+        if sp.yaw == sp.yaw:
+            # Ramp the heading at the yaw-rate limit (PX4 does this in its trajectory setpoint) so the
+            # attitude error stays mostly tilt and yawing never borrows the tilt budget.
+            err = wrap_pi(sp.yaw - self.yaw_sp)
+            step = self.limits.yaw_rate_max * dt
+            if abs(err) > step:
+                err = step if err > 0.0 else -step
+                yaw_ff = err / dt
+            else:
+                yaw_ff = 0.0
+            self.yaw_sp = wrap_pi(self.yaw_sp + err)
+        elif sp.yaw_rate == sp.yaw_rate:
+            yr = max(-self.limits.yaw_rate_max, min(self.limits.yaw_rate_max, sp.yaw_rate))
+            self.yaw_sp = wrap_pi(self.yaw_sp + yr * dt)
+            yaw_ff = yr
+        else:
+            yaw_ff = 0.0
+        fn, fe, fd = self.pos.update(dt, s.y, s.x, -s.z, s.vy, s.vx, -s.vz, sp)
+        q_sp = attitude_from_thrust(fn, fe, fd, self.yaw_sp)
+        q = quat_from_euler(s.roll, s.pitch, s.yaw)
+        rate_sp = self.att.update(q, q_sp, yaw_ff)
+        torque = self.rate.update(dt, (s.p, s.q, s.r), rate_sp)
+        # Thrust along the current body z axis, as PX4 does, so a vehicle still rotating towards its
+        # setpoint does not gain or lose height meanwhile.
+        cr, sr = math.cos(s.roll), math.sin(s.roll)
+        cp, spt = math.cos(s.pitch), math.sin(s.pitch)
+        cy, sy = math.cos(s.yaw), math.sin(s.yaw)
+        zn = cr * spt * cy + sr * sy
+        ze = cr * spt * sy - sr * cy
+        zd = cr * cp
+        thrust = max(0.0, -(fn * zn + fe * ze + fd * zd))
+        self.thrust_n = thrust
+        return self.mixer.mix(thrust, *torque)
