@@ -1,0 +1,56 @@
+"""LiDAR: ``count`` horizontal range sensors spread over 360 degrees around the body (the paper's six).
+
+Sensor i points at NED heading ``yaw + i * 360 / count`` (sensor 0 straight ahead, then clockwise seen
+from above, as PX4's OBSTACLE_DISTANCE sectors), level with the horizon. Each reads the distance to the
+nearest terrain or tree surface, or ``max_range`` when nothing is within range. Ranges are exact
+geometry; no noise is added, so tests can check them against known obstacles.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class Lidar:
+    def __init__(self, world, count: int = 6, max_range: float = 40.0, rate_hz: float = 10.0):
+        if count < 1:
+            raise ValueError(f"LiDAR count {count} is invalid: valid counts are 1..72")
+        if not max_range > 0:
+            raise ValueError(f"LiDAR max_range {max_range} m is invalid: it must be above 0 m")
+        self.world = world
+        self.count = int(count)
+        self.max_range = float(max_range)
+        self.rate_hz = float(rate_hz)
+
+    @classmethod
+    def from_config(cls, world, config) -> "Lidar":
+        s = config.sensing
+        return cls(world, s.lidar_count, s.lidar_range_m, s.lidar_rate_hz)
+
+    @property
+    def period_s(self) -> float:
+        """Time between two readings on the simulation clock."""
+        return 1.0 / self.rate_hz
+
+    def headings_deg(self, yaw_deg: float) -> np.ndarray:
+        """NED heading of each sensor for a body yaw, degrees in [0, 360)."""
+        return np.mod(yaw_deg + np.arange(self.count) * 360.0 / self.count, 360.0)
+
+    def ranges(self, position, yaw_deg: float) -> np.ndarray:
+        """Range (m) read by each sensor from ``position`` (ENU world) with body yaw ``yaw_deg``."""
+        h = np.radians(self.headings_deg(yaw_deg))
+        dirs = np.stack([np.sin(h), np.cos(h), np.zeros_like(h)], axis=1)
+        origins = np.broadcast_to(np.asarray(position, float), dirs.shape)
+        return self.world.ray_distances(origins, dirs, self.max_range)
+
+    def nearest(self, position, yaw_deg: float) -> tuple[float, float]:
+        """(range, NED heading in degrees) of the closest reading."""
+        r = self.ranges(position, yaw_deg)
+        i = int(np.argmin(r))
+        return float(r[i]), float(self.headings_deg(yaw_deg)[i])
+
+
+def sector_width_deg(count: int) -> float:
+    return 360.0 / count if count else math.nan

@@ -1,0 +1,230 @@
+"""The forest: conifers as obstacles, each a trunk (vertical cylinder) under a crown (cone).
+
+Trees are stored as arrays (structure of arrays) with a uniform grid index so that rays (LiDAR, lines
+of sight, the camera's depth test) only meet the trees near them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Tree:
+    """One tree; heights are above its own ground point ``z``."""
+    x: float
+    y: float
+    z: float
+    height: float = 16.0
+    crown_base: float = 4.0
+    crown_radius: float = 3.5
+    trunk_radius: float = 0.25
+
+
+class Forest:
+    CELL = 8.0  # grid cell (m); larger than any crown radius so a 3 x 3 neighbourhood finds every tree
+
+    def __init__(self, x, y, z, height, crown_base, crown_radius, trunk_radius):
+        self.x = np.asarray(x, np.float64).ravel()
+        self.y = np.asarray(y, np.float64).ravel()
+        self.z = np.asarray(z, np.float64).ravel()
+        self.height = np.asarray(height, np.float64).ravel()
+        self.crown_base = np.asarray(crown_base, np.float64).ravel()
+        self.crown_radius = np.asarray(crown_radius, np.float64).ravel()
+        self.trunk_radius = np.asarray(trunk_radius, np.float64).ravel()
+        if len(self) and self.crown_radius.max() > self.CELL:
+            raise ValueError(f"crown radius {self.crown_radius.max():.1f} m exceeds the grid cell {self.CELL} m")
+        self._build_index()
+
+    @classmethod
+    def from_trees(cls, trees) -> "Forest":
+        trees = list(trees)
+        cols = [[getattr(t, f) for t in trees] for f in
+                ("x", "y", "z", "height", "crown_base", "crown_radius", "trunk_radius")]
+        return cls(*cols)
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def tree(self, i: int) -> Tree:
+        return Tree(float(self.x[i]), float(self.y[i]), float(self.z[i]), float(self.height[i]),
+                    float(self.crown_base[i]), float(self.crown_radius[i]), float(self.trunk_radius[i]))
+
+    def subset(self, keep: np.ndarray) -> "Forest":
+        return Forest(self.x[keep], self.y[keep], self.z[keep], self.height[keep], self.crown_base[keep],
+                      self.crown_radius[keep], self.trunk_radius[keep])
+
+    # -- grid index ----------------------------------------------------------------------------------
+    def _build_index(self) -> None:
+        if len(self) == 0:
+            self._gx0 = self._gy0 = 0.0
+            self._nx = self._ny = 1
+            self._order = np.zeros(0, np.int64)
+            self._start = np.zeros(2, np.int64)
+            return
+        self._gx0 = float(self.x.min()) - self.CELL
+        self._gy0 = float(self.y.min()) - self.CELL
+        self._nx = int((self.x.max() - self._gx0) // self.CELL) + 2
+        self._ny = int((self.y.max() - self._gy0) // self.CELL) + 2
+        cell = self._cell_of(self.x, self.y)
+        self._order = np.argsort(cell, kind="stable")
+        self._start = np.searchsorted(cell[self._order], np.arange(self._nx * self._ny + 1))
+
+    def _cell_of(self, x, y):
+        ci = np.clip(((np.asarray(x) - self._gx0) // self.CELL).astype(np.int64), 0, self._nx - 1)
+        cj = np.clip(((np.asarray(y) - self._gy0) // self.CELL).astype(np.int64), 0, self._ny - 1)
+        return cj * self._nx + ci
+
+    def near_segments(self, origins: np.ndarray, dirs: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+        """Indices of the trees whose footprint may touch any of the horizontal segment projections."""
+        if len(self) == 0:
+            return np.zeros(0, np.int64)
+        pts = []
+        step = self.CELL * 0.5
+        for o, d, L in zip(origins, dirs, lengths):
+            k = int(min(L, 4000.0) // step) + 2
+            s = np.linspace(0.0, min(L, 4000.0), k)
+            pts.append(o[None, :2] + s[:, None] * d[None, :2])
+        p = np.concatenate(pts)
+        ci = np.floor((p[:, 0] - self._gx0) / self.CELL).astype(np.int64)
+        cj = np.floor((p[:, 1] - self._gy0) / self.CELL).astype(np.int64)
+        cells = set()
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                ii, jj = ci + di, cj + dj
+                ok = (ii >= 0) & (ii < self._nx) & (jj >= 0) & (jj < self._ny)
+                cells.update((jj[ok] * self._nx + ii[ok]).tolist())
+        if not cells:
+            return np.zeros(0, np.int64)
+        cells_arr = np.fromiter(cells, np.int64)
+        parts = [self._order[self._start[c]:self._start[c + 1]] for c in cells_arr]
+        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+    def near_point(self, x: float, y: float, radius: float) -> np.ndarray:
+        """Indices of trees with their trunk within ``radius`` of (x, y)."""
+        if len(self) == 0:
+            return np.zeros(0, np.int64)
+        r = int(math.ceil(radius / self.CELL)) + 1
+        ci0 = int((x - self._gx0) // self.CELL)
+        cj0 = int((y - self._gy0) // self.CELL)
+        parts = []
+        for cj in range(max(0, cj0 - r), min(self._ny, cj0 + r + 1)):
+            lo = cj * self._nx + max(0, ci0 - r)
+            hi = cj * self._nx + min(self._nx - 1, ci0 + r)
+            parts.append(self._order[self._start[lo]:self._start[hi + 1]])
+        idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
+        return idx[np.hypot(self.x[idx] - x, self.y[idx] - y) <= radius]
+
+    # -- ray intersection ----------------------------------------------------------------------------
+    def raycast(self, origins, dirs, max_t) -> np.ndarray:
+        """Distance along each unit ray to the first trunk or crown, ``inf`` for none within ``max_t``."""
+        o = np.asarray(origins, np.float64).reshape(-1, 3)
+        d = np.asarray(dirs, np.float64).reshape(-1, 3)
+        max_t = np.broadcast_to(np.asarray(max_t, np.float64), (len(o),))
+        out = np.full(len(o), np.inf)
+        idx = self.near_segments(o, d, max_t)
+        if idx.size == 0:
+            return out
+        # Rays x candidate trees; chunk the candidates so memory stays bounded for long sight lines.
+        for s in range(0, idx.size, 4096):
+            k = idx[s:s + 4096]
+            t = self._intersect(o, d, k)
+            t[t > max_t[:, None]] = np.inf
+            out = np.minimum(out, t.min(axis=1))
+        return out
+
+    def _intersect(self, o, d, k) -> np.ndarray:
+        """(rays, trees) matrix of first-hit distances (inf where none)."""
+        ox, oy, oz = (o[:, i:i + 1] for i in range(3))
+        dx, dy, dz = (d[:, i:i + 1] for i in range(3))
+        cx, cy, z0 = self.x[k][None], self.y[k][None], self.z[k][None]
+        H, cb = self.height[k][None], self.crown_base[k][None]
+        R, rt = self.crown_radius[k][None], self.trunk_radius[k][None]
+        best = np.full(np.broadcast_shapes(ox.shape, cx.shape), np.inf)
+
+        def take(t, ok):
+            nonlocal best
+            best = np.where(ok & (t >= 0) & (t < best), t, best)
+
+        with np.errstate(invalid="ignore", divide="ignore"):
+            # Trunk: the vertical cylinder from slightly below ground (sloped ground) up into the crown.
+            px, py = ox - cx, oy - cy
+            a = dx * dx + dy * dy
+            b = 2 * (px * dx + py * dy)
+            c = px * px + py * py - rt * rt
+            disc = b * b - 4 * a * c
+            sq = np.sqrt(np.maximum(disc, 0))
+            a_safe = np.where(a > 1e-12, a, 1.0)
+            for t in ((-b - sq) / (2 * a_safe), (-b + sq) / (2 * a_safe)):
+                zt = oz + t * dz
+                take(t, (a > 1e-12) & (disc >= 0) & (zt >= z0 - 1.0) & (zt <= z0 + cb + 0.5))
+            # Origin inside the trunk.
+            take(np.zeros_like(best), (c <= 0) & (oz >= z0 - 1.0) & (oz <= z0 + cb))
+            # Crown: cone with apex at the top, radius R at the crown base.
+            k2 = (R / np.maximum(H - cb, 1e-6)) ** 2
+            qz = oz - (z0 + H)
+            a = dx * dx + dy * dy - k2 * dz * dz
+            b = 2 * (px * dx + py * dy - k2 * qz * dz)
+            c = px * px + py * py - k2 * qz * qz
+            disc = b * b - 4 * a * c
+            sq = np.sqrt(np.maximum(disc, 0))
+            lin = np.abs(a) < 1e-12
+            a_safe = np.where(lin, 1.0, a)
+            roots = [(-b - sq) / (2 * a_safe), (-b + sq) / (2 * a_safe)]
+            for t in roots:
+                zt = oz + t * dz
+                take(t, ~lin & (disc >= 0) & (zt >= z0 + cb) & (zt <= z0 + H))
+            t_lin = -c / np.where(np.abs(b) > 1e-12, b, 1.0)
+            zt = oz + t_lin * dz
+            take(t_lin, lin & (np.abs(b) > 1e-12) & (zt >= z0 + cb) & (zt <= z0 + H))
+            # Crown underside (a disc at the crown base), met by rays from below.
+            t_disc = (z0 + cb - oz) / np.where(np.abs(dz) > 1e-12, dz, 1.0)
+            hx, hy = px + t_disc * dx, py + t_disc * dy
+            take(t_disc, (np.abs(dz) > 1e-12) & (hx * hx + hy * hy <= R * R))
+            # Origin inside the crown.
+            inside = (oz >= z0 + cb) & (oz <= z0 + H) & (px * px + py * py <= k2 * qz * qz)
+            take(np.zeros_like(best), inside)
+        return best
+
+
+def generate_forest(terrain, seed: int, lo: tuple[float, float], hi: tuple[float, float],
+                    spacing: float = 7.0, clearings=()) -> Forest:
+    """A seeded conifer forest on ``terrain`` over the rectangle lo..hi.
+
+    Jittered-grid placement; density falls on steep rock, near the summits and in meadows (a
+    low-frequency noise), so that the forest has gaps and edges as a real one does. ``clearings`` are
+    (x, y, radius) circles kept free of trees.
+    """
+    rng = np.random.default_rng([seed, 23])
+    xs = np.arange(lo[0] + spacing / 2, hi[0], spacing)
+    ys = np.arange(lo[1] + spacing / 2, hi[1], spacing)
+    gx, gy = np.meshgrid(xs, ys)
+    x = (gx + rng.uniform(-0.42, 0.42, gx.shape) * spacing).ravel()
+    y = (gy + rng.uniform(-0.42, 0.42, gy.shape) * spacing).ravel()
+    z = terrain.height(x, y)
+    slope = np.hypot(terrain.height(x + 2, y) - terrain.height(x - 2, y),
+                     terrain.height(x, y + 2) - terrain.height(x, y - 2)) / 4.0
+    rel = (z - terrain.h_min) / max(terrain.h_max - terrain.h_min, 1e-6)
+    # Meadows: a smooth noise sampled at the tree positions (lattice 90 m, bilinear).
+    lat = rng.random((int((hi[1] - lo[1]) / 90) + 3, int((hi[0] - lo[0]) / 90) + 3))
+    mi, mj = (x - lo[0]) / 90.0, (y - lo[1]) / 90.0
+    i0, j0 = np.floor(mi).astype(int), np.floor(mj).astype(int)
+    fx, fy = mi - i0, mj - j0
+    fx, fy = fx * fx * (3 - 2 * fx), fy * fy * (3 - 2 * fy)
+    meadow = (lat[j0, i0] * (1 - fx) * (1 - fy) + lat[j0, i0 + 1] * fx * (1 - fy)
+              + lat[j0 + 1, i0] * (1 - fx) * fy + lat[j0 + 1, i0 + 1] * fx * fy)
+    p = 0.92 * np.clip((meadow - 0.22) / 0.18, 0, 1) * np.clip((1.25 - slope) / 0.6, 0, 1)
+    p *= np.clip((0.97 - rel) / 0.15, 0, 1)
+    keep = rng.random(p.shape) < p
+    for cx, cy, r in clearings:
+        keep &= np.hypot(x - cx, y - cy) > r
+    n = int(keep.sum())
+    x, y, z, rel = x[keep], y[keep], z[keep], rel[keep]
+    height = rng.uniform(11.0, 22.0, n) * (1.0 - 0.35 * rel)
+    crown_base = height * rng.uniform(0.12, 0.28, n)
+    crown_radius = np.minimum((height - crown_base) * rng.uniform(0.24, 0.32, n), Forest.CELL - 0.5)
+    trunk_radius = 0.08 + 0.013 * height
+    return Forest(x, y, z, height, crown_base, crown_radius, trunk_radius)

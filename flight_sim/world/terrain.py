@@ -1,0 +1,214 @@
+"""The terrain: a seeded height field over the world box plus a scenery margin, and ray casting on it.
+
+Heights are metres above the world floor (z = 0) on a regular grid in the ENU world frame. The grid
+covers the world box and a margin around it so that a camera near the edge sees land, not a cliff
+into nothing; physics and the mission only use the box itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+
+def _smooth_noise(rng: np.random.Generator, n: int, cell: int) -> np.ndarray:
+    """Value noise in [0, 1] with features about ``cell`` grid steps wide (bicubic-upsampled lattice)."""
+    k = int(math.ceil(n / cell)) + 3
+    lattice = rng.random((k, k), dtype=np.float32)
+    up = cv2.resize(lattice, (k * cell, k * cell), interpolation=cv2.INTER_CUBIC)
+    # Offset by one cell: the first lattice cell is distorted by the resize border.
+    return up[cell:cell + n, cell:cell + n]
+
+
+def mountain_heights(seed: int, n: int, spacing: float, low: float, high: float) -> np.ndarray:
+    """A mountainous height field: ridged large-scale noise (sharp ridges, V valleys) plus detail."""
+    rng = np.random.default_rng([seed, 11])
+    cells = lambda metres: max(2, int(round(metres / spacing)))  # noqa: E731 - feature size in grid steps
+    h = np.zeros((n, n), np.float32)
+    for metres, amp in ((300.0, 1.0), (150.0, 0.55)):
+        g = np.clip(_smooth_noise(rng, n, cells(metres)), 0.0, 1.0)
+        h += amp * (1.0 - np.abs(2.0 * g - 1.0)) ** 1.6
+    for metres, amp in ((70.0, 0.22), (32.0, 0.09), (14.0, 0.035), (6.0, 0.012), (3.0, 0.005)):
+        h += amp * (_smooth_noise(rng, n, cells(metres)) - 0.5)
+    lo, hi = np.percentile(h, 0.5), np.percentile(h, 99.5)
+    h = np.clip((h - lo) / (hi - lo), 0.0, 1.0)
+    # Flatten the valley floors a little (alluvial bottoms) and keep the peaks sharp.
+    h = h ** 1.25
+    return (low + (high - low) * h).astype(np.float32)
+
+
+class Terrain:
+    """A height field ``heights[j, i]`` at ``x = x0 + i * spacing``, ``y = y0 + j * spacing``."""
+
+    def __init__(self, heights: np.ndarray, spacing: float = 1.0, origin: tuple[float, float] = (0.0, 0.0)):
+        self.heights = np.ascontiguousarray(heights, dtype=np.float32)
+        self.spacing = float(spacing)
+        self.x0, self.y0 = float(origin[0]), float(origin[1])
+        ny, nx = self.heights.shape
+        self.x1 = self.x0 + (nx - 1) * self.spacing
+        self.y1 = self.y0 + (ny - 1) * self.spacing
+        self.h_min = float(self.heights.min())
+        self.h_max = float(self.heights.max())
+        gx = np.abs(np.diff(self.heights, axis=1)).max(initial=0.0) / self.spacing
+        gy = np.abs(np.diff(self.heights, axis=0)).max(initial=0.0) / self.spacing
+        # Bound on |grad h| of the bilinear surface: the safe step of the ray marcher relies on it.
+        self.lipschitz = float(math.hypot(gx, gy)) + 1e-3
+        self._build_slope_blocks()
+
+    BLOCK = 8  # grid steps per block of the local slope bound
+
+    def _build_slope_blocks(self) -> None:
+        """Per-block bound on |grad h| over the block and its 8 neighbours (so a step of at most one
+        block from anywhere in a block stays where the bound holds)."""
+        h = self.heights
+        gx = np.abs(np.diff(h, axis=1)) / self.spacing
+        gy = np.abs(np.diff(h, axis=0)) / self.spacing
+        ny, nx = h.shape
+        cx = np.zeros((ny, nx), np.float32)
+        cy = np.zeros((ny, nx), np.float32)
+        cx[:, :-1] = gx
+        cx[:, 1:] = np.maximum(cx[:, 1:], gx)
+        cy[:-1, :] = gy
+        cy[1:, :] = np.maximum(cy[1:, :], gy)
+        B = self.BLOCK
+        by, bx = -(-ny // B), -(-nx // B)
+        pad = lambda a: np.pad(a, ((0, by * B - ny), (0, bx * B - nx)), mode="edge")  # noqa: E731
+        mx = pad(cx).reshape(by, B, bx, B).max(axis=(1, 3))
+        my = pad(cy).reshape(by, B, bx, B).max(axis=(1, 3))
+        g = np.hypot(mx, my).astype(np.float32) + 1e-3
+        self._slope_blocks = cv2.dilate(g, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+        self._block_m = B * self.spacing
+
+    def local_slope(self, x, y):
+        bx = np.clip(((x - self.x0) / self._block_m).astype(np.int64), 0, self._slope_blocks.shape[1] - 1)
+        by = np.clip(((y - self.y0) / self._block_m).astype(np.int64), 0, self._slope_blocks.shape[0] - 1)
+        return self._slope_blocks[by, bx]
+
+    @classmethod
+    def generate(cls, seed: int, size_x: float, size_y: float, margin: float, spacing: float = 1.0,
+                 low: float = 4.0, high: float = 108.0) -> "Terrain":
+        side = max(size_x, size_y) + 2 * margin
+        n = int(round(side / spacing)) + 1
+        return cls(mountain_heights(seed, n, spacing, low, high), spacing, (-margin, -margin))
+
+    # -- queries -------------------------------------------------------------------------------------
+    def _grid(self, x, y):
+        return (np.asarray(x, np.float64) - self.x0) / self.spacing, (np.asarray(y, np.float64) - self.y0) / self.spacing
+
+    def height(self, x, y):
+        """Bilinear height at world (x, y); beyond the grid the border height is held."""
+        gx, gy = self._grid(x, y)
+        ny, nx = self.heights.shape
+        gx = np.clip(gx, 0.0, nx - 1.000001)
+        gy = np.clip(gy, 0.0, ny - 1.000001)
+        i = gx.astype(np.int64)
+        j = gy.astype(np.int64)
+        fx, fy = gx - i, gy - j
+        h = self.heights
+        top = h[j, i] * (1 - fx) + h[j, i + 1] * fx
+        bot = h[j + 1, i] * (1 - fx) + h[j + 1, i + 1] * fx
+        out = top * (1 - fy) + bot * fy
+        return float(out) if out.ndim == 0 else out
+
+    def lookup32(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Fast float32 bilinear height for the ray marcher (OpenCV remap on a 1 x N map)."""
+        mx = ((x - self.x0) * (1.0 / self.spacing)).astype(np.float32).reshape(1, -1)
+        my = ((y - self.y0) * (1.0 / self.spacing)).astype(np.float32).reshape(1, -1)
+        return cv2.remap(self.heights, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).ravel()
+
+    def normal(self, x, y):
+        """Unit upward normal(s) of the surface at (x, y), shape (..., 3)."""
+        e = self.spacing
+        dx = (self.height(np.asarray(x) + e, y) - self.height(np.asarray(x) - e, y)) / (2 * e)
+        dy = (self.height(x, np.asarray(y) + e) - self.height(x, np.asarray(y) - e)) / (2 * e)
+        n = np.stack([-np.asarray(dx), -np.asarray(dy), np.ones_like(np.asarray(dx, float))], axis=-1)
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+    def inside(self, x, y):
+        return (x >= self.x0) & (x <= self.x1) & (y >= self.y0) & (y <= self.y1)
+
+    # -- ray casting ---------------------------------------------------------------------------------
+    def raycast(self, origins: np.ndarray, dirs: np.ndarray, max_t, *, rel_step: float = 0.01,
+                abs_step: float = 0.05, max_iter: int = 160) -> np.ndarray:
+        """Distance along each unit ray to the first terrain hit, ``inf`` for none within ``max_t``.
+
+        Sphere tracing for height fields: with clearance c above the ground and |grad h| <= L, the ray
+        (horizontal speed a, vertical speed dz) cannot reach the ground before c / (L a - dz), so that
+        step is safe; a ray with L a <= dz climbs faster than any slope and never hits. ``rel_step`` and
+        ``abs_step`` set the smallest step (precision falls off with distance, which is what a camera
+        needs); a crossing found by a minimum step is refined by bisection.
+        """
+        o = np.asarray(origins, np.float64).reshape(-1, 3)
+        d = np.asarray(dirs, np.float64).reshape(-1, 3)
+        n = len(o)
+        max_t = np.broadcast_to(np.asarray(max_t, np.float64), (n,)).copy()
+        t = np.zeros(n)
+        # Start where the ray enters the slab below the highest peak.
+        above = o[:, 2] > self.h_max
+        down = d[:, 2] < -1e-12
+        t_enter = np.where(above & down, (o[:, 2] - self.h_max) / np.where(down, -d[:, 2], 1.0), 0.0)
+        t[:] = t_enter
+        result = np.full(n, np.inf)
+        never = above & ~down
+        a = np.hypot(d[:, 0], d[:, 1])
+        rate = self.lipschitz * a - d[:, 2]
+        active = np.nonzero(~never & (t <= max_t))[0]
+        block = self._block_m
+        t_prev = t.copy()
+        for _ in range(max_iter):
+            if active.size == 0:
+                break
+            ta = t[active]
+            oa, da = o[active], d[active]
+            px = oa[:, 0] + ta * da[:, 0]
+            py = oa[:, 1] + ta * da[:, 1]
+            pz = oa[:, 2] + ta * da[:, 2]
+            c = pz - self.lookup32(px, py)
+            eps = 0.02 + 0.0005 * ta
+            hit = c <= eps
+            # A ray climbing faster than the steepest slope anywhere never comes down to the ground.
+            ra = self.local_slope(px, py) * a[active] - da[:, 2]
+            out = (~self.inside(px, py)) | (ta > max_t[active]) | ((rate[active] <= 0) & (c > 0))
+            out |= (pz > self.h_max + 1e-6) & (da[:, 2] >= 0)
+            if hit.any():
+                hi_idx = active[hit]
+                result[hi_idx] = np.where(c[hit] < 0, -1.0, ta[hit])  # -1 marks "needs bisection"
+            keep = ~hit & ~out
+            active = active[keep]
+            c, ra, ta = c[keep], ra[keep], ta[keep]
+            step = np.where(ra > 0, c / np.maximum(ra, 1e-9), np.inf)
+            step = np.minimum(step * 0.95, block / np.maximum(a[active], 1e-3))
+            step = np.maximum(step, abs_step + rel_step * ta)
+            t_prev[active] = ta
+            t[active] = ta + step
+        if active.size:
+            self._finish_by_sampling(o, d, t, t_prev, max_t, active, result, abs_step)
+        # Rays that crossed below the surface on a minimum step: bisect between the last two samples.
+        cross = np.nonzero(result < 0)[0]
+        if cross.size:
+            lo, hi = t_prev[cross].copy(), t[cross].copy()
+            oc, dc = o[cross], d[cross]
+            for _ in range(10):
+                mid = 0.5 * (lo + hi)
+                p = oc + mid[:, None] * dc
+                below = p[:, 2] - self.lookup32(p[:, 0], p[:, 1]) <= 0
+                hi = np.where(below, mid, hi)
+                lo = np.where(below, lo, mid)
+            result[cross] = hi
+        result[result > max_t] = np.inf
+        return result
+
+    def _finish_by_sampling(self, o, d, t, t_prev, max_t, active, result, step) -> None:
+        """Rays the marcher did not settle (grazing a cliff): dense samples from where they stopped."""
+        step = max(step, 0.1)
+        for i in active:
+            s = np.arange(t[i], max_t[i] + step, step)
+            p = o[i] + s[:, None] * d[i]
+            below = np.nonzero(p[:, 2] - self.lookup32(p[:, 0], p[:, 1]) <= 0)[0]
+            if below.size:
+                k = below[0]
+                t_prev[i] = s[k - 1] if k else t_prev[i]
+                t[i] = s[k]
+                result[i] = -1.0
