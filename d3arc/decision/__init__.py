@@ -15,7 +15,7 @@ from .policies import (MECHANISMS, Mechanisms, RcContext, RcPolicy, RobotContext
 from .reward import (Normaliser, RewardTerms, bound_violation, constraint_penalty, cooperative_confidence,
                      mutual_reward)
 from .rfnn import MissingNetworkError
-from .rng import Resources, draw_resources, limited_detection_robots, stream
+from .rng import Resources, draw_resources, limited_detection_robots, link_rate_bps, stream
 from .robot import CfaTracker, cfa_move, detection_times, robot_state
 from .state import (ONBOARD_MODELS, ROBOT_ACTIONS, RcState, RobotAction, RobotState, rc_features,
                     robot_action_matrix, robot_features)

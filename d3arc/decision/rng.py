@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from comms.channel import ChannelModel
 from d3arc.config import Config
 
 # Robot id used for the streams that belong to the mission or the RC rather than to one robot.
@@ -44,22 +45,25 @@ class Resources:
 def draw_resources(config: Config, robot_id: int, timestep: int) -> Resources:
     """The time-varying resources of one robot at one timestep (DESIGN.md, "Reading the paper").
 
-    CPU frequency uniform in [f_min, f_max] and bandwidth uniform in [b_min, b_max] unless the scenario
-    fixes them; shadowing log-normal (normal in dB) with the scenario's sigma. Each quantity has its own
-    stream, so fixing one leaves the draws of the others unchanged.
+    CPU frequency uniform in [f_min, f_max] unless the scenario fixes it, from its own stream. Bandwidth
+    (uniform in [b_min, b_max] unless fixed) and shadowing (normal in dB, the scenario's sigma) are
+    ``comms.channel``'s draw for the same robot and timestep, which the link shaper charges transfers
+    with: the robot's state and the radio must see the same channel.
     """
-    seed = config.mission.seed
-    c, n = config.compute, config.network
+    c = config.compute
     if c.cpu_freq_fixed_hz > 0:
         f = c.cpu_freq_fixed_hz
     else:
-        f = float(stream(seed, "cpu_freq", robot_id, timestep).uniform(c.cpu_freq_min_hz, c.cpu_freq_max_hz))
-    if n.bandwidth_fixed_hz > 0:
-        b = n.bandwidth_fixed_hz
-    else:
-        b = float(stream(seed, "bandwidth", robot_id, timestep).uniform(n.bandwidth_min_hz, n.bandwidth_max_hz))
-    shadow = float(stream(seed, "shadowing", robot_id, timestep).normal(0.0, n.shadow_fading_db))
-    return Resources(cpu_freq_hz=f, bandwidth_hz=b, shadowing_db=shadow)
+        f = float(stream(config.mission.seed, "cpu_freq", robot_id, timestep).uniform(c.cpu_freq_min_hz,
+                                                                                     c.cpu_freq_max_hz))
+    channel = ChannelModel.from_config(config).draw(robot_id, timestep)
+    return Resources(cpu_freq_hz=f, bandwidth_hz=channel.bandwidth_hz, shadowing_db=channel.shadowing_db)
+
+
+def link_rate_bps(config: Config, distance_m: float, resources: Resources) -> float:
+    """d_{k,r}: the achievable robot-to-RC rate at this distance with this timestep's channel draw."""
+    return ChannelModel.from_config(config).budget(distance_m, resources.bandwidth_hz,
+                                                   resources.shadowing_db).rate_bps
 
 
 def limited_detection_robots(config: Config) -> tuple[int, ...]:

@@ -9,7 +9,7 @@ from d3arc.config import load
 from d3arc.decision import (ROBOT_ACTIONS, ActionRanges, Bounds, Category, EarlyCompletion, Normaliser,
                             RcState, RegionHistory, RewardTerms, RobotAction, RobotState, computation_time_s,
                             constraint_penalty, cooperative_confidence, draw_resources, frames_per_window,
-                            hover_candidate, limited_detection_robots, movement_time_s, mutual_reward,
+                            hover_candidate, limited_detection_robots, link_rate_bps, movement_time_s, mutual_reward,
                             rc_features, robot_action_matrix, robot_features, sample_candidates, stream,
                             transmission_time_s, window_computation_time_s, window_transmission_time_s)
 
@@ -61,6 +61,12 @@ def test_resource_draws_are_seeded_per_robot_and_timestep_and_in_range():
     fixed = load(overrides=["network.bandwidth_fixed_hz=20e6"])
     assert draw_resources(fixed, 1, 7).bandwidth_hz == 20e6
     assert draw_resources(fixed, 1, 7).cpu_freq_hz == a.cpu_freq_hz  # other streams untouched
+    # The channel the robot sees is the one the link shaper charges.
+    from comms.channel import ChannelModel
+    ch = ChannelModel.from_config(CFG).draw(1, 7)
+    assert (a.bandwidth_hz, a.shadowing_db) == (ch.bandwidth_hz, ch.shadowing_db)
+    assert link_rate_bps(CFG, 60.0, a) == ChannelModel.from_config(CFG).budget(60.0, ch.bandwidth_hz,
+                                                                              ch.shadowing_db).rate_bps
     other = load(overrides=["mission.seed=2"])
     assert draw_resources(other, 1, 7) != a
 
