@@ -1,0 +1,68 @@
+"""DISTANCE_SENSOR / OBSTACLE_DISTANCE fields -> body-frame range readings."""
+
+import math
+
+import pytest
+
+from uav_agent.autopilot.ranges import UINT16_MAX, from_distance_sensor, from_obstacle_distance
+
+
+def ds(**kw):
+    base = {"time_boot_ms": 1200, "min_distance": 10, "max_distance": 4000, "current_distance": 150,
+            "type": 0, "id": 3, "orientation": 0, "covariance": 0, "horizontal_fov": 0.0,
+            "vertical_fov": 0.0, "quaternion": [0.0, 0.0, 0.0, 0.0], "signal_quality": 0}
+    base.update(kw)
+    return base
+
+
+def test_distance_sensor_units_and_yaw_steps():
+    r = from_distance_sensor(ds(orientation=2), default_half_fov_deg=30.0)
+    assert (r.sensor_id, r.bearing_deg, r.elevation_deg, r.distance_m) == (3, 90.0, 0.0, 1.5)
+    assert r.half_fov_deg == 30.0 and r.time_boot_ms == 1200 and r.max_range_m == 40.0
+
+
+def test_distance_sensor_out_of_range_and_too_close():
+    assert from_distance_sensor(ds(current_distance=4000), default_half_fov_deg=30.0).distance_m == math.inf
+    assert from_distance_sensor(ds(current_distance=4001), default_half_fov_deg=30.0).distance_m == math.inf
+    assert from_distance_sensor(ds(current_distance=3), default_half_fov_deg=30.0).distance_m == pytest.approx(0.1)
+
+
+def test_distance_sensor_up_down_and_fov():
+    down = from_distance_sensor(ds(orientation=25, horizontal_fov=math.radians(20)), default_half_fov_deg=30.0)
+    assert down.elevation_deg == -90.0 and down.half_fov_deg == pytest.approx(10.0)
+    assert from_distance_sensor(ds(orientation=24), default_half_fov_deg=30.0).elevation_deg == 90.0
+
+
+def test_distance_sensor_custom_orientation_from_quaternion():
+    yaw = math.radians(120.0)
+    q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    r = from_distance_sensor(ds(orientation=100, quaternion=q), default_half_fov_deg=30.0)
+    assert r.bearing_deg == pytest.approx(120.0) and r.elevation_deg == pytest.approx(0.0, abs=1e-9)
+    # Pitched down 90 degrees: looks at the ground.
+    p = math.radians(-90.0)
+    r = from_distance_sensor(ds(orientation=100, quaternion=[math.cos(p / 2), 0, math.sin(p / 2), 0]),
+                             default_half_fov_deg=30.0)
+    assert r.elevation_deg == pytest.approx(-90.0)
+    # An unset quaternion with the custom orientation: direction unknown, reading dropped.
+    assert from_distance_sensor(ds(orientation=100), default_half_fov_deg=30.0) is None
+
+
+def od(**kw):
+    base = {"time_usec": 2_500_000, "sensor_type": 0, "distances": [UINT16_MAX] * 72, "increment": 0,
+            "min_distance": 20, "max_distance": 4000, "increment_f": 60.0, "angle_offset": 0.0, "frame": 12}
+    base.update(kw)
+    return base
+
+
+def test_obstacle_distance_body_frame():
+    distances = [150, 4001, 3000, 10, 4000, 500] + [UINT16_MAX] * 66
+    rs = from_obstacle_distance(od(distances=distances))
+    assert [r.bearing_deg for r in rs] == [0.0, 60.0, 120.0, 180.0, 240.0, 300.0]
+    assert [r.distance_m for r in rs] == [1.5, math.inf, 30.0, 0.2, math.inf, 5.0]
+    assert all(r.half_fov_deg == 30.0 and r.time_boot_ms == 2500 for r in rs)
+
+
+def test_obstacle_distance_north_aligned_uses_yaw_and_integer_increment():
+    rs = from_obstacle_distance(od(distances=[100, 200] + [UINT16_MAX] * 70, increment=45, increment_f=0.0,
+                                   frame=1, angle_offset=10.0), yaw_deg=90.0)
+    assert [r.bearing_deg for r in rs] == [280.0, 325.0]

@@ -1,0 +1,150 @@
+"""ArduPilot Copter flavour: GUIDED mode, NAV_TAKEOFF with the altitude in param7, position targets
+with ArduPilot's position-only mask (3576) and yaw by CONDITION_YAW.
+
+What ArduPilot does differently from PX4, and why this link does what it does:
+- it streams only what it is asked for (SRx_ parameters or SET_MESSAGE_INTERVAL), so the link asks
+  for every message it reads right after connecting, at a real autopilot's rates;
+- it refuses to arm for a while after boot ("AHRS: waiting for home", "Need Position Estimate") and,
+  armed without a position estimate, it refuses GUIDED and disarms itself: the link waits for a
+  finite LOCAL_POSITION_NED (the EKF's estimate) and a 3-D GPS fix before arming, and retries;
+- it disarms again if no take-off follows the arming within seconds: take-off is sent at once;
+- a position target in GUIDED persists (no stream needed), but the link still re-sends it at 2 Hz of
+  the vehicle's clock, because a UDP datagram can be lost and nothing would resend it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+from .link import (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_LOCAL_NED,
+                   MAV_RESULT, AutopilotLink, log, yaw_error_deg)
+from .types import AutopilotError, AutopilotTimeout, Telemetry
+
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+COPTER_GUIDED = 4
+COPTER_LAND = 9
+TYPE_MASK_POSITION = 3576  # x, y, z used; everything else, yaw included, ignored
+MAV_CMD_CONDITION_YAW = 115
+MAV_CMD_DO_MOUNT_CONTROL = 205
+MAV_MOUNT_MODE_MAVLINK_TARGETING = 2
+RESEND_PERIOD_MS = 500
+# message id -> rate (Hz of the vehicle's clock): what this link reads, at a real autopilot's rates.
+STREAMS = {
+    0: 1.0,      # HEARTBEAT (sent anyway; asking does no harm)
+    1: 1.0,      # SYS_STATUS
+    24: 2.0,     # GPS_RAW_INT
+    30: 20.0,    # ATTITUDE
+    32: 20.0,    # LOCAL_POSITION_NED
+    33: 5.0,     # GLOBAL_POSITION_INT
+    132: 10.0,   # DISTANCE_SENSOR
+    245: 1.0,    # EXTENDED_SYS_STATE
+    253: 1.0,    # STATUSTEXT (event-driven; accepted or not, harmless)
+    285: 5.0,    # GIMBAL_DEVICE_ATTITUDE_STATUS
+    330: 10.0,   # OBSTACLE_DISTANCE
+}
+MAV_DATA_STREAM_ALL = 0
+
+
+class ArduPilotLink(AutopilotLink):
+    flavour = "ardupilot"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._target: tuple[float, float, float] | None = None
+        self._target_yaw_deg: float | None = None
+        self._last_resend_ms = -10**9
+        self._on_sample.append(self._resend_target)
+
+    def _check_flavour(self) -> None:
+        if self._autopilot_type not in (MAV_AUTOPILOT_ARDUPILOTMEGA, -1):
+            raise AutopilotError(f"{self.url}: the autopilot is MAV_AUTOPILOT {self._autopilot_type}, "
+                                 f"not ArduPilot ({MAV_AUTOPILOT_ARDUPILOTMEGA}); choose its flavour (--flavour)")
+
+    async def _after_connect(self) -> None:
+        refused = []
+        for message_id, rate in STREAMS.items():
+            try:
+                result = await self.set_message_interval(message_id, rate)
+            except AutopilotTimeout:
+                result = -1
+            if result != 0:
+                refused.append(message_id)
+        if refused:
+            # Older firmware knows only the grouped streams: ask for all of them at once.
+            log.info("SET_MESSAGE_INTERVAL refused for %s; asking with REQUEST_DATA_STREAM", refused)
+            self.send_message("REQUEST_DATA_STREAM", {"req_stream_id": MAV_DATA_STREAM_ALL,
+                                                      "req_message_rate": 10, "start_stop": 1})
+
+    def _resend_target(self, sample: Telemetry) -> None:
+        if self._target is None or sample.time_boot_ms - self._last_resend_ms < RESEND_PERIOD_MS:
+            return
+        self._last_resend_ms = sample.time_boot_ms
+        self._send_target(sample.time_boot_ms)
+
+    def _send_target(self, stamp_ms: int) -> None:
+        n, e, d = self._target
+        self.send_message("SET_POSITION_TARGET_LOCAL_NED", {
+            "time_boot_ms": stamp_ms, "coordinate_frame": MAV_FRAME_LOCAL_NED, "type_mask": TYPE_MASK_POSITION,
+            "x": n, "y": e, "z": d, "vx": 0.0, "vy": 0.0, "vz": 0.0, "afx": 0.0, "afy": 0.0, "afz": 0.0,
+            "yaw": 0.0, "yaw_rate": 0.0})
+
+    async def wait_healthy(self, timeout_s: float = 90.0) -> None:
+        def has_estimate() -> bool:
+            # GPS_RAW_INT may not be streamed by every setup: when it never came, the EKF's finite
+            # local position is the estimate to go by.
+            return self.latest() is not None and (self._gps_fix < 0 or self._gps_fix >= 3)
+
+        deadline = time.monotonic() + timeout_s
+        while not has_estimate():
+            if time.monotonic() > deadline:
+                raise AutopilotTimeout(f"autopilot {self.sysid}: no position estimate within {timeout_s:.0f} s "
+                                       f"(gps fix {self._gps_fix})" + self._recent_status())
+            await asyncio.sleep(0.1)
+
+    async def _try_arm(self) -> str | None:
+        # GUIDED first: ArduPilot checks the position estimate for GUIDED at arming, which is the
+        # check that matters, instead of arming in STABILIZE and failing later.
+        try:
+            await self.set_mode(COPTER_GUIDED, timeout_s=5.0)
+            result = await self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 1.0, check=False)
+        except AutopilotError as exc:
+            return str(exc)
+        return None if result == 0 else MAV_RESULT.get(result, str(result))
+
+    async def _command_takeoff(self, altitude_m: float) -> None:
+        await self.command_long(MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, altitude_m)
+
+    async def _hover_after_takeoff(self, start: Telemetry, reached: Telemetry, altitude_m: float,
+                                   timeout_s: float) -> None:
+        self._target = (start.north_m, start.east_m, -altitude_m)
+        self._send_target(reached.time_boot_ms)
+
+    async def set_position_ned(self, north_m: float, east_m: float, down_m: float, yaw_deg: float) -> None:
+        if self.custom_mode != COPTER_GUIDED:
+            raise AutopilotError(f"autopilot {self.sysid}: not in GUIDED (mode {self.custom_mode}); "
+                                 "take off first")
+        self._target = (float(north_m), float(east_m), float(down_m))
+        now = self.latest()
+        self._send_target(now.time_boot_ms if now else 0)
+        if self._target_yaw_deg is None or yaw_error_deg(yaw_deg, self._target_yaw_deg) > 0.1:
+            self._target_yaw_deg = float(yaw_deg)
+            # param1 heading (0..360), param2 rate (0: the autopilot's default), param3 direction
+            # (0: the shorter way), param4 0: absolute.
+            await self.command_long(MAV_CMD_CONDITION_YAW, yaw_deg % 360.0, 0.0, 0.0, 0.0)
+
+    async def set_gimbal(self, tilt_deg: float) -> None:
+        try:
+            await super().set_gimbal(tilt_deg)
+        except AutopilotError as exc:
+            # A servo mount without the gimbal manager: the older mount command does the same.
+            log.info("gimbal manager refused (%s); using DO_MOUNT_CONTROL", exc)
+            tilt = max(0.0, min(90.0, float(tilt_deg)))
+            await self.command_long(MAV_CMD_DO_MOUNT_CONTROL, -tilt, 0.0, 0.0, 0, 0, 0,
+                                    MAV_MOUNT_MODE_MAVLINK_TARGETING)
+
+    async def land(self, timeout_s: float = 120.0) -> None:
+        self._target = None
+        await self.set_mode(COPTER_LAND)
+        await self.wait_until(lambda s: s.landed_state == 1 or not s.armed, timeout_s, "landed")

@@ -1,0 +1,489 @@
+"""The autopilot link: one interface (:class:`AutopilotLink`) and the MAVSDK machinery both flavours share.
+
+Everything goes through one MAVSDK 4.x connection. MAVSDK's plugins give connection, health and the
+standard actions; its MavlinkDirect plugin gives what the plugins hide or do on their own wall-clock
+timers: telemetry with its ``time_boot_ms`` stamp (the agent must act on telemetry stamped at the
+current simulated time, and MAVSDK's Telemetry structs drop the stamp), DISTANCE_SENSOR and
+OBSTACLE_DISTANCE, position setpoints sent when the vehicle's clock says so, and plain COMMAND_LONGs.
+A second MAVLink library on the same UDP port is not an option: the vehicle sends to one port, and
+one socket gets each datagram.
+
+Link-health guards (how long to wait for a heartbeat, an ack, a connection) run on the wall clock;
+what the vehicle does (how long a move took) is measured on its own clock, ``time_boot_ms``.
+"""
+
+from __future__ import annotations
+
+import abc
+import asyncio
+import collections
+import json
+import logging
+import math
+import time
+from typing import Any, Callable
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
+
+from . import ranges as ranges_mod
+from .types import AutopilotError, AutopilotTimeout, ObstacleRanges, RangeReading, Telemetry
+
+log = logging.getLogger("uav_agent.autopilot")
+
+MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+              5: "IN_PROGRESS", 6: "CANCELLED"}
+MAV_FRAME_LOCAL_NED = 1
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
+MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+# Gimbal-manager flags: roll and pitch held in the earth frame, so that "tilt below the horizon"
+# stays below the horizon while the body pitches to accelerate; yaw follows the body.
+GIMBAL_MANAGER_FLAGS_ROLL_LOCK = 4
+GIMBAL_MANAGER_FLAGS_PITCH_LOCK = 8
+
+_HISTORY = 4096  # telemetry samples kept: at 50 Hz that is over a minute of simulated time
+
+_mavsdk_logging_routed = False
+
+
+def _route_mavsdk_logging() -> None:
+    """Send libmavsdk's own log lines to Python logging instead of raw stderr (once per process)."""
+    global _mavsdk_logging_routed
+    if _mavsdk_logging_routed:
+        return
+    try:
+        from mavsdk.logging import LogLevel, log_subscribe
+    except ImportError:  # pragma: no cover - older bindings print to stderr, which is harmless
+        return
+    mlog = logging.getLogger("mavsdk")
+    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO,
+              LogLevel.WARN: logging.WARNING, LogLevel.ERROR: logging.ERROR}
+
+    def handler(level, message, _file, _line):
+        mlog.log(levels.get(level, logging.INFO), "%s", message)
+        return True
+
+    log_subscribe(handler)
+    _mavsdk_logging_routed = True
+
+
+def wrap_yaw_deg(yaw_deg: float) -> float:
+    """Yaw in (-180, 180]."""
+    y = math.fmod(yaw_deg, 360.0)
+    if y <= -180.0:
+        y += 360.0
+    elif y > 180.0:
+        y -= 360.0
+    return y
+
+
+def yaw_error_deg(a_deg: float, b_deg: float) -> float:
+    return abs(wrap_yaw_deg(a_deg - b_deg))
+
+
+class AutopilotLink(abc.ABC):
+    """One vehicle's autopilot, as the agent sees it. Every method is a coroutine unless noted.
+
+    Lifecycle: ``connect`` -> ``wait_healthy`` -> ``arm`` -> ``takeoff(alt)`` (which leaves the vehicle
+    hovering in the mode that follows ``set_position_ned``) -> any number of ``set_position_ned`` /
+    ``set_gimbal`` -> ``land`` -> ``close``. See ``uav_agent/autopilot/README.md`` for the contract.
+    """
+
+    flavour: str = "abstract"
+
+    def __init__(self, url: str, *, system_id: int | None = None, default_half_fov_deg: float = 30.0,
+                 connect_timeout_s: float = 30.0):
+        self.url = url
+        self.system_id = system_id
+        self.default_half_fov_deg = default_half_fov_deg
+        self.connect_timeout_s = connect_timeout_s
+        self._mavsdk: Mavsdk | None = None
+        self._system = None
+        self._direct: MavlinkDirect | None = None
+        self._subscriptions: list[Any] = []
+        self.telemetry_plugin: TelemetryAsync | None = None
+        self.action: ActionAsync | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._sysid = 0
+        self._own_sysid = 245
+        self._own_compid = 190
+        self._history: collections.deque[Telemetry] = collections.deque(maxlen=_HISTORY)
+        self._new_sample: asyncio.Event | None = None
+        self._new_ranges: asyncio.Event | None = None
+        self._yaw_deg = math.nan
+        self._gimbal_tilt_deg = math.nan
+        self._armed = False
+        self._custom_mode = 0
+        self._base_mode = 0
+        self._autopilot_type = -1
+        self._landed_state = 0
+        self._gps_fix = -1
+        self._heartbeat_wall = 0.0
+        self._ranges: dict[int, RangeReading] = {}
+        self._status_texts: collections.deque[str] = collections.deque(maxlen=20)
+        self._on_sample: list[Callable[[Telemetry], None]] = []
+
+    # ------------------------------------------------------------------ connection
+    async def connect(self) -> None:
+        """Open the MAVLink connection and wait (wall clock) for the autopilot's first heartbeat."""
+        _route_mavsdk_logging()
+        self._loop = asyncio.get_running_loop()
+        self._new_sample = asyncio.Event()
+        self._new_ranges = asyncio.Event()
+        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        await self._mavsdk.add_any_connection(self.url)
+        self._system = await self._find_system(self.connect_timeout_s)
+        self._sysid = await self._system.get_system_id()
+        self._direct = MavlinkDirect(self._system._system)
+        self.telemetry_plugin = TelemetryAsync(self._system)
+        self.action = ActionAsync(self._system)
+        for name in ("LOCAL_POSITION_NED", "ATTITUDE", "HEARTBEAT", "EXTENDED_SYS_STATE", "DISTANCE_SENSOR",
+                     "OBSTACLE_DISTANCE", "GIMBAL_DEVICE_ATTITUDE_STATUS", "STATUSTEXT", "GPS_RAW_INT"):
+            self._subscribe(name)
+        deadline = time.monotonic() + self.connect_timeout_s
+        while self._heartbeat_wall == 0.0:
+            if time.monotonic() > deadline:
+                raise AutopilotTimeout(f"{self.url}: no HEARTBEAT from system {self._sysid} within "
+                                       f"{self.connect_timeout_s:.0f} s")
+            await asyncio.sleep(0.05)
+        self._check_flavour()
+        await self._after_connect()
+        log.info("connected to %s autopilot, system %d, on %s", self.flavour, self._sysid, self.url)
+
+    async def _find_system(self, timeout_s: float):
+        if self.system_id is None:
+            system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+            if system is None:
+                raise AutopilotTimeout(f"{self.url}: no autopilot heard within {timeout_s:.0f} s")
+            return system
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for system in await self._mavsdk.get_systems():
+                if await system.get_system_id() == self.system_id and await system.has_autopilot():
+                    return system
+            await asyncio.sleep(0.1)
+        raise AutopilotTimeout(f"{self.url}: no autopilot with system id {self.system_id} within {timeout_s:.0f} s")
+
+    def _check_flavour(self) -> None:
+        """Refuse a flavour that does not match the autopilot's HEARTBEAT (MAV_AUTOPILOT)."""
+
+    async def _after_connect(self) -> None:
+        """Flavour hook: ask for streams, configure the vehicle."""
+
+    async def close(self) -> None:
+        """Drop every subscription and the MAVSDK instance. Safe to call twice."""
+        if self._direct is not None:
+            for handle in self._subscriptions:
+                self._direct.unsubscribe_message(handle)
+            self._subscriptions.clear()
+            self._direct.destroy()
+            self._direct = None
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None
+
+    async def __aenter__(self):
+        await self.connect()
+        return self
+
+    async def __aexit__(self, *exc):
+        await self.close()
+
+    # ------------------------------------------------------------------ incoming messages
+    def _subscribe(self, name: str) -> None:
+        loop = self._loop
+
+        def callback(msg: MavlinkMessage, _user_data) -> None:
+            # MAVSDK's receive thread: hand the message to the event loop untouched.
+            loop.call_soon_threadsafe(self._dispatch, name, msg.system_id, msg.component_id, msg.fields_json)
+
+        self._subscriptions.append(self._direct.subscribe_message(name, callback))
+
+    def _dispatch(self, name: str, sysid: int, compid: int, fields_json: str) -> None:
+        if sysid != self._sysid:
+            return
+        try:
+            fields = json.loads(fields_json)
+        except ValueError:
+            log.warning("unreadable %s from %d/%d", name, sysid, compid)
+            return
+        handler = getattr(self, f"_on_{name.lower()}", None)
+        if handler is not None:
+            handler(compid, fields)
+
+    def _on_heartbeat(self, compid: int, f: dict) -> None:
+        if compid != 1:  # the gimbal or a camera may send their own heartbeats
+            return
+        self._heartbeat_wall = time.monotonic()
+        self._autopilot_type = int(f.get("autopilot", -1))
+        self._base_mode = int(f.get("base_mode", 0))
+        self._armed = bool(self._base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        self._custom_mode = int(f.get("custom_mode", 0))
+
+    def _on_attitude(self, _compid: int, f: dict) -> None:
+        self._yaw_deg = wrap_yaw_deg(math.degrees(float(f.get("yaw", math.nan))))
+
+    def _on_extended_sys_state(self, _compid: int, f: dict) -> None:
+        self._landed_state = int(f.get("landed_state", 0))
+
+    def _on_gps_raw_int(self, _compid: int, f: dict) -> None:
+        self._gps_fix = int(f.get("fix_type", 0))
+
+    def _on_statustext(self, _compid: int, f: dict) -> None:
+        text = str(f.get("text", "")).rstrip("\x00")
+        self._status_texts.append(text)
+        log.info("autopilot %d says: %s", self._sysid, text)
+
+    def _on_gimbal_device_attitude_status(self, _compid: int, f: dict) -> None:
+        q = f.get("q")
+        if not q or len(q) != 4 or any(not math.isfinite(float(v)) for v in q):
+            return
+        w, x, y, z = (float(v) for v in q)
+        sin_pitch = max(-1.0, min(1.0, 2.0 * (w * y - z * x)))
+        self._gimbal_tilt_deg = -math.degrees(math.asin(sin_pitch))
+
+    def _on_local_position_ned(self, _compid: int, f: dict) -> None:
+        values = [float(f.get(k, math.nan)) for k in ("x", "y", "z", "vx", "vy", "vz")]
+        if not all(math.isfinite(v) for v in values[:3]):
+            return
+        stamp = int(f.get("time_boot_ms", 0))
+        if self._history and stamp < self._history[-1].time_boot_ms:
+            log.warning("autopilot %d clock went back from %d to %d ms: its history is dropped",
+                        self._sysid, self._history[-1].time_boot_ms, stamp)
+            self._history.clear()
+        sample = Telemetry(stamp, *values, yaw_deg=self._yaw_deg, gimbal_tilt_deg=self._gimbal_tilt_deg,
+                           armed=self._armed, custom_mode=self._custom_mode, landed_state=self._landed_state)
+        self._history.append(sample)
+        for hook in self._on_sample:
+            hook(sample)
+        self._new_sample.set()
+        self._new_sample = asyncio.Event()
+
+    def _on_distance_sensor(self, _compid: int, f: dict) -> None:
+        reading = ranges_mod.from_distance_sensor(f, default_half_fov_deg=self.default_half_fov_deg)
+        if reading is not None:
+            self._ranges[reading.sensor_id] = reading
+            self._ranges_changed()
+
+    def _on_obstacle_distance(self, _compid: int, f: dict) -> None:
+        yaw = self._yaw_deg if math.isfinite(self._yaw_deg) else 0.0
+        for reading in ranges_mod.from_obstacle_distance(f, yaw_deg=yaw):
+            self._ranges[reading.sensor_id] = reading
+        self._ranges_changed()
+
+    def _ranges_changed(self) -> None:
+        self._new_ranges.set()
+        self._new_ranges = asyncio.Event()
+
+    # ------------------------------------------------------------------ telemetry
+    @property
+    def sysid(self) -> int:
+        return self._sysid
+
+    @property
+    def armed(self) -> bool:
+        return self._armed
+
+    @property
+    def custom_mode(self) -> int:
+        return self._custom_mode
+
+    @property
+    def status_texts(self) -> list[str]:
+        """The autopilot's latest STATUSTEXT lines (arming refusals and the like)."""
+        return list(self._status_texts)
+
+    def seconds_since_heartbeat(self) -> float:
+        """Wall-clock seconds since the autopilot's last heartbeat (a link-health figure)."""
+        return time.monotonic() - self._heartbeat_wall if self._heartbeat_wall else math.inf
+
+    def latest(self) -> Telemetry | None:
+        """The newest telemetry sample, without waiting (not a method to act on in lockstep)."""
+        return self._history[-1] if self._history else None
+
+    async def telemetry(self, after_ms: int | None = None, timeout_s: float = 10.0) -> Telemetry:
+        """The first sample stamped at or after ``after_ms``; with None, the next sample to arrive.
+
+        ``timeout_s`` is wall-clock: it guards the link, not the vehicle.
+        """
+        deadline = time.monotonic() + timeout_s
+        if after_ms is not None:
+            for sample in self._history:
+                if sample.time_boot_ms >= after_ms:
+                    return sample
+        while True:
+            event = self._new_sample
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise AutopilotTimeout(f"autopilot {self._sysid}: no telemetry stamped at or after "
+                                       f"{after_ms} ms within {timeout_s:.1f} s")
+            try:
+                await asyncio.wait_for(event.wait(), remaining)
+            except asyncio.TimeoutError:
+                continue
+            sample = self._history[-1]
+            if after_ms is None or sample.time_boot_ms >= after_ms:
+                return sample
+
+    async def wait_until(self, predicate: Callable[[Telemetry], bool], timeout_s: float,
+                         what: str) -> Telemetry:
+        """The first new sample for which ``predicate`` holds (wall-clock guard ``timeout_s``)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                last = self.latest()
+                raise AutopilotTimeout(f"autopilot {self._sysid}: {what} not reached within {timeout_s:.0f} s "
+                                       f"(last sample: {last})")
+            sample = await self.telemetry(timeout_s=remaining)
+            if predicate(sample):
+                return sample
+
+    def obstacle_ranges(self) -> ObstacleRanges:
+        """The newest reading of every range sensor heard so far."""
+        readings = tuple(sorted(self._ranges.values(), key=lambda r: r.sensor_id))
+        stamp = min((r.time_boot_ms for r in readings), default=0)
+        return ObstacleRanges(stamp, readings)
+
+    async def wait_ranges(self, after_ms: int = 0, timeout_s: float = 10.0) -> ObstacleRanges:
+        """Ranges whose every reading is stamped at or after ``after_ms``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            current = self.obstacle_ranges()
+            if current.readings and current.time_boot_ms >= after_ms:
+                return current
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise AutopilotTimeout(f"autopilot {self._sysid}: no range readings stamped at or after "
+                                       f"{after_ms} ms within {timeout_s:.1f} s")
+            try:
+                await asyncio.wait_for(self._new_ranges.wait(), remaining)
+            except asyncio.TimeoutError:
+                pass
+
+    # ------------------------------------------------------------------ outgoing messages
+    def send_message(self, name: str, fields: dict[str, Any]) -> None:
+        """Send one MAVLink message to the autopilot now (queued by MAVSDK, returns at once)."""
+        body = {"target_system": self._sysid, "target_component": 1, **fields}
+        self._direct.send_message(MavlinkMessage(name, self._own_sysid, self._own_compid, self._sysid, 1,
+                                                 json.dumps(body)))
+
+    async def command_long(self, command: int, *params: float, check: bool = True) -> int:
+        """COMMAND_LONG with up to 7 params; returns MAV_RESULT (MAVSDK retries on its own ack timeout).
+
+        With ``check`` a result other than ACCEPTED raises :class:`AutopilotError`.
+        """
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        # MAVLink's "unset" parameter is NaN; JSON has none, and MavlinkDirect reads null as NaN.
+        body = {"target_system": self._sysid, "target_component": 1, "command": command, "confirmation": 0,
+                **{f"param{i + 1}": (v if math.isfinite(v) else None) for i, v in enumerate(p)}}
+        text = json.dumps(body)
+        message = MavlinkMessage("COMMAND_LONG", self._own_sysid, self._own_compid, self._sysid, 1, text)
+        loop = asyncio.get_running_loop()
+        try:
+            ack = await loop.run_in_executor(None, self._direct.send_command, message)
+        except Exception as exc:  # MavlinkDirectError: no final ack
+            raise AutopilotTimeout(f"autopilot {self._sysid}: command {command} got no ack ({exc})") from exc
+        result = int(json.loads(ack.fields_json).get("result", -1))
+        if check and result != 0:
+            raise AutopilotError(f"autopilot {self._sysid}: command {command} {MAV_RESULT.get(result, result)}"
+                                 + self._recent_status())
+        return result
+
+    def _recent_status(self) -> str:
+        texts = self.status_texts[-3:]
+        return f" (autopilot said: {' | '.join(texts)})" if texts else ""
+
+    async def set_message_interval(self, message_id: int, rate_hz: float) -> int:
+        """Ask for a stream at ``rate_hz`` (per second of the vehicle's clock); returns MAV_RESULT."""
+        interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
+        return await self.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_us, check=False)
+
+    async def set_mode(self, custom_mode: int, *, main_mode: int | None = None, sub_mode: int = 0,
+                       timeout_s: float = 10.0) -> None:
+        """DO_SET_MODE and wait (wall clock) until the heartbeat shows ``custom_mode``."""
+        p2 = float(main_mode if main_mode is not None else custom_mode)
+        await self.command_long(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, float(sub_mode))
+        deadline = time.monotonic() + timeout_s
+        while self._custom_mode != custom_mode:
+            if time.monotonic() > deadline:
+                raise AutopilotTimeout(f"autopilot {self._sysid}: mode {custom_mode} accepted but the heartbeat "
+                                       f"still shows {self._custom_mode}" + self._recent_status())
+            await asyncio.sleep(0.02)
+
+    async def set_gimbal(self, tilt_deg: float) -> None:
+        """Gimbal tilt below the horizon, degrees (0 horizon .. 90 down), yaw following the body."""
+        tilt = max(0.0, min(90.0, float(tilt_deg)))
+        await self.command_long(MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -tilt, 0.0, math.nan, math.nan,
+                                GIMBAL_MANAGER_FLAGS_ROLL_LOCK | GIMBAL_MANAGER_FLAGS_PITCH_LOCK, 0.0, 0.0)
+
+    # ------------------------------------------------------------------ the flavour's part
+    @abc.abstractmethod
+    async def wait_healthy(self, timeout_s: float = 60.0) -> None:
+        """Return once the vehicle has a position estimate and would accept arming."""
+
+    async def arm(self, timeout_s: float = 60.0) -> None:
+        """Arm, retrying once a second what the autopilot refuses for a while after boot."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            reason = await self._try_arm()
+            if reason is None:
+                break
+            if time.monotonic() > deadline:
+                raise AutopilotError(f"autopilot {self._sysid}: arming refused for {timeout_s:.0f} s: {reason}"
+                                     + self._recent_status())
+            log.info("arming refused (%s); retrying", reason)
+            await asyncio.sleep(1.0)
+        while not self._armed:
+            if time.monotonic() > deadline:
+                raise AutopilotTimeout(f"autopilot {self._sysid}: arm accepted but the heartbeat shows disarmed")
+            await asyncio.sleep(0.02)
+
+    @abc.abstractmethod
+    async def _try_arm(self) -> str | None:
+        """One arming attempt: None when accepted, else why not."""
+
+    async def takeoff(self, altitude_m: float, timeout_s: float = 120.0) -> Telemetry:
+        """Climb to ``altitude_m`` above home and hover there, ready for :meth:`set_position_ned`.
+
+        Returns the sample at which the altitude was reached (within 0.5 m).
+        """
+        start = self.latest() or await self.telemetry()
+        await self._command_takeoff(float(altitude_m))
+        reached = await self.wait_until(lambda s: s.altitude_m >= altitude_m - 0.5, timeout_s,
+                                        f"take-off altitude {altitude_m:.1f} m")
+        await self._hover_after_takeoff(start, reached, float(altitude_m), timeout_s)
+        return reached
+
+    @abc.abstractmethod
+    async def _command_takeoff(self, altitude_m: float) -> None:
+        """Send the flavour's take-off command."""
+
+    @abc.abstractmethod
+    async def _hover_after_takeoff(self, start: Telemetry, reached: Telemetry, altitude_m: float,
+                                   timeout_s: float) -> None:
+        """Leave the vehicle hovering above ``start`` in the mode that follows position setpoints."""
+
+    @abc.abstractmethod
+    async def set_position_ned(self, north_m: float, east_m: float, down_m: float, yaw_deg: float) -> None:
+        """Fly to a local NED position (metres from home) and turn to ``yaw_deg`` (NED heading)."""
+
+    async def hold(self) -> Telemetry:
+        """Stop where the vehicle is now: its newest position and yaw become the setpoint."""
+        now = self.latest() or await self.telemetry()
+        yaw = now.yaw_deg if math.isfinite(now.yaw_deg) else 0.0
+        await self.set_position_ned(now.north_m, now.east_m, now.down_m, yaw)
+        return now
+
+    @abc.abstractmethod
+    async def land(self, timeout_s: float = 120.0) -> None:
+        """Land where the vehicle is and wait until it is on the ground (or disarmed)."""

@@ -1,0 +1,103 @@
+"""PX4 flavour: MAVSDK's action plugin for arm/takeoff/land, OFFBOARD for position + yaw.
+
+PX4's offboard rule: setpoints must already stream (faster than 2 Hz, for about a second) before
+OFFBOARD is accepted, and must keep streaming or the vehicle fails safe. MAVSDK's offboard plugin
+streams at 20 Hz of the *wall* clock, which under a faster-than-real-time simulation is below 2 Hz of
+the vehicle's clock. So this link streams SET_POSITION_TARGET_LOCAL_NED itself, one setpoint each
+time a telemetry sample shows the vehicle's clock has moved on by ``SETPOINT_PERIOD_MS``: the rate is
+then per simulated second whatever the speed-up, and stops when the vehicle's clock stops, as it
+should (a paused simulation needs no setpoints; a real autopilot's clock never pauses).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+from mavsdk.asyncio.plugins.action import ActionError
+
+from .link import MAV_FRAME_LOCAL_NED, AutopilotLink, log
+from .types import AutopilotError, AutopilotTimeout, Telemetry
+
+MAV_AUTOPILOT_PX4 = 12
+PX4_OFFBOARD = 6 << 16
+SETPOINT_PERIOD_MS = 50           # 20 Hz of the vehicle's clock, as MAVSDK's offboard plugin
+OFFBOARD_PRESTREAM_MS = 1000      # PX4 wants about a second of setpoints before OFFBOARD
+TYPE_MASK_POSITION_YAW = 2552     # x, y, z and yaw used; velocity, acceleration and yaw rate ignored
+
+
+class Px4Link(AutopilotLink):
+    flavour = "px4"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._setpoint: tuple[float, float, float, float] | None = None  # n, e, d (m), yaw (rad)
+        self._last_setpoint_ms = -10**9
+        self._on_sample.append(self._stream_setpoint)
+
+    def _check_flavour(self) -> None:
+        if self._autopilot_type not in (MAV_AUTOPILOT_PX4, -1):
+            raise AutopilotError(f"{self.url}: the autopilot is MAV_AUTOPILOT {self._autopilot_type}, "
+                                 f"not PX4 ({MAV_AUTOPILOT_PX4}); choose its flavour (--flavour)")
+
+    def _stream_setpoint(self, sample: Telemetry) -> None:
+        if self._setpoint is None or sample.time_boot_ms - self._last_setpoint_ms < SETPOINT_PERIOD_MS:
+            return
+        self._last_setpoint_ms = sample.time_boot_ms
+        self._send_setpoint(sample.time_boot_ms)
+
+    def _send_setpoint(self, stamp_ms: int) -> None:
+        n, e, d, yaw = self._setpoint
+        self.send_message("SET_POSITION_TARGET_LOCAL_NED", {
+            "time_boot_ms": stamp_ms, "coordinate_frame": MAV_FRAME_LOCAL_NED,
+            "type_mask": TYPE_MASK_POSITION_YAW, "x": n, "y": e, "z": d, "vx": 0.0, "vy": 0.0, "vz": 0.0,
+            "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": yaw, "yaw_rate": 0.0})
+
+    async def wait_healthy(self, timeout_s: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        health = None
+        while time.monotonic() < deadline:
+            health = await self.telemetry_plugin.health()
+            if (health.is_global_position_ok and health.is_local_position_ok and health.is_home_position_ok
+                    and health.is_armable and self.latest() is not None):
+                return
+            await asyncio.sleep(0.1)
+        raise AutopilotTimeout(f"autopilot {self.sysid}: not healthy within {timeout_s:.0f} s "
+                               f"(health: {vars(health) if health else None})" + self._recent_status())
+
+    async def _try_arm(self) -> str | None:
+        try:
+            await self.action.arm()
+        except ActionError as exc:
+            return str(exc)
+        return None
+
+    async def _command_takeoff(self, altitude_m: float) -> None:
+        await self.action.set_takeoff_altitude(altitude_m)
+        await self.action.takeoff()
+
+    async def _hover_after_takeoff(self, start: Telemetry, reached: Telemetry, altitude_m: float,
+                                   timeout_s: float) -> None:
+        yaw = reached.yaw_deg if math.isfinite(reached.yaw_deg) else 0.0
+        await self._start_offboard(start.north_m, start.east_m, -altitude_m, yaw, timeout_s)
+
+    async def _start_offboard(self, n: float, e: float, d: float, yaw_deg: float, timeout_s: float) -> None:
+        self._setpoint = (n, e, d, math.radians(yaw_deg))
+        first = await self.telemetry()
+        self._send_setpoint(first.time_boot_ms)
+        await self.telemetry(after_ms=first.time_boot_ms + OFFBOARD_PRESTREAM_MS, timeout_s=timeout_s)
+        await self.set_mode(PX4_OFFBOARD, main_mode=6, sub_mode=0)
+
+    async def set_position_ned(self, north_m: float, east_m: float, down_m: float, yaw_deg: float) -> None:
+        if self._setpoint is None:
+            raise AutopilotError("set_position_ned before takeoff: PX4 has no offboard stream yet")
+        self._setpoint = (float(north_m), float(east_m), float(down_m), math.radians(yaw_deg))
+        # At once, not at the next sample: the move starts at the stamp the agent acts on.
+        now = self.latest()
+        self._send_setpoint(now.time_boot_ms if now else 0)
+
+    async def land(self, timeout_s: float = 120.0) -> None:
+        self._setpoint = None
+        await self.action.land()
+        await self.wait_until(lambda s: s.landed_state == 1 or not s.armed, timeout_s, "landed")
