@@ -1,0 +1,186 @@
+"""The shaped link on the simulation clock: offload timing at 100 m, one radio per robot, CFA radius,
+link outage, direct mode. Real Zenoh on loopback; the participants are threads here (the process test
+is test_comms_lockstep.py)."""
+
+import dataclasses
+import math
+import threading
+
+import pytest
+
+from comms.channel import ChannelModel
+from comms.clock import LockstepClock, TimeMaster, WallClock
+from comms.keys import Keys, uav_node
+from comms.link import BROADCAST, LinkShaper, fixed_positions
+from comms.messages import Cfa, Frame, LinkNotice, MotionCommand, OffloadBatch
+from d3arc.config import Config
+
+C = 299_792_458.0
+B = 20e6
+WINDOW = 33 * 519_000
+
+
+def fixed_channel() -> ChannelModel:
+    cfg = Config()
+    net = dataclasses.replace(cfg.network, bandwidth_fixed_hz=B, shadow_fading_db=0.0)
+    return ChannelModel(net, cfg.sensing, seed=1)
+
+
+def hand_rate(d, b=B):
+    l0 = 20 * math.log10(2.4e9) + 20 * math.log10(4 * math.pi / C)
+    pl = l0 + 38 * math.log10(d)
+    p = min(max(-80 + pl, 14), 33)
+    snr = p - pl + 158 - 10 * math.log10(b)
+    return b * min(max(math.log2(1 + 10 ** (snr / 10)), 0.12), 4)
+
+
+class Mission:
+    """A router hosting the master and shaper, and one lockstep clock per node on its own client."""
+
+    def __init__(self, zenoh_net, positions, model=None, name="linktest"):
+        self.router, client = zenoh_net
+        self.keys = Keys(name)
+        self.shaper = LinkShaper(self.router, self.keys, model or fixed_channel(), fixed_positions(positions))
+        self.master = TimeMaster(self.router, self.keys, positions, shaper=self.shaper)
+        self.clocks = {n: LockstepClock(client(), self.keys, n) for n in positions}
+        self.errors = []
+
+    def run(self, **bodies):
+        def wrap(node, fn):
+            try:
+                fn(self.clocks[node])
+            except Exception as e:  # reported by the test, not lost in a thread
+                self.errors.append((node, e))
+            finally:
+                self.clocks[node].close()
+
+        self.master.start()
+        threads = [threading.Thread(target=wrap, args=(n.replace("_", "/"), f)) for n, f in bodies.items()]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(30)
+        self.master.close()
+        self.shaper.close()
+        assert not self.errors, self.errors
+        assert not any(t.is_alive() for t in threads)
+
+
+def window_batch(robot, t):
+    frame = Frame(jpeg=b"\xff\xd8" + bytes(1000) + b"\xff\xd9", sim_time_s=t, position_m=(100.0, 0.0, 20.0),
+                  attitude_deg=(0.0, 0.0, 90.0), gimbal_deg=(45.0, 0.0))
+    return OffloadBatch(robot=robot, timestep=0, frames=(frame,) * 33, charged_bytes=WINDOW, sent_at_s=t)
+
+
+def test_33_frame_offload_at_100m_arrives_at_the_modelled_time(zenoh_net):
+    mission = Mission(zenoh_net, {"rc": (0.0, 0.0, 0.0), "uav/0": (100.0, 0.0, 0.0)})
+    t_send = 2.0
+    modelled = WINDOW * 8 / hand_rate(100.0)       # 137.0 Mbit at ~17.1 Mbit/s
+    seen = {}
+
+    def uav(clock):
+        clock.sleep_until(t_send)
+        clock.send("rc", mission.keys.offload(0), window_batch(0, t_send), charged_bytes=WINDOW)
+        clock.sleep_until(60.0)
+
+    def rc(clock):
+        # Looking at the inbox just before the modelled arrival must find nothing.
+        assert clock.wait_for(OffloadBatch, timeout_s=t_send + modelled - 1e-6) is None
+        seen["before"] = clock.now()
+        d = clock.wait_for(OffloadBatch, timeout_s=10.0)
+        seen["at"], seen["delivery"] = clock.now(), d
+
+    mission.run(uav_0=uav, rc=rc)
+    assert seen["before"] == pytest.approx(t_send + modelled - 1e-6)
+    assert seen["at"] == pytest.approx(t_send + modelled, abs=1e-9)
+    assert seen["delivery"].delivered_at_s >= t_send + modelled - 1e-9
+    assert len(seen["delivery"].msg.frames) == 33
+    rec = [r for r in mission.shaper.records if r.src == "uav/0"][0]
+    assert (rec.charged_bytes, rec.distance_m) == (WINDOW, 100.0)
+    assert rec.rate_bps == pytest.approx(hand_rate(100.0)) and rec.end_s - rec.start_s == pytest.approx(modelled)
+
+
+def test_one_transmission_at_a_time_in_order(zenoh_net):
+    mission = Mission(zenoh_net, {"rc": (0.0, 0.0, 0.0), "uav/0": (100.0, 0.0, 0.0)})
+    small = MotionCommand(0, 0, (0.0, 0.0, 0.0), True, 0.0, True, 0.0)  # any small message
+    got = []
+    one = WINDOW * 8 / hand_rate(100.0)
+
+    def uav(clock):
+        clock.sleep_until(1.0)
+        clock.send("rc", "w1", window_batch(0, 1.0), charged_bytes=WINDOW)
+        clock.send("rc", "w2", window_batch(0, 1.0), charged_bytes=WINDOW)
+        clock.send("rc", "s", small)
+        clock.sleep_until(60.0)
+
+    def rc(clock):
+        for _ in range(3):
+            d = clock.wait_for(None, timeout_s=60.0)
+            got.append((d.topic, clock.now()))
+
+    mission.run(uav_0=uav, rc=rc)
+    assert [g[0] for g in got] == ["w1", "w2", "s"]
+    assert got[0][1] == pytest.approx(1.0 + one) and got[1][1] == pytest.approx(1.0 + 2 * one)
+    assert got[2][1] > got[1][1]
+
+
+def test_cfa_reaches_robots_within_radius_and_always_the_rc(zenoh_net):
+    positions = {"rc": (400.0, 400.0, 0.0), "uav/0": (0.0, 0.0, 20.0), "uav/1": (60.0, 0.0, 20.0),
+                 "uav/2": (0.0, 99.0, 20.0), "uav/3": (101.0, 0.0, 20.0)}
+    mission = Mission(zenoh_net, positions)
+    cfa = Cfa(sender=0, timestep=2, position_m=(0.0, 0.0, 20.0), yaw_deg=45.0, confidence=0.6, sent_at_s=1.0)
+    heard = {}
+
+    def sender(clock):
+        clock.sleep_until(1.0)
+        clock.send(BROADCAST, mission.keys.cfa(), cfa)
+        clock.sleep_until(5.0)
+
+    def listener(node):
+        def body(clock):
+            d = clock.wait_for(Cfa, timeout_s=5.0)
+            heard[node] = None if d is None else (d.msg, clock.now())
+        return body
+
+    mission.run(uav_0=sender, **{n.replace("/", "_"): listener(n) for n in positions if n != "uav/0"})
+    assert heard["uav/1"][0] == cfa and heard["uav/2"][0] == cfa and heard["rc"][0] == cfa
+    assert heard["uav/3"] is None
+    # One transmission, charged at the rate to the farthest receiver (the RC at 563 m: se floor).
+    assert heard["uav/1"][1] == heard["uav/2"][1] == heard["rc"][1] > 1.0
+    rec = [r for r in mission.shaper.records if r.src == "uav/0"][0]
+    assert rec.dest == "rc,uav/1,uav/2" and rec.rate_bps == pytest.approx(0.12 * B)
+
+
+def test_outage_tells_the_sender(zenoh_net):
+    mission = Mission(zenoh_net, {"rc": (0.0, 0.0, 0.0), "uav/0": (50.0, 0.0, 0.0)})
+    mission.shaper.set_outage("uav/0")
+    out = {}
+
+    def uav(clock):
+        clock.sleep_until(1.0)
+        seq = clock.send("rc", mission.keys.offload(0), window_batch(0, 1.0), charged_bytes=WINDOW)
+        d = clock.wait_for(LinkNotice, timeout_s=5.0)
+        out["notice"], out["seq"], out["t"] = d.msg, seq, clock.now()
+
+    def rc(clock):
+        out["rc"] = clock.wait_for(OffloadBatch, timeout_s=10.0)
+
+    mission.run(uav_0=uav, rc=rc)
+    assert out["notice"].seq == out["seq"] and out["notice"].reason.startswith("no-path")
+    assert out["t"] == 1.0 and out["rc"] is None
+    assert [r.delivered for r in mission.shaper.records] == [False]
+
+
+def test_direct_mode_for_real_hardware(zenoh_net):
+    _, client = zenoh_net
+    keys = Keys("directtest")
+    a, b = WallClock(client(), keys, uav_node(0)), WallClock(client(), keys, "rc")
+    import time
+    time.sleep(0.3)
+    cfa = Cfa(sender=0, timestep=0, position_m=(1.0, 2.0, 3.0), yaw_deg=0.0, confidence=0.55)
+    a.send(BROADCAST, keys.cfa(), cfa)
+    a.send("rc", keys.offload(0), window_batch(0, 0.0))
+    assert b.wait_for(Cfa, timeout_s=5.0).msg == cfa
+    assert len(b.wait_for(OffloadBatch, timeout_s=5.0).msg.frames) == 33
+    assert a.wait_for(Cfa, timeout_s=0.2) is None  # a broadcast is not heard by its sender
+    a.close(), b.close()

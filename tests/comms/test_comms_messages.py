@@ -1,0 +1,117 @@
+"""Messages: every schema round-trips; malformed, unknown and wrong-version input is dropped, logged
+once and counted, and never raises out of a subscriber callback (also over real Zenoh)."""
+
+import logging
+import threading
+
+import msgpack
+import pytest
+
+from comms import messages as m
+from comms.keys import Keys
+
+FRAME = m.Frame(jpeg=b"\xff\xd8jpeg\xff\xd9", sim_time_s=3.25, position_m=(10.0, 20.0, 30.0),
+                attitude_deg=(0.5, -1.0, 270.0), gimbal_deg=(45.0, 0.0), fire_share=0.12)
+SAMPLES = [
+    m.MotionCommand(robot=1, timestep=4, position_m=(5.0, -3.0, 1.0), position_is_offset=True, yaw_deg=-30.0,
+                    yaw_is_offset=True, gimbal_tilt_deg=60.0, speed_factor=2.0, issued_at_s=12.5),
+    m.ReadinessReport(robot=0, timestep=3, position_m=(1.0, 2.0, 3.0), yaw_deg=90.0, gimbal_tilt_deg=30.0,
+                      cpu_freq_ratio=0.7, distance_to_rc_m=120.0, bandwidth_hz=2e7, rate_bps=3e7, prev_scs=0.4,
+                      prev_elapsed_s=33.0, decision="offload", scs=0.55, motion_s=4.0, sensing_s=3.0,
+                      computation_s=0.0, transmission_s=4.6, ready_at_s=44.6),
+    m.Cfa(sender=2, timestep=5, position_m=(100.0, 200.0, 40.0), yaw_deg=180.0, confidence=0.6, sent_at_s=50.0),
+    m.OffloadBatch(robot=0, timestep=3, frames=(FRAME, FRAME), charged_bytes=33 * 519_000, sent_at_s=40.0),
+    m.DetectionResult(robot=0, timestep=3, source="rc", model="full", confidences=(0.1, 0.9), scs=0.5),
+    m.MissionControl(command="terminate", mission="default", reason="eta_min reached", at_s=90.0, success=True),
+    m.LinkNotice(seq=3, dest="rc", topic="x", reason="no-path", at_s=1.0),
+    m.TimeRequest(participant="uav/0", epoch=3, until_s=float("inf"), wake_on_message=True, sent=2, received=1,
+                  notes={"mavlink_seq": 17}),
+    m.TimeGrant(epoch=4, t_s=1.5, delivered={"rc": 2}),
+]
+
+
+@pytest.fixture(autouse=True)
+def clear_counter():
+    m.DROPPED.clear()
+    yield
+    m.DROPPED.clear()
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda x: type(x).__name__)
+def test_round_trip(msg):
+    assert m.decode(msg.encode()) == msg
+
+
+def test_encoding_is_compact():
+    batch = m.OffloadBatch(robot=0, timestep=0, frames=(FRAME,) * 33)
+    overhead = len(batch.encode()) - 33 * len(FRAME.jpeg)
+    assert overhead < 33 * 110  # nine float64 and a few bytes of framing per frame
+
+
+def bad_payloads():
+    good = SAMPLES[0].encode()
+    code, version, fields = m.MotionCommand.TYPE, m.MotionCommand.VERSION, SAMPLES[0]._wire_fields()
+    return {
+        "garbage": (b"\x00\x01garbage", "malformed"),
+        "empty": (b"", "malformed"),
+        "truncated": (good[:-3], "malformed"),
+        "not an envelope": (msgpack.packb({"a": 1}), "malformed"),
+        "unknown type": (msgpack.packb([m.MAGIC, 999, 1, []]), "unknown-type"),
+        "wrong version": (msgpack.packb([m.MAGIC, code, version + 1, fields]), "wrong-version"),
+        "missing field": (msgpack.packb([m.MAGIC, code, version, fields[:-1]]), "malformed"),
+        "wrong field type": (msgpack.packb([m.MAGIC, code, version, ["one", *fields[1:]]]), "malformed"),
+        "bad vector": (msgpack.packb([m.MAGIC, code, version, [1, 4, [1.0, 2.0], *fields[3:]]]), "malformed"),
+        "bad enum": (msgpack.packb([m.MAGIC, m.MissionControl.TYPE, 1, ["explode", "x", "", 0.0, False]]),
+                     "malformed"),
+    }
+
+
+@pytest.mark.parametrize("name", list(bad_payloads()))
+def test_bad_input_is_dropped_logged_once_and_counted(name, caplog):
+    payload, reason = bad_payloads()[name]
+    with caplog.at_level(logging.WARNING, logger="comms.messages"):
+        assert m.decode(payload, "test/key") is None
+    assert m.DROPPED[reason] == 1 and sum(m.DROPPED.values()) == 1
+    lines = [r for r in caplog.records if r.name == "comms.messages"]
+    assert len(lines) == 1 and reason in lines[0].getMessage() and "test/key" in lines[0].getMessage()
+    with pytest.raises(m.DecodeError):
+        m.decode_strict(payload)
+
+
+def test_guarded_callback_never_raises():
+    class Sample:
+        def __init__(self, data):
+            self.key_expr, self.payload = "k", type("P", (), {"to_bytes": lambda s: data})()
+
+    got = []
+    cb = m.guarded(got.append, expect=m.Cfa)
+    cb(Sample(b"junk"))
+    cb(Sample(SAMPLES[0].encode()))      # a valid message of the wrong type
+    cb(Sample(SAMPLES[2].encode()))
+    boom = m.guarded(lambda msg: 1 / 0)
+    boom(Sample(SAMPLES[2].encode()))
+    assert got == [SAMPLES[2]]
+    assert m.DROPPED == {"malformed": 1, "unexpected-type": 1, "handler-error": 1}
+
+
+def test_subscriber_survives_malformed_messages_over_zenoh(zenoh_net):
+    router, client = zenoh_net
+    keys = Keys("msgtest")
+    pub, sub_session = client(), client()
+    got, done = [], threading.Event()
+
+    def handler(msg):
+        got.append(msg)
+        if isinstance(msg, m.MissionControl):
+            done.set()
+
+    sub = sub_session.declare_subscriber(keys.control(), m.guarded(handler))
+    import time
+    time.sleep(0.3)
+    for payload, _ in bad_payloads().values():
+        pub.put(keys.control(), payload)
+    pub.put(keys.control(), SAMPLES[5].encode())
+    assert done.wait(5.0)
+    assert got == [SAMPLES[5]]
+    assert sum(m.DROPPED.values()) == len(bad_payloads())
+    sub.undeclare()
