@@ -42,6 +42,7 @@ import zenoh
 from .keys import Keys, check_node
 from .link import Delivery, Inbox, LinkShaper, Radio, _publisher
 from .messages import Message, TimeGrant, TimeRequest, guarded
+from .session import declare_presence, watch_presence
 
 log = logging.getLogger("comms.clock")
 
@@ -211,6 +212,9 @@ class LockstepClock(Clock):
         self._grant_sub = session.declare_subscriber(keys.clock(), guarded(self._on_grant, TimeGrant))
         self.inbox = Inbox(session, keys, participant, on_arrival=self._arrived)
         self.radio = Radio(session, keys, participant, self.now)
+        # The master drops (and names) a participant whose token disappears: a crashed agent must not
+        # freeze the mission clock for everyone else.
+        self._presence = declare_presence(session, keys.presence(participant))
 
     def now(self) -> float:
         with self._cond:
@@ -281,6 +285,7 @@ class LockstepClock(Clock):
         finally:
             self._grant_sub.undeclare()
             self._req_pub.undeclare()
+            self._presence.undeclare()
             super().close()
 
 
@@ -292,13 +297,16 @@ class TimeMaster:
     what ``request.notes`` says the participant sent on another channel; ``shaper`` is the radio medium
     (``LinkShaper``), without it participants cannot send. ``max_step_s`` bounds each grant (a physics
     tick); ``realtime_factor`` paces grants against the wall clock (None: as fast as the work allows).
+    A participant whose presence token disappears without leaving (its process died) is dropped with an
+    error line and passed to ``on_lost(pid)``; time goes on for the others.
     """
 
     def __init__(self, session: zenoh.Session, keys: Keys, participants: Iterable[str], *,
                  advance: Callable[[float, float], None] | None = None,
                  shaper: LinkShaper | None = None,
                  gate: Callable[[str, TimeRequest], bool] | None = None,
-                 max_step_s: float | None = None, realtime_factor: float | None = None, t0: float = 0.0):
+                 max_step_s: float | None = None, realtime_factor: float | None = None, t0: float = 0.0,
+                 on_lost: Callable[[str], None] | None = None):
         self.session, self.keys = session, keys
         self.participants = {check_node(p) for p in participants}
         self.advance, self.shaper, self.gate = advance, shaper, gate
@@ -312,6 +320,9 @@ class TimeMaster:
         self._thread: threading.Thread | None = None
         self._grant_pub = _publisher(session, keys.clock())
         self._req_sub = session.declare_subscriber(keys.clock_requests(), guarded(self._on_request, TimeRequest))
+        self.on_lost = on_lost
+        self.lost: list[str] = []
+        self._presence_sub = watch_presence(session, keys.all_presence(), self._on_presence)
         if shaper is not None:
             shaper.set_now(self.t)
 
@@ -323,6 +334,19 @@ class TimeMaster:
         with self._cond:
             self.participants.add(check_node(pid))
             self._cond.notify_all()
+
+    def _on_presence(self, key: str, alive: bool) -> None:
+        pid = self.keys.node_of(key, "presence")
+        with self._cond:
+            if alive or pid not in self.participants:
+                return
+            self.participants.discard(pid)
+            self._requests.pop(pid, None)
+            self.lost.append(pid)
+            self._cond.notify_all()
+        log.error("participant %s vanished at %.6f s without leaving; time goes on without it", pid, self.t)
+        if self.on_lost is not None:
+            self.on_lost(pid)
 
     def _on_request(self, r: TimeRequest) -> None:
         with self._cond:
@@ -441,4 +465,5 @@ class TimeMaster:
         if not self._stop:
             self.stop()
         self._req_sub.undeclare()
+        self._presence_sub.undeclare()
         self._grant_pub.undeclare()

@@ -81,3 +81,50 @@ def open_router(port: int = DEFAULT_PORT) -> zenoh.Session:
 def open_client(port: int = DEFAULT_PORT) -> zenoh.Session:
     """A client session of the router on ``port`` (loopback unless ``D3ARC_ZENOH_CONNECT`` says otherwise)."""
     return open_session(client_spec(port))
+
+
+def declare_presence(session: zenoh.Session, presence_key: str) -> zenoh.LivelinessToken:
+    """Announce this process (``Keys.presence(node)``) until the token is undeclared or the process dies."""
+    return session.liveliness().declare_token(presence_key)
+
+
+def present(session: zenoh.Session, presence_pattern: str, timeout_s: float = 1.0) -> list[str]:
+    """The presence keys alive now under ``presence_pattern`` (e.g. ``Keys.all_presence()``)."""
+    return sorted(str(r.result.key_expr) for r in session.liveliness().get(presence_pattern, timeout=timeout_s)
+                  if r.ok is not None)
+
+
+def watch_presence(session: zenoh.Session, presence_pattern: str, on_change) -> zenoh.Subscriber:
+    """Call ``on_change(key, alive)`` whenever a presence token appears or goes (a process ended or
+    lost its link); tokens alive at the time of the call are reported as they are discovered."""
+    def cb(sample):
+        try:
+            on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+        except Exception:  # a watcher's bug must not reach Zenoh's thread
+            import logging
+            logging.getLogger("comms.session").exception("presence watcher raised")
+    return session.liveliness().declare_subscriber(presence_pattern, cb, history=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m comms.session --port P``: run a bare router (what ``d3arc router`` will wrap)."""
+    import argparse
+    import signal
+    import threading
+
+    ap = argparse.ArgumentParser(prog="python -m comms.session", description="Run a Zenoh router for the stack")
+    ap.add_argument("--port", type=int, default=DEFAULT_PORT, help="loopback port (D3ARC_ZENOH_LISTEN overrides)")
+    args = ap.parse_args(argv)
+    spec = router_spec(args.port)
+    session = open_session(spec)
+    print(f"router listening on {', '.join(spec.listen)}", flush=True)
+    done = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: done.set())
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    done.wait()
+    session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -184,3 +184,27 @@ def test_direct_mode_for_real_hardware(zenoh_net):
     assert len(b.wait_for(OffloadBatch, timeout_s=5.0).msg.frames) == 33
     assert a.wait_for(Cfa, timeout_s=0.2) is None  # a broadcast is not heard by its sender
     a.close(), b.close()
+
+
+def test_a_vanished_participant_does_not_freeze_the_clock(zenoh_net):
+    router, client = zenoh_net
+    keys = Keys("losttest")
+    lost = []
+    master = TimeMaster(router, keys, ["rc", "uav/0"], on_lost=lost.append)
+    rc, doomed_session = LockstepClock(client(), keys, "rc"), client()
+    doomed = LockstepClock(doomed_session, keys, "uav/0")
+    master.start()
+    done = []
+
+    def rc_body():
+        rc.sleep_until(5.0)
+        done.append(rc.now())
+
+    t = threading.Thread(target=rc_body)
+    t.start()
+    doomed.sleep_until(1.0)
+    doomed_session.close()  # as if the process died: no leave request, its token goes
+    t.join(20)
+    assert done == [5.0] and lost == ["uav/0"]
+    rc.close()
+    master.close()
