@@ -48,6 +48,7 @@ log = logging.getLogger("comms.clock")
 
 WARN_EVERY_S = 10.0      # wall seconds between "still waiting" lines
 RESEND_AFTER_S = 1.0     # wall seconds before a participant repeats an unanswered request
+PRESENCE_GRACE_S = 1.0   # wall seconds a participant's token may be gone before it counts as dead
 
 
 class ClockStopped(RuntimeError):
@@ -322,6 +323,7 @@ class TimeMaster:
         self._req_sub = session.declare_subscriber(keys.clock_requests(), guarded(self._on_request, TimeRequest))
         self.on_lost = on_lost
         self.lost: list[str] = []
+        self._alive: dict[str, bool] = {}
         self._presence_sub = watch_presence(session, keys.all_presence(), self._on_presence)
         if shaper is not None:
             shaper.set_now(self.t)
@@ -338,7 +340,16 @@ class TimeMaster:
     def _on_presence(self, key: str, alive: bool) -> None:
         pid = self.keys.node_of(key, "presence")
         with self._cond:
+            self._alive[pid] = alive
             if alive or pid not in self.participants:
+                return
+        # A participant that closes sends its leave and then drops its token; the two travel apart, so
+        # only a token still gone a moment later means the process died.
+        threading.Timer(PRESENCE_GRACE_S, self._drop_if_gone, args=(pid,)).start()
+
+    def _drop_if_gone(self, pid: str) -> None:
+        with self._cond:
+            if self._alive.get(pid, True) or pid not in self.participants:
                 return
             self.participants.discard(pid)
             self._requests.pop(pid, None)
@@ -351,7 +362,8 @@ class TimeMaster:
     def _on_request(self, r: TimeRequest) -> None:
         with self._cond:
             if r.participant not in self.participants:
-                log.warning("time request from %s, which is not a participant; ignored", r.participant)
+                if not r.leave:
+                    log.warning("time request from %s, which is not a participant; ignored", r.participant)
                 return
             if r.leave:
                 self.participants.discard(r.participant)

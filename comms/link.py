@@ -124,8 +124,23 @@ class Radio:
 Handler = Callable[[Delivery], None]
 
 
+def dispatch(delivery: Delivery, handlers: list[tuple[Any, Handler]], node: str) -> bool:
+    """Run the handlers that accept ``delivery``; whether any did (a handled delivery is not queued)."""
+    handled = False
+    for what, h in handlers:
+        if what is None or (isinstance(what, type) and isinstance(delivery.msg, what)) or \
+                (not isinstance(what, type) and what(delivery)):
+            handled = True
+            try:
+                h(delivery)
+            except Exception:
+                DROPPED["handler-error"] += 1
+                log.exception("%s: handler for %s raised", node, type(delivery.msg).__name__)
+    return handled
+
+
 class Inbox:
-    """A node's receiver: decodes envelopes, runs handlers, queues deliveries, counts them.
+    """A node's receiver: decodes envelopes, runs handlers, queues what no handler took, counts them.
 
     Handlers run on Zenoh's thread, in delivery order; in lockstep that is always while the node's own
     thread is blocked in a clock call, so they never race with it. ``on_arrival(delivery)`` is for
@@ -145,7 +160,8 @@ class Inbox:
             self._subs.append(session.declare_subscriber(keys.radio_rx(ALL), guarded(self._envelope, RadioEnvelope)))
 
     def on(self, what: type | Callable[[Delivery], bool] | None, handler: Handler) -> None:
-        """Call ``handler`` for each delivery whose message is of type ``what`` (or that ``what`` accepts)."""
+        """Call ``handler`` for each delivery whose message is of type ``what`` (or that ``what`` accepts);
+        such deliveries are then not queued for ``take``/``wait_for``."""
         with self._lock:
             self._handlers.append((what, handler))
 
@@ -159,18 +175,11 @@ class Inbox:
                 delivery = Delivery(env.src, env.topic, msg, env.seq, env.sent_at_s, env.delivered_at_s)
                 with self._lock:
                     handlers = list(self._handlers)
-                for what, h in handlers:
-                    if what is None or (isinstance(what, type) and isinstance(msg, what)) or \
-                            (not isinstance(what, type) and what(delivery)):
-                        try:
-                            h(delivery)
-                        except Exception:
-                            DROPPED["handler-error"] += 1
-                            log.exception("%s: handler for %s raised", self.node, type(msg).__name__)
-                with self._lock:
-                    if len(self._queue) == self._queue.maxlen:
-                        drop("inbox-full", f"{self.node} dropped its oldest unread delivery")
-                    self._queue.append(delivery)
+                if not dispatch(delivery, handlers, self.node):
+                    with self._lock:
+                        if len(self._queue) == self._queue.maxlen:
+                            drop("inbox-full", f"{self.node} dropped its oldest unread delivery")
+                        self._queue.append(delivery)
         finally:
             # A bad payload still counts as received: the master counted it as delivered, and a node
             # waiting for the count to catch up must not wait forever.
@@ -213,7 +222,11 @@ class LinkShaper:
 
     ``positions(t)`` returns every node's position (ENU metres) at mission time ``t``: flight-sim knows
     them all, the RC (``"rc"``) sits at the base station. ``model`` gives rates; ``cfa_radius_m``
-    defaults to the model's network configuration.
+    defaults to the model's network configuration. ``positions`` is called on Zenoh's thread while
+    every participant but the sender is blocked and the master is not advancing, so the world is still.
+
+    ``attach_local(node, handler)`` makes a node of the master's own process (flight-sim's ``sim``):
+    its deliveries are handed to ``handler`` on the master's thread before the grant that carries them.
     """
 
     def __init__(self, session: zenoh.Session, keys: Keys, model: ChannelModel,
@@ -235,6 +248,7 @@ class LinkShaper:
         self._lock = threading.Lock()
         self._arrived = threading.Condition(self._lock)
         self._rx_pubs: dict[str, zenoh.Publisher] = {}
+        self._local: dict[str, list[tuple[Any, Handler]]] = {}
         self._log_pub = _publisher(session, keys.radio_log()) if publish_log else None
         self._sub = session.declare_subscriber(keys.radio_tx_all(), guarded(self._on_tx, RadioEnvelope))
 
@@ -243,6 +257,10 @@ class LinkShaper:
         """Cut (or restore) every path to and from ``node`` (the link-outage fault)."""
         with self._lock:
             (self._outage.add if out else self._outage.discard)(node)
+
+    def attach_local(self, node: str, handler: Handler, what: type | None = None) -> None:
+        with self._lock:
+            self._local.setdefault(check_node(node), []).append((what, handler))
 
     # -- for the time master -----------------------------------------------------------------------
     def has_received(self, node: str, count: int, timeout_s: float = 0.0) -> bool:
@@ -266,10 +284,19 @@ class LinkShaper:
             while self._pending and self._pending[0].due <= t:
                 due.append(heapq.heappop(self._pending))
             for p in due:
-                self._publish_rx(p.dest, p.env)
+                if p.dest in self._local:
+                    self._hand_local(p.dest, p.env)
+                else:
+                    self._publish_rx(p.dest, p.env)
             return dict(self.delivered)
 
     # -- inside -------------------------------------------------------------------------------------
+    def _hand_local(self, dest: str, env: RadioEnvelope) -> None:
+        msg = decode(env.payload, f"{env.topic} from {env.src}")
+        if msg is not None:
+            dispatch(Delivery(env.src, env.topic, msg, env.seq, env.sent_at_s, env.delivered_at_s),
+                     self._local[dest], dest)
+
     def _publish_rx(self, dest: str, env: RadioEnvelope) -> None:
         pub = self._rx_pubs.get(dest)
         if pub is None:
@@ -338,7 +365,7 @@ class LinkShaper:
     def _receivers_all(self, env: RadioEnvelope) -> list[str]:
         if env.dest != BROADCAST:
             return [env.dest]
-        return [n for n in self.positions(self.now) if n != env.src]
+        return sorted(n for n in {*self.positions(self.now), *self._local} if n != env.src)
 
     def _schedule(self, env: RadioEnvelope, dest: str, due: float) -> None:
         out = RadioEnvelope(src=env.src, dest=env.dest, seq=env.seq, topic=env.topic, payload=env.payload,

@@ -12,7 +12,7 @@ from comms.channel import ChannelModel
 from comms.clock import LockstepClock, TimeMaster, WallClock
 from comms.keys import Keys, uav_node
 from comms.link import BROADCAST, LinkShaper, fixed_positions
-from comms.messages import Cfa, Frame, LinkNotice, MotionCommand, OffloadBatch
+from comms.messages import Cfa, Frame, LinkNotice, MissionControl, MotionCommand, OffloadBatch
 from d3arc.config import Config
 
 C = 299_792_458.0
@@ -208,3 +208,27 @@ def test_a_vanished_participant_does_not_freeze_the_clock(zenoh_net):
     assert done == [5.0] and lost == ["uav/0"]
     rc.close()
     master.close()
+
+
+def test_rc_broadcast_reaches_every_robot_and_the_simulator_at_once(zenoh_net):
+    positions = {"rc": (0.0, 0.0, 0.0), "uav/0": (10.0, 0.0, 20.0), "uav/1": (500.0, 0.0, 20.0)}
+    mission = Mission(zenoh_net, positions)
+    at_sim, heard = [], {}
+    mission.shaper.attach_local("sim", lambda d: at_sim.append((d.msg, mission.master.t)), MissionControl)
+    stop = MissionControl(command="terminate", mission="linktest", reason="eta_min reached", at_s=3.0,
+                          success=True)
+
+    def rc(clock):
+        clock.sleep_until(3.0)
+        clock.send(BROADCAST, mission.keys.control(), stop)
+        clock.sleep_until(4.0)
+
+    def robot(node):
+        def body(clock):
+            d = clock.wait_for(MissionControl, timeout_s=10.0)
+            heard[node] = (d.msg, clock.now())
+        return body
+
+    mission.run(rc=rc, uav_0=robot("uav/0"), uav_1=robot("uav/1"))
+    assert heard == {"uav/0": (stop, 3.0), "uav/1": (stop, 3.0)}
+    assert at_sim == [(stop, 3.0)]
