@@ -47,6 +47,18 @@ def quality(scores: np.ndarray, labels: np.ndarray, threshold: float = 0.5) -> d
             "auc": auc(scores, labels), "tp": tp, "fp": fp, "tn": tn, "fn": fn}
 
 
+def time_predict(det: Detector, frames, repeats: int) -> list[float]:
+    """Wall milliseconds of each of ``repeats`` predict() calls on ``frames``, after 3 warm-up calls."""
+    for _ in range(3):
+        det.predict(frames)
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        det.predict(frames)
+        ts.append(1e3 * (time.perf_counter() - t0))
+    return ts
+
+
 def latency_ms(det: Detector, frames: np.ndarray, repeats: int = 15) -> tuple[float, float]:
     """Median wall time of predict() on one core: one frame, and one 33-frame window.
 
@@ -58,19 +70,9 @@ def latency_ms(det: Detector, frames: np.ndarray, repeats: int = 15) -> tuple[fl
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        out = []
-        for batch in ([window[0]], window):
-            for _ in range(3):
-                det.predict(batch)
-            ts = []
-            for _ in range(repeats):
-                t0 = time.perf_counter()
-                det.predict(batch)
-                ts.append(time.perf_counter() - t0)
-            out.append(1e3 * float(np.median(ts)))
+        return tuple(float(np.median(time_predict(det, batch, repeats))) for batch in ([window[0]], window))
     finally:
         torch.set_num_threads(before)
-    return out[0], out[1]
 
 
 def evaluate(data: str | Path, split: str | None = "test", weights_dir: str | Path | None = None,
