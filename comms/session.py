@@ -7,8 +7,8 @@ A peer-to-peer mesh is possible (``mode="peer"``) but then every peer needs its 
 endpoint: without gossip, peers do not relay for each other.
 
 Several hosts: point clients at the router's address with ``D3ARC_ZENOH_CONNECT`` (comma separated
-endpoints, e.g. ``tcp/10.0.0.1:7447``) and give the router ``D3ARC_ZENOH_LISTEN``; see README.md for
-TLS and access control.
+endpoints, e.g. ``tcp/10.0.0.1:7447``) and give the router ``D3ARC_ZENOH_LISTEN``; TLS, authentication
+and access control come from a json5 file named by ``D3ARC_ZENOH_CONFIG`` (see README.md).
 """
 
 from __future__ import annotations
@@ -46,7 +46,10 @@ class SessionSpec:
     extra: dict = field(default_factory=dict)
 
     def to_config(self) -> zenoh.Config:
-        conf = zenoh.Config()
+        # A deployment's TLS, authentication and access-control settings live in a json5 file named by
+        # D3ARC_ZENOH_CONFIG; what this spec says (mode, endpoints, scouting) is laid over it.
+        base = os.environ.get("D3ARC_ZENOH_CONFIG", "").strip()
+        conf = zenoh.Config.from_file(base) if base else zenoh.Config()
         conf.insert_json5("mode", json.dumps(self.mode))
         conf.insert_json5("scouting/multicast/enabled", "false")
         # Gossip would make clients and peers try every address a router advertises; with explicit

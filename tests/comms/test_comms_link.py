@@ -66,6 +66,21 @@ class Mission:
         assert not any(t.is_alive() for t in threads)
 
 
+def broadcaster(topic, msg, at, until):
+    def body(clock):
+        clock.sleep_until(at)
+        clock.send(BROADCAST, topic, msg)
+        clock.sleep_until(until)
+    return body
+
+
+def listener(heard, node, kind, timeout):
+    def body(clock):
+        d = clock.wait_for(kind, timeout_s=timeout)
+        heard[node] = None if d is None else (d.msg, clock.now())
+    return body
+
+
 def window_batch(robot, t):
     frame = Frame(jpeg=b"\xff\xd8" + bytes(1000) + b"\xff\xd9", sim_time_s=t, position_m=(100.0, 0.0, 20.0),
                   attitude_deg=(0.0, 0.0, 90.0), gimbal_deg=(45.0, 0.0))
@@ -131,18 +146,8 @@ def test_cfa_reaches_robots_within_radius_and_always_the_rc(zenoh_net):
     cfa = Cfa(sender=0, timestep=2, position_m=(0.0, 0.0, 20.0), yaw_deg=45.0, confidence=0.6, sent_at_s=1.0)
     heard = {}
 
-    def sender(clock):
-        clock.sleep_until(1.0)
-        clock.send(BROADCAST, mission.keys.cfa(), cfa)
-        clock.sleep_until(5.0)
-
-    def listener(node):
-        def body(clock):
-            d = clock.wait_for(Cfa, timeout_s=5.0)
-            heard[node] = None if d is None else (d.msg, clock.now())
-        return body
-
-    mission.run(uav_0=sender, **{n.replace("/", "_"): listener(n) for n in positions if n != "uav/0"})
+    listeners = {n.replace("/", "_"): listener(heard, n, Cfa, 5.0) for n in positions if n != "uav/0"}
+    mission.run(uav_0=broadcaster(mission.keys.cfa(), cfa, 1.0, 5.0), **listeners)
     assert heard["uav/1"][0] == cfa and heard["uav/2"][0] == cfa and heard["rc"][0] == cfa
     assert heard["uav/3"] is None
     # One transmission, charged at the rate to the farthest receiver (the RC at 563 m: se floor).
@@ -218,17 +223,8 @@ def test_rc_broadcast_reaches_every_robot_and_the_simulator_at_once(zenoh_net):
     stop = MissionControl(command="terminate", mission="linktest", reason="eta_min reached", at_s=3.0,
                           success=True)
 
-    def rc(clock):
-        clock.sleep_until(3.0)
-        clock.send(BROADCAST, mission.keys.control(), stop)
-        clock.sleep_until(4.0)
-
-    def robot(node):
-        def body(clock):
-            d = clock.wait_for(MissionControl, timeout_s=10.0)
-            heard[node] = (d.msg, clock.now())
-        return body
-
-    mission.run(rc=rc, uav_0=robot("uav/0"), uav_1=robot("uav/1"))
+    mission.run(rc=broadcaster(mission.keys.control(), stop, 3.0, 4.0),
+                uav_0=listener(heard, "uav/0", MissionControl, 10.0),
+                uav_1=listener(heard, "uav/1", MissionControl, 10.0))
     assert heard == {"uav/0": (stop, 3.0), "uav/1": (stop, 3.0)}
     assert at_sim == [(stop, 3.0)]
