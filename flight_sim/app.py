@@ -1,0 +1,128 @@
+"""The flight-sim process: N vehicles in one world, PX4 SITL's ports, one clock.
+
+    flight-sim --vehicles 3 --speed 1 --scenario my.toml
+
+Vehicle i (sysid i+1) listens on 127.0.0.1:<listen-port + i> and sends to 127.0.0.1:<base-port + i>
+(MAVSDK: ``udpin://0.0.0.0:14540+i``); every vehicle also sends to the GCS port (QGroundControl's 14550).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import sys
+import time
+
+from .sim import Ports, Simulation
+
+log = logging.getLogger("flight_sim")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="flight-sim", description=__doc__.split("\n\n")[0])
+    p.add_argument("--vehicles", "-n", type=int, default=1, help="number of vehicles (1..16)")
+    p.add_argument("--scenario", default=None, help="scenario TOML file (d3arc configuration)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one scenario field (repeatable)")
+    p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4", help="autopilot the vehicles imitate")
+    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
+    p.add_argument("--fast", action="store_true", help="run as fast as the CPU allows (benchmarks)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    p.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to this + i")
+    p.add_argument("--listen-port", type=int, default=14580, help="vehicle i listens on this + i")
+    p.add_argument("--gcs-port", type=int, default=14550, help="GCS port every vehicle sends to (0: none)")
+    p.add_argument("--gcs-bind-port", type=int, default=18570, help="vehicle i's GCS link binds this + i")
+    p.add_argument("--spawn", default=None, metavar="X,Y[;X,Y...]",
+                   help="spawn points in world ENU metres (default: near the base station)")
+    p.add_argument("--tlog-dir", default="flight_sim_logs", help="where vehicle<sysid>.tlog files go")
+    p.add_argument("--no-tlog", action="store_true", help="write no telemetry logs")
+    p.add_argument("--lockstep", action="store_true",
+                   help="let the comms clock's lockstep master grant simulated time (needs comms.clock)")
+    p.add_argument("--quiet", "-q", action="store_true", help="log warnings only")
+    return p
+
+
+def _spawn(text: str | None):
+    if not text:
+        return None
+    pts = []
+    for part in text.split(";"):
+        part = part.strip()
+        if not part:
+            continue
+        x, y = (float(c) for c in part.split(",")[:2])
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"spawn point {part!r} is not finite")
+        pts.append((x, y))
+    return pts
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
+                        format="%(asctime)s flight-sim %(levelname)s %(message)s", stream=sys.stderr)
+    from d3arc.config import ConfigError, load
+    try:
+        config = load(args.scenario, args.set)
+    except (ConfigError, OSError) as e:
+        print(f"flight-sim: {e}", file=sys.stderr)
+        return 2
+    if not 1 <= args.vehicles <= 16:
+        print("flight-sim: --vehicles must be 1..16", file=sys.stderr)
+        return 2
+    if not (args.speed > 0 or args.fast) or (math.isinf(args.speed) and not args.fast):
+        print("flight-sim: --speed must be a positive number (use --fast for as fast as possible)", file=sys.stderr)
+        return 2
+    try:
+        spawn = _spawn(args.spawn)
+    except ValueError as e:
+        print(f"flight-sim: --spawn: {e}", file=sys.stderr)
+        return 2
+    ports = Ports(args.base_port, args.listen_port, args.gcs_port, args.gcs_bind_port)
+    try:
+        sim = Simulation(config, args.vehicles, args.flavour, ports=ports, spawn=spawn,
+                         tlog_dir=None if args.no_tlog else args.tlog_dir)
+    except OSError as e:
+        print(f"flight-sim: cannot open the MAVLink ports: {e}", file=sys.stderr)
+        return 1
+    stop = {"now": False}
+
+    def _stop(signum, frame):
+        stop["now"] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    for v in sim.vehicles:
+        x, y, z = v.position()
+        log.info("vehicle %d (sysid %d, %s): udp listen 127.0.0.1:%d -> 127.0.0.1:%d, spawn ENU (%.1f, %.1f, %.1f)",
+                 v.index, v.sysid, args.flavour, ports.listen + v.index, ports.base + v.index, x, y, z)
+    log.info("GCS port %s, speed %s, tlogs %s", ports.gcs or "off", "max" if args.fast else f"{args.speed:g}x",
+             "off" if args.no_tlog else args.tlog_dir)
+    try:
+        if args.lockstep:
+            return _run_lockstep(sim, config, stop)
+        wall0 = time.monotonic()
+        sim.run(speed=0.0 if args.fast else args.speed, duration=args.duration, should_stop=lambda: stop["now"])
+        wall = time.monotonic() - wall0
+        log.info("simulated %.1f s in %.1f s wall (%.1fx)", sim.t, wall, sim.t / max(wall, 1e-9))
+    finally:
+        sim.close()
+    return 0
+
+
+def _run_lockstep(sim: Simulation, config, stop) -> int:
+    try:
+        from comms import clock  # noqa: F401
+    except ImportError:
+        print("flight-sim: --lockstep needs comms.clock, which this checkout does not have yet; "
+              "Simulation.step_until(t) is the seam it will drive", file=sys.stderr)
+        return 2
+    print("flight-sim: --lockstep: comms.clock has no lockstep master API this simulator knows yet",
+          file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

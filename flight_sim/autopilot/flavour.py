@@ -1,0 +1,91 @@
+"""Flavours: how the same vehicle names its modes, encodes parameters and takes off on the wire.
+
+Internal modes are strings; a flavour maps them to HEARTBEAT (base_mode, custom_mode) and back.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from . import params as P
+
+# Internal modes. HOLD-like manual modes exist so a client can select them; without an RC they hold.
+HOLD, TAKEOFF, LAND, RTL, OFFBOARD, MISSION, GUIDED = "HOLD", "TAKEOFF", "LAND", "RTL", "OFFBOARD", "MISSION", "GUIDED"
+MANUAL_LIKE = ("MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "STABILIZE", "ALT_HOLD", "POSHOLD", "BRAKE")
+
+CUSTOM_MODE_ENABLED = 1
+MANUAL_INPUT = 64
+STABILIZE_ENABLED = 16
+GUIDED_ENABLED = 8
+AUTO_ENABLED = 4
+SAFETY_ARMED = 128
+
+
+@dataclass(frozen=True)
+class Flavour:
+    name: str
+    autopilot: int                      # MAV_AUTOPILOT
+    modes: dict[str, int]               # internal -> custom_mode
+    auto_modes: frozenset[str]
+    param_defs: Callable
+    encode_param: Callable[[int, float], float]
+    decode_param: Callable[[int, float], float]
+    capabilities: int
+    flight_sw_version: int
+
+    def custom_mode(self, mode: str) -> int:
+        return self.modes.get(mode, self.modes[HOLD])
+
+    def base_mode(self, mode: str, armed: bool) -> int:
+        b = CUSTOM_MODE_ENABLED | STABILIZE_ENABLED
+        if mode in self.auto_modes:
+            b |= GUIDED_ENABLED | AUTO_ENABLED
+        elif mode in (OFFBOARD, GUIDED, "POSCTL", "LOITER"):
+            b |= GUIDED_ENABLED
+        else:
+            b |= MANUAL_INPUT
+        return b | (SAFETY_ARMED if armed else 0)
+
+    def mode_from_custom(self, custom: int) -> str | None:
+        for name, code in self.modes.items():
+            if code == custom:
+                return name
+        if self.name == "px4":
+            # PX4 accepts a main mode without a sub mode for AUTO: main AUTO alone means LOITER.
+            main, sub = (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
+            if main == 4 and sub == 0:
+                return HOLD
+        return None
+
+
+def _px4(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+PX4 = Flavour(
+    name="px4", autopilot=12,
+    modes={"MANUAL": _px4(1), "ALTCTL": _px4(2), "POSCTL": _px4(3), HOLD: _px4(4, 3), TAKEOFF: _px4(4, 2),
+           MISSION: _px4(4, 4), RTL: _px4(4, 5), LAND: _px4(4, 6), OFFBOARD: _px4(6), "STABILIZED": _px4(7)},
+    auto_modes=frozenset({HOLD, TAKEOFF, MISSION, RTL, LAND}),
+    param_defs=P.px4_params, encode_param=P.encode_px4, decode_param=P.decode_px4,
+    # MISSION_FLOAT 1, PARAM_FLOAT 2, MISSION_INT 4, COMMAND_INT 8, PARAM_ENCODE_BYTEWISE 16,
+    # SET_POSITION_TARGET_LOCAL_NED 128, SET_POSITION_TARGET_GLOBAL_INT 256, MISSION_FENCE 2048,
+    # MISSION_RALLY 4096, MAVLINK2 8192
+    capabilities=1 | 2 | 4 | 8 | 16 | 128 | 256 | 1024 | 2048 | 4096 | 8192 | 65536,
+    flight_sw_version=(1 << 24) | (14 << 16) | (0 << 8) | 255,   # v1.14.0 release
+)
+
+ARDUPILOT = Flavour(
+    name="ardupilot", autopilot=3,
+    modes={"STABILIZE": 0, "ALT_HOLD": 2, MISSION: 3, GUIDED: 4, HOLD: 5, RTL: 6, LAND: 9, "POSHOLD": 16,
+           "BRAKE": 17},
+    auto_modes=frozenset({MISSION, RTL, LAND}),
+    param_defs=P.ardupilot_params, encode_param=P.encode_cast, decode_param=P.decode_cast,
+    # MISSION_FLOAT, PARAM_FLOAT, MISSION_INT, COMMAND_INT, PARAM_ENCODE_C_CAST 32, SET_POSITION_TARGET_*,
+    # MISSION_FENCE, MISSION_RALLY, MAVLINK2
+    capabilities=1 | 2 | 4 | 8 | 32 | 128 | 256 | 2048 | 4096 | 8192,
+    flight_sw_version=(4 << 24) | (5 << 16) | (7 << 8) | 255,
+)
+
+FLAVOURS = {"px4": PX4, "ardupilot": ARDUPILOT}

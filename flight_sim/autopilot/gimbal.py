@@ -1,0 +1,119 @@
+"""One 2-axis gimbal (pitch, yaw) and its manager, as gimbal protocol v2 describes them.
+
+Angles at this interface are degrees; pitch 0 = horizon, -90 = straight down (the paper's camera tilt
+is -pitch). Yaw is relative to the vehicle's heading in follow mode and to north in lock mode. The
+device slews at its rate limits, so a commanded angle is reached after |delta| / rate seconds of
+simulated time.
+"""
+
+from __future__ import annotations
+
+import math
+
+# GIMBAL_MANAGER_FLAGS / GIMBAL_DEVICE_FLAGS
+RETRACT, NEUTRAL, ROLL_LOCK, PITCH_LOCK, YAW_LOCK = 1, 2, 4, 8, 16
+YAW_IN_VEHICLE_FRAME, YAW_IN_EARTH_FRAME = 32, 64
+
+
+def _wrap180(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+class Gimbal:
+    PITCH_MIN, PITCH_MAX = -90.0, 0.0
+    YAW_MIN, YAW_MAX = -180.0, 180.0
+
+    def __init__(self, pitch_rate_deg_s: float = 90.0, yaw_rate_deg_s: float = 90.0):
+        self.pitch = 0.0            # current, deg
+        self.yaw_rel = 0.0          # current, relative to vehicle heading, deg
+        self.pitch_rate_max = pitch_rate_deg_s
+        self.yaw_rate_max = yaw_rate_deg_s
+        self.yaw_lock = False
+        self._pitch_target: float | None = 0.0
+        self._yaw_target: float | None = 0.0   # rel (follow) or north (lock)
+        self._pitch_rate = 0.0                  # rate mode, deg/s
+        self._yaw_rate = 0.0
+        self.rate_pitch = 0.0                   # last actual angular rates, deg/s
+        self.rate_yaw = 0.0
+        # Manager: who controls it (0 = nobody, anyone may command)
+        self.primary = (0, 0)
+        self.secondary = (0, 0)
+
+    # -- commands --------------------------------------------------------------------------------
+    def command_angles(self, pitch: float, yaw: float, lock: bool) -> bool:
+        """Angles in degrees; NaN leaves that axis as it is. False for an unusable value (Inf)."""
+        if math.isinf(pitch) or math.isinf(yaw):
+            return False
+        if pitch == pitch:
+            self._pitch_target = max(self.PITCH_MIN, min(self.PITCH_MAX, pitch))
+            self._pitch_rate = 0.0
+        if yaw == yaw:
+            self.yaw_lock = lock
+            self._yaw_target = _wrap180(yaw)
+            self._yaw_rate = 0.0
+        return True
+
+    def command_rates(self, pitch_rate: float, yaw_rate: float) -> bool:
+        """Rates in deg/s; NaN leaves the axis alone."""
+        if math.isinf(pitch_rate) or math.isinf(yaw_rate):
+            return False
+        if pitch_rate == pitch_rate:
+            self._pitch_target = None
+            self._pitch_rate = max(-self.pitch_rate_max, min(self.pitch_rate_max, pitch_rate))
+        if yaw_rate == yaw_rate:
+            self._yaw_target = None
+            self._yaw_rate = max(-self.yaw_rate_max, min(self.yaw_rate_max, yaw_rate))
+        return True
+
+    def allowed(self, sysid: int, compid: int) -> bool:
+        if self.primary == (0, 0):
+            return True
+        return (sysid, compid) in (self.primary, self.secondary)
+
+    def configure(self, p1: float, p2: float, p3: float, p4: float, sysid: int, compid: int) -> bool:
+        """DO_GIMBAL_MANAGER_CONFIGURE: -1 leave, -2 set to the sender, -3 release if the sender holds it."""
+        def pick(cur, s, c):
+            if not (s == s and c == c):
+                return cur
+            if s == -1:
+                return cur
+            if s == -2:
+                return (sysid, compid)
+            if s == -3:
+                return (0, 0) if cur == (sysid, compid) else cur
+            if 0 <= s <= 255 and 0 <= c <= 255:
+                return (int(s), int(c))
+            return None
+        prim, sec = pick(self.primary, p1, p2), pick(self.secondary, p3, p4)
+        if prim is None or sec is None:
+            return False
+        self.primary, self.secondary = prim, sec
+        return True
+
+    # -- dynamics --------------------------------------------------------------------------------
+    def step(self, dt: float, vehicle_yaw_deg: float) -> None:
+        old_p, old_y = self.pitch, self.yaw_rel
+        if self._pitch_target is not None:
+            err = self._pitch_target - self.pitch
+            lim = self.pitch_rate_max * dt
+            self.pitch += max(-lim, min(lim, err))
+        else:
+            self.pitch = max(self.PITCH_MIN, min(self.PITCH_MAX, self.pitch + self._pitch_rate * dt))
+        if self._yaw_target is not None:
+            target_rel = _wrap180(self._yaw_target - vehicle_yaw_deg) if self.yaw_lock else self._yaw_target
+            err = _wrap180(target_rel - self.yaw_rel)
+            lim = self.yaw_rate_max * dt
+            self.yaw_rel = _wrap180(self.yaw_rel + max(-lim, min(lim, err)))
+        else:
+            self.yaw_rel = _wrap180(self.yaw_rel + self._yaw_rate * dt)
+        self.rate_pitch = (self.pitch - old_p) / dt
+        self.rate_yaw = _wrap180(self.yaw_rel - old_y) / dt
+
+    def device_flags(self) -> int:
+        return ROLL_LOCK | PITCH_LOCK | YAW_IN_VEHICLE_FRAME | (YAW_LOCK if self.yaw_lock else 0)
+
+    def quaternion(self) -> tuple[float, float, float, float]:
+        """Attitude quaternion (w, x, y, z): roll 0, pitch, yaw relative to the vehicle (FRD)."""
+        p, y = math.radians(self.pitch) * 0.5, math.radians(self.yaw_rel) * 0.5
+        cp, sp, cy, sy = math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+        return (cp * cy, -sp * sy, sp * cy, cp * sy)

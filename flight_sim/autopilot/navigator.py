@@ -1,0 +1,336 @@
+"""Navigator: turns the active mode into a trajectory setpoint (PX4's navigator + flight tasks).
+
+In: the vehicle (state, home, parameters, mission, fence) and dt. Out: a :class:`Setpoint` in world NED
+and the cruise speed for the position controller. Completion events (takeoff reached, landed at the end
+of RTL, mission finished) are reported to the commander through ``vehicle.on_navigator_event``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..control import Setpoint
+from . import flavour as F
+
+NAN = math.nan
+
+# MAV_CMD used in missions
+NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF = 16, 17, 19, 20, 21, 22
+NAV_DELAY, DO_CHANGE_SPEED, DO_MOUNT_CONTROL, DO_GIMBAL_PITCHYAW, DO_SET_ROI = 93, 178, 205, 1000, 201
+
+
+class Navigator:
+    def __init__(self, vehicle):
+        self.v = vehicle
+        self.sp = Setpoint()
+        self.speed = NAN                # requested cruise speed (DO_CHANGE_SPEED / reposition), NaN = default
+        self.phase = ""
+        self.rtl_alt = 0.0
+        self.mission_index = 0
+        self.mission_version = -1
+        self.hold_until = NAN
+        self.reached_sent = -1
+        self.offboard = Setpoint()      # last external setpoint (offboard / guided), world NED
+        self.finished = False
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def _pos(self):
+        s = self.v.body.state
+        return s.x, s.y, s.z
+
+    def _stop_point(self):
+        """Where the vehicle comes to rest braking at the controller's approach deceleration."""
+        s = self.v.body.state
+        sp = math.hypot(s.vx, s.vy)
+        k = sp / (2.0 * 1.5) if sp > 0.1 else 0.0
+        return s.x + s.vx * k, s.y + s.vy * k, s.z + max(-1.0, min(1.0, s.vz * 0.5))
+
+    def _set_pos(self, x, y, z, yaw=NAN):
+        x, y, z = self.v.fence_clamp(x, y, z)
+        self.sp = Setpoint(n=y, e=x, d=-z, yaw=yaw)
+
+    def hold_here(self, yaw=NAN):
+        x, y, z = self._stop_point()
+        self._set_pos(x, y, z, self.v.body.state.yaw if yaw != yaw else yaw)
+
+    def cruise(self) -> float:
+        p = self.v.params
+        if self.v.flavour.name == "px4":
+            default = p.get("MPC_XY_CRUISE", 5.0)
+            vmax = p.get("MPC_XY_VEL_MAX", 5.0)
+        else:
+            default = vmax = p.get("WPNAV_SPEED", 500.0) / 100.0
+        if self.v.commander.mode == F.OFFBOARD or self.v.commander.mode == F.GUIDED:
+            return vmax
+        return min(vmax, self.speed) if self.speed == self.speed and self.speed > 0 else min(vmax, default)
+
+    # -- mode entry ------------------------------------------------------------------------------
+    def enter(self, mode: str) -> None:
+        v = self.v
+        s = v.body.state
+        self.phase = ""
+        self.finished = False
+        if mode == F.TAKEOFF:
+            alt = v.takeoff_alt_m
+            self._set_pos(s.x, s.y, max(v.home[2], s.ground_z) + alt, s.yaw)
+        elif mode == F.LAND:
+            x, y, _ = self._stop_point()
+            self.sp = Setpoint(n=y, e=x, yaw=s.yaw)
+            self.phase = "descend"
+        elif mode == F.RTL:
+            self._enter_rtl()
+        elif mode == F.MISSION:
+            self._enter_mission()
+        elif mode in (F.OFFBOARD, F.GUIDED):
+            if not (self.offboard.n == self.offboard.n or self.offboard.vn == self.offboard.vn
+                    or self.offboard.d == self.offboard.d or self.offboard.vd == self.offboard.vd):
+                self.hold_here()
+                self.offboard = self.sp.copy()
+        else:   # HOLD and the manual-like modes
+            self.hold_here()
+
+    def _enter_rtl(self) -> None:
+        v = self.v
+        x, y, z = self._pos()
+        hx, hy, hz = v.home
+        p = v.params
+        ret = p.get("RTL_RETURN_ALT", NAN)
+        if ret != ret:
+            ret = p.get("RTL_ALT", 3000.0) / 100.0
+        # Clear the terrain on the way home by 10 m: the world is mountains, not PX4's flat field.
+        peak = max(v.terrain_at(x + (hx - x) * k / 40.0, y + (hy - y) * k / 40.0) for k in range(41))
+        self.rtl_alt = min(v.fence_hi[2] - 2.0, max(z, hz + ret, peak + 10.0))
+        self.phase = "climb"
+        self._set_pos(x, y, self.rtl_alt, v.body.state.yaw)
+
+    def _enter_mission(self) -> None:
+        v = self.v
+        if self.mission_version != v.mission.version:
+            self.mission_version = v.mission.version
+            self.mission_index = v.mission.current
+        self.phase = "start"
+        self.reached_sent = -1
+        self.hold_until = NAN
+        self.hold_here()
+
+    # -- per tick --------------------------------------------------------------------------------
+    def update(self, dt: float, mode: str, t: float) -> Setpoint:
+        v = self.v
+        if mode == F.LAND:
+            self._land_setpoint()
+        elif mode == F.TAKEOFF:
+            if not self.finished and v.body.state.z >= -self.sp.d - 0.5:
+                self.finished = True
+                v.on_navigator_event("takeoff_done")
+        elif mode == F.RTL:
+            self._rtl(t)
+        elif mode == F.MISSION:
+            self._mission(t)
+        elif mode in (F.OFFBOARD, F.GUIDED):
+            self.sp = self.offboard
+            self._guided_takeoff_check()
+        return self.sp
+
+    def _guided_takeoff_check(self) -> None:
+        v = self.v
+        if self.phase == "guided_takeoff" and v.body.state.z >= -self.sp.d - 0.3:
+            self.phase = ""
+            v.on_navigator_event("takeoff_done")
+
+    def _land_setpoint(self) -> None:
+        v = self.v
+        s = v.body.state
+        p = v.params
+        agl = v.body.height_above_ground
+        if v.flavour.name == "px4":
+            land_v, fast = p.get("MPC_LAND_SPEED", 0.7), p.get("MPC_Z_VEL_MAX_DN", 1.5)
+            alt1, alt2 = p.get("MPC_LAND_ALT1", 10.0), p.get("MPC_LAND_ALT2", 5.0)
+        else:
+            land_v, fast = p.get("LAND_SPEED", 70.0) / 100.0, p.get("WPNAV_SPEED_DN", 150.0) / 100.0
+            alt1, alt2 = 10.0, 10.0
+        if agl > alt1:
+            vd = fast
+        elif agl > alt2 and alt1 > alt2:
+            vd = land_v + (fast - land_v) * (agl - alt2) / (alt1 - alt2)
+        else:
+            vd = land_v
+        self.sp = Setpoint(n=self.sp.n, e=self.sp.e, vd=vd, yaw=self.sp.yaw if self.sp.yaw == self.sp.yaw else s.yaw)
+
+    def _rtl(self, t: float) -> None:
+        v = self.v
+        x, y, z = self._pos()
+        hx, hy, hz = v.home
+        if self.phase == "climb":
+            if z >= self.rtl_alt - 1.0:
+                self.phase = "return"
+                yaw = math.atan2(hx - x, hy - y) if math.hypot(hx - x, hy - y) > 5.0 else v.body.state.yaw
+                self._set_pos(hx, hy, self.rtl_alt, yaw)
+        elif self.phase == "return":
+            if math.hypot(hx - x, hy - y) < 1.0:
+                p = v.params
+                desc = p.get("RTL_DESCEND_ALT", NAN)
+                desc = p.get("RTL_ALT_FINAL", 0.0) / 100.0 if desc != desc else desc
+                self.phase = "descend"
+                self._set_pos(hx, hy, min(self.rtl_alt, hz + max(desc, 2.0)), v.body.state.yaw)
+        elif self.phase == "descend":
+            if z <= -self.sp.d + 0.5:
+                delay = v.params.get("RTL_LAND_DELAY", 0.0)
+                if delay != delay:
+                    delay = v.params.get("RTL_LOIT_TIME", 0.0) / 1000.0
+                self.hold_until = t + max(0.0, delay) if delay >= 0 else math.inf
+                self.phase = "loiter"
+        elif self.phase == "loiter":
+            if t >= self.hold_until:
+                self.phase = "land"
+                self.sp = Setpoint(n=hy, e=hx, yaw=v.body.state.yaw)
+        elif self.phase == "land":
+            self._land_setpoint()
+
+    # -- missions --------------------------------------------------------------------------------
+    def item_position(self, it: dict):
+        """World ENU target of a mission item, or None when it has no position."""
+        v = self.v
+        frame = it["frame"]
+        x0, y0, _ = self._pos()
+        lat, lon = it["x"] / 1e7, it["y"] / 1e7
+        if it["x"] == 0 and it["y"] == 0:
+            x, y = x0, y0
+        else:
+            x, y, _ = v.geo.to_local(lat, lon, 0.0)
+        alt = it["z"]
+        if not math.isfinite(alt):
+            z = self._pos()[2]
+        elif frame in (0, 5):
+            z = alt - v.geo.alt0_m
+        elif frame in (10, 11):
+            z = v.terrain_at(x, y) + alt
+        else:
+            z = v.home[2] + alt
+        return x, y, z
+
+    def _mission(self, t: float) -> None:
+        v = self.v
+        items = v.mission.items(0)
+        if self.mission_version != v.mission.version:
+            # A new upload replaces the running mission: start it from its first item.
+            self.mission_version = v.mission.version
+            self.mission_index = 0
+            self.phase = "start"
+        if self.phase == "done":
+            return
+        if self.mission_index >= len(items):
+            self.phase = "done"
+            self.hold_here()
+            v.on_navigator_event("mission_done")
+            return
+        it = items[self.mission_index]
+        cmd = it["command"]
+        x, y, z = self._pos()
+        if self.phase == "start":
+            self.phase = "run"
+            self.hold_until = NAN
+            v.mission.current = self.mission_index
+            v.send_mission_current()
+            if cmd in (NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_TAKEOFF, NAV_LAND):
+                tx, ty, tz = self.item_position(it)
+                if cmd == NAV_TAKEOFF:
+                    tx, ty = x, y
+                    tz = max(tz, v.home[2] + 1.0)
+                if cmd == NAV_LAND:
+                    self._set_pos(tx, ty, z, v.body.state.yaw)
+                    self.phase = "land_approach"
+                    return
+                if v.commander.landed and cmd != NAV_TAKEOFF:
+                    # PX4 inserts a vertical take-off before flying to the first waypoint.
+                    self._set_pos(x, y, max(tz, v.home[2] + v.takeoff_alt_m), v.body.state.yaw)
+                    self.phase = "auto_takeoff"
+                    self._pending = (tx, ty, tz)
+                    return
+                yaw = it["param4"]
+                if yaw == yaw:
+                    yaw = math.radians(yaw)
+                elif math.hypot(tx - x, ty - y) > 3.0:
+                    yaw = math.atan2(tx - x, ty - y)
+                else:
+                    yaw = v.body.state.yaw
+                self._set_pos(tx, ty, tz, yaw)
+            elif cmd == NAV_RTL:
+                v.on_navigator_event("mission_rtl")
+                return
+            elif cmd == DO_CHANGE_SPEED:
+                if it["param2"] > 0:
+                    self.speed = it["param2"]
+                self._advance()
+                return
+            elif cmd in (DO_GIMBAL_PITCHYAW, DO_MOUNT_CONTROL):
+                if cmd == DO_GIMBAL_PITCHYAW:
+                    # param5 travels in x: the manager flags (YAW_LOCK 16)
+                    v.gimbal.command_angles(it["param1"], it["param2"], bool(int(it["x"]) & 16))
+                else:
+                    v.gimbal.command_angles(it["param1"], it["param3"], False)
+                self._advance()
+                return
+            elif cmd == NAV_DELAY:
+                self.hold_until = t + max(0.0, it["param1"])
+                self.hold_here()
+                self.phase = "wait"
+                return
+            else:   # items the simulator cannot act on are skipped, as PX4 skips unknown DO commands
+                self._advance()
+                return
+        if self.phase == "auto_takeoff":
+            if z >= -self.sp.d - 0.5:
+                tx, ty, tz = self._pending
+                yaw = math.atan2(tx - x, ty - y) if math.hypot(tx - x, ty - y) > 3.0 else v.body.state.yaw
+                self._set_pos(tx, ty, tz, yaw)
+                self.phase = "run"
+            return
+        if self.phase == "wait":
+            if t >= self.hold_until:
+                self._advance()
+            return
+        if self.phase == "land_approach":
+            if math.hypot(-self.sp.e + x, -self.sp.n + y) < 1.0:
+                v.on_navigator_event("mission_land")
+            return
+        if self.phase == "run":
+            tx, ty, tz = self.sp.e, self.sp.n, -self.sp.d
+            acc = it["param2"] if cmd == NAV_WAYPOINT and it["param2"] > 0 else v.params.get("NAV_ACC_RAD", 2.0)
+            if cmd == NAV_TAKEOFF:
+                reached = z >= tz - 0.5
+            else:
+                reached = math.hypot(tx - x, ty - y) < acc and abs(tz - z) < max(1.0, acc / 2)
+            if reached:
+                if self.reached_sent != self.mission_index:
+                    self.reached_sent = self.mission_index
+                    v.send_mission_reached(self.mission_index)
+                if cmd == NAV_LOITER_UNLIM:
+                    self.phase = "loiter_forever"
+                    return
+                hold = it["param1"] if cmd in (NAV_WAYPOINT, NAV_LOITER_TIME) else 0.0
+                if hold > 0:
+                    self.hold_until = t + hold
+                    self.phase = "wait"
+                else:
+                    self._advance()
+
+    def _advance(self) -> None:
+        self.mission_index += 1
+        self.phase = "start"
+        self.v.mission.current = self.mission_index
+
+    def set_offboard(self, sp: Setpoint) -> None:
+        self.offboard = sp
+
+    def reposition(self, x: float, y: float, z: float, yaw: float, speed: float) -> None:
+        if speed == speed and speed > 0:
+            self.speed = speed
+        self._set_pos(x, y, z, yaw if yaw == yaw else self.v.body.state.yaw)
+        self.phase = "reposition"
+
+    def guided_takeoff(self, alt_rel: float) -> None:
+        s = self.v.body.state
+        x, y, z = self.v.fence_clamp(s.x, s.y, max(self.v.home[2], s.ground_z) + alt_rel)
+        self.offboard = Setpoint(n=y, e=x, d=-z, yaw=s.yaw)
+        self.sp = self.offboard
+        self.phase = "guided_takeoff"

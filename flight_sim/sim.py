@@ -1,0 +1,196 @@
+"""The simulation: N vehicles in one world on one clock.
+
+``Simulation.step_until(t)`` is the one step loop: it advances every vehicle's physics, autopilot and
+MAVLink I/O in fixed frames of ``dt`` up to simulated time ``t``. Free-running (``run``) drives it from
+the wall clock times a speed factor, or as fast as the CPU allows; a lockstep time master can drive the
+same method with the times it grants.
+
+Step rate: 200 Hz. The motors' time constants are 12.5/25 ms and the rate loop's bandwidth is about
+20 rad/s; 5 ms frames keep >= 2.5 frames per motor time constant and 60 per rate-loop period, and the
+gear springs (about 45 rad/s) integrate stably. 200 Hz also divides into PX4's 50 Hz module rate.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .autopilot import flavour as F
+from .autopilot.endpoint import MavlinkEndpoint
+from .autopilot.links import Tlog, UdpLink
+from .autopilot.vehicle import Vehicle, VehicleConfig
+
+log = logging.getLogger("flight_sim")
+
+DT = 1.0 / 200.0
+
+
+@dataclass
+class Ports:
+    base: int = 14540          # vehicle i sends to base + i (MAVSDK/agent side)
+    listen: int = 14580        # vehicle i listens on listen + i
+    gcs: int = 14550           # shared GCS port every vehicle also sends to; 0 = none
+    gcs_bind: int = 18570      # vehicle i's GCS link binds gcs_bind + i
+
+
+class _RayLidar:
+    """LiDAR used when flight_sim.sensors.lidar is unavailable: same beams, cast with world.ray_distance."""
+
+    def __init__(self, world, count: int, max_range: float):
+        self.world, self.count, self.max_range = world, count, max_range
+
+    def headings_deg(self, yaw_deg: float):
+        return [(yaw_deg + i * 360.0 / self.count) % 360.0 for i in range(self.count)]
+
+
+def make_lidar(world, config):
+    try:
+        from .sensors.lidar import Lidar
+        return Lidar.from_config(world, config)
+    except Exception:
+        s = config.sensing
+        return _RayLidar(world, s.lidar_count, s.lidar_range_m)
+
+
+def spawn_points(world, n: int, spacing: float = 4.0) -> list[tuple[float, float, float]]:
+    """n ground points near the base station, apart from each other."""
+    try:
+        pts = world.spawn_points(n)
+        if len(pts) >= n:
+            return [tuple(float(c) for c in p[:3]) for p in pts[:n]]
+    except Exception as e:   # fall back to a ring when the world cannot place them
+        log.warning("world.spawn_points(%d) failed (%s); spawning on a ring round the base station", n, e)
+    bx, by = [float(c) for c in world.base_station[:2]]
+    r = max(spacing, spacing * n / (2 * math.pi))
+    out = []
+    for i in range(n):
+        a = 2 * math.pi * i / n
+        x, y = bx + r * math.cos(a), by + r * math.sin(a)
+        out.append((x, y, float(world.terrain_height(x, y))))
+    return out
+
+
+class Simulation:
+    def __init__(self, config, n_vehicles: int = 1, flavour: str = "px4", world=None, ports: Ports | None = None,
+                 spawn: list[tuple[float, float]] | None = None, tlog_dir: str | Path | None = None,
+                 network: bool = True, dt: float = DT, wall_clock=time.monotonic):
+        if world is None:
+            from .world import World
+            world = World.from_config(config)
+        self.config = config
+        self.world = world
+        self.flavour = F.FLAVOURS[flavour]
+        self.dt = dt
+        self.ports = ports or Ports()
+        self.t = 0.0
+        self.epoch_unix = time.time()
+        self.lidar = make_lidar(world, config)
+        if spawn:
+            pts = [(float(x), float(y), float(world.terrain_height(x, y))) for x, y in spawn[:n_vehicles]]
+            pts += spawn_points(world, n_vehicles)[len(pts):]
+        else:
+            pts = spawn_points(world, n_vehicles)
+        self.vehicles: list[Vehicle] = []
+        self.endpoints: list[MavlinkEndpoint] = []
+        if tlog_dir is not None:
+            Path(tlog_dir).mkdir(parents=True, exist_ok=True)
+        salt = int(self.epoch_unix * 1000) & 0xFFFFF
+        try:
+            for i, p in enumerate(pts):
+                vc = VehicleConfig(index=i, sysid=i + 1, spawn=p, yaw_deg=0.0)
+                v = Vehicle(vc, config, world, self.flavour, dt, lidar=self.lidar, wall_clock=wall_clock)
+                self.vehicles.append(v)
+                links = []
+                if network:
+                    links.append(UdpLink(self.ports.listen + i, self.ports.base + i, "api"))
+                    if self.ports.gcs:
+                        links.append(UdpLink(self.ports.gcs_bind + i, self.ports.gcs, "gcs"))
+                tlog = Tlog(Path(tlog_dir) / f"vehicle{i + 1}.tlog") if tlog_dir is not None else None
+                self.endpoints.append(MavlinkEndpoint(v, links, tlog, self.epoch_unix, uid_salt=salt + i))
+        except Exception:
+            self.close()
+            raise
+        self._lidar_period = 1.0 / config.sensing.lidar_rate_hz
+        self._next_lidar = 0.0
+
+    # -- the step loop ---------------------------------------------------------------------------
+    def step(self) -> None:
+        for v in self.vehicles:
+            v.step()
+        self.t += self.dt
+        if self.t >= self._next_lidar:
+            self._next_lidar += self._lidar_period
+            if self._next_lidar <= self.t:
+                self._next_lidar = self.t + self._lidar_period
+            self._cast_lidar()
+
+    def step_until(self, t_sim: float) -> None:
+        """Run physics, autopilots and MAVLink I/O in whole frames until the clock reaches t_sim."""
+        while self.t + 0.5 * self.dt < t_sim:
+            self.step()
+
+    def _cast_lidar(self) -> None:
+        want = []
+        for v in self.vehicles:
+            rays = v.lidar_rays()
+            if rays is not None:
+                want.append((v, rays))
+        if not want:
+            return
+        world = self.world
+        if hasattr(world, "ray_distances"):
+            origins = np.array([o for _, (o, dirs) in want for _ in dirs], float)
+            dirs = np.array([d for _, (o, ds) in want for d in ds], float)
+            try:
+                r = world.ray_distances(origins, dirs, self.lidar.max_range)
+            except Exception as e:
+                log.warning("LiDAR cast failed: %s", e)
+                return
+            k = 0
+            for v, (_, ds) in want:
+                v.set_lidar_ranges(r[k:k + len(ds)])
+                k += len(ds)
+        else:
+            for v, (o, ds) in want:
+                try:
+                    v.set_lidar_ranges([world.ray_distance(o, d, self.lidar.max_range) for d in ds])
+                except Exception as e:
+                    log.warning("LiDAR cast failed: %s", e)
+
+    # -- free running ----------------------------------------------------------------------------
+    def run(self, speed: float = 1.0, duration: float | None = None, should_stop=lambda: False,
+            on_tick=None) -> None:
+        """Free-run: ``speed`` x wall clock, or as fast as possible when speed <= 0 (or inf).
+        ``duration`` in simulated seconds (None: until ``should_stop()``)."""
+        fast = not (speed > 0) or math.isinf(speed)
+        end = math.inf if duration is None else self.t + duration
+        wall0, sim0 = time.monotonic(), self.t
+        lag_warned = False
+        chunk = 4 * self.dt
+        while self.t < end - 1e-9 and not should_stop():
+            if fast:
+                self.step_until(min(end, self.t + chunk))
+            else:
+                target = min(end, sim0 + (time.monotonic() - wall0) * speed)
+                if target - self.t > 0.25 * speed + chunk:
+                    # Cannot keep up: run as fast as possible from here instead of spiralling behind.
+                    if not lag_warned:
+                        log.warning("simulation cannot keep %.1fx real time; running as fast as it can", speed)
+                        lag_warned = True
+                    wall0, sim0 = time.monotonic(), self.t
+                    target = self.t + chunk
+                if target > self.t + 0.5 * self.dt:
+                    self.step_until(target)
+                else:
+                    time.sleep(min(0.002, max(0.0002, (self.t + self.dt - target) / speed)))
+            if on_tick is not None:
+                on_tick(self)
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()

@@ -1,0 +1,127 @@
+"""End to end with MAVSDK 4.x against the real ``flight-sim`` process (1 vehicle, then 3 at once):
+connect, health, set MIS_TAKEOFF_ALT, arm, take off to 10 m, offboard to a NED position with a yaw,
+gimbal discovery and tilt read-back, land, disarm.
+
+Ports are PX4's layout shifted by +10000 so this test never meets another engineer's simulator; the
+client listens on loopback only."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+
+from .simproc import flight_sim, log_text
+
+pytest.importorskip("mavsdk")
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
+from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.asyncio.plugins.gimbal import ControlMode, GimbalAsync, GimbalMode, SendMode  # noqa: E402
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw  # noqa: E402
+from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+
+BASE, LISTEN = 24540, 24580
+SPEED = 3.0
+
+
+async def _until(what: str, fn, timeout: float, period: float = 0.1):
+    end = asyncio.get_running_loop().time() + timeout
+    last = None
+    while asyncio.get_running_loop().time() < end:
+        try:
+            last = await fn()
+            if last:
+                return last
+        except Exception as e:  # telemetry not there yet
+            last = e
+        await asyncio.sleep(period)
+    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
+
+
+async def fly_one(i: int, target=(6.0, -4.0, -10.0, 90.0)):
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(cfg) as m:
+        await m.add_any_connection(f"udpin://127.0.0.1:{BASE + i}")
+        s = await m.first_autopilot(timeout_s=15.0)
+        assert s is not None, "no autopilot"
+        assert await s.get_system_id() == i + 1
+        tel, act, par, off, gim = (TelemetryAsync(s), ActionAsync(s), ParamAsync(s), OffboardAsync(s), GimbalAsync(s))
+
+        async def healthy():
+            h = await tel.health()
+            return h.is_global_position_ok and h.is_home_position_ok and h.is_armable
+
+        await _until("health", healthy, 20)
+        await par.set_param_float("MIS_TAKEOFF_ALT", 10.0)
+        assert abs(await par.get_param_float("MIS_TAKEOFF_ALT") - 10.0) < 1e-3
+        await act.arm()
+        await act.takeoff()
+
+        async def at_10m():
+            return (await tel.position()).relative_altitude_m > 9.5
+
+        await _until("takeoff to 10 m", at_10m, 30)
+
+        n, e, d, yaw = target
+        await off.set_position_ned(PositionNedYaw(n, e, d, yaw))
+        await off.start()
+
+        async def reached():
+            p = (await tel.position_velocity_ned()).position
+            hdg = (await tel.heading()).heading_deg
+            return (math.dist((p.north_m, p.east_m, p.down_m), (n, e, d)) < 0.5
+                    and abs((hdg - yaw + 180) % 360 - 180) < 3.0)
+
+        await _until("offboard position and yaw", reached, 30)
+
+        async def gimbal_id():
+            gl = await gim.gimbal_list()
+            return gl.gimbals[0].gimbal_id if gl.gimbals else None
+
+        gid = await _until("gimbal discovery", gimbal_id, 15)
+        await gim.take_control(gid, ControlMode.PRIMARY)
+        await gim.set_angles(gid, 0.0, -45.0, 0.0, GimbalMode.YAW_FOLLOW, SendMode.ONCE)
+
+        async def tilted():
+            a = await gim.get_attitude(gid)
+            return abs(a.euler_angle_forward.pitch_deg + 45.0) < 1.0
+
+        await _until("gimbal tilt -45", tilted, 15)
+
+        await off.stop()
+        await act.land()
+
+        async def landed_disarmed():
+            return not await tel.in_air() and not await tel.armed()
+
+        await _until("land and disarm", landed_disarmed, 60)
+        return True
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(120)
+def test_mavsdk_one_vehicle(tmp_path):
+    with flight_sim(tmp_path, "--vehicles", "1", base_port=BASE, listen_port=LISTEN, speed=SPEED):
+        try:
+            assert asyncio.run(asyncio.wait_for(fly_one(0), 100))
+        except BaseException:
+            print(log_text(tmp_path)[-4000:])
+            raise
+    tlog = tmp_path / "tlogs" / "vehicle1.tlog"
+    assert tlog.stat().st_size > 10000
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(150)
+def test_mavsdk_three_vehicles_at_once(tmp_path):
+    async def all_three():
+        return await asyncio.gather(*(fly_one(i, (5.0 + 2 * i, 3.0, -10.0 - i, 45.0 * (i + 1))) for i in range(3)))
+
+    with flight_sim(tmp_path, "--vehicles", "3", base_port=BASE, listen_port=LISTEN, speed=SPEED):
+        try:
+            assert all(asyncio.run(asyncio.wait_for(all_three(), 130)))
+        except BaseException:
+            print(log_text(tmp_path)[-4000:])
+            raise
