@@ -211,7 +211,7 @@ class LockstepClock(Clock):
         self._cond = threading.Condition()
         self._req_pub = _publisher(session, keys.clock_request(participant))
         self._grant_sub = session.declare_subscriber(keys.clock(), guarded(self._on_grant, TimeGrant))
-        self.inbox = Inbox(session, keys, participant, on_arrival=self._arrived)
+        self.inbox = Inbox(session, keys, participant, on_arrival=self._arrived, on_time=self._delivery_time)
         self.radio = Radio(session, keys, participant, self.now)
         # The master drops (and names) a participant whose token disappears: a crashed agent must not
         # freeze the mission clock for everyone else.
@@ -234,11 +234,13 @@ class LockstepClock(Clock):
                 self._grant = g
             self._cond.notify_all()
 
-    def _arrived(self, d: Delivery | None) -> None:
+    def _delivery_time(self, t: float) -> None:
+        # Handlers see the delivery time as now() even if the grant that carries it is still on its way.
         with self._cond:
-            if d is not None:
-                # Handlers learn the delivery time even if the grant that carries it is still on its way.
-                self._t = max(self._t, d.delivered_at_s)
+            self._t = max(self._t, t)
+
+    def _arrived(self, _d: Delivery | None) -> None:
+        with self._cond:
             self._cond.notify_all()
 
     def _request(self, until: float, wake: bool, leave: bool = False) -> TimeRequest:

@@ -143,18 +143,20 @@ class Inbox:
     """A node's receiver: decodes envelopes, runs handlers, queues what no handler took, counts them.
 
     Handlers run on Zenoh's thread, in delivery order; in lockstep that is always while the node's own
-    thread is blocked in a clock call, so they never race with it. ``on_arrival(delivery)`` is for
-    the clock (it learns the delivery time and wakes its waiters).
+    thread is blocked in a clock call, so they never race with it. The clock hooks in twice:
+    ``on_time(t)`` before the handlers (so that ``now()`` inside them is the delivery time) and
+    ``on_arrival(delivery)`` after (to count it and wake its waiters).
     """
 
     def __init__(self, session: zenoh.Session, keys: Keys, node: str, on_arrival: Callable[[Delivery | None], None]
-                 | None = None, direct: bool = False, maxlen: int = 10_000):
+                 | None = None, direct: bool = False, maxlen: int = 10_000,
+                 on_time: Callable[[float], None] | None = None):
         self.node = check_node(node)
         self.received = 0
         self._handlers: list[tuple[Any, Handler]] = []
         self._queue: collections.deque[Delivery] = collections.deque(maxlen=maxlen)
         self._lock = threading.Lock()
-        self._on_arrival = on_arrival
+        self._on_arrival, self._on_time = on_arrival, on_time
         self._subs = [session.declare_subscriber(keys.radio_rx(node), guarded(self._envelope, RadioEnvelope))]
         if direct:
             self._subs.append(session.declare_subscriber(keys.radio_rx(ALL), guarded(self._envelope, RadioEnvelope)))
@@ -170,6 +172,8 @@ class Inbox:
         try:
             if env.src == self.node and env.dest in (BROADCAST, ALL):
                 return  # our own broadcast echoed by the direct-mode rx key
+            if self._on_time is not None:
+                self._on_time(env.delivered_at_s)
             msg = decode(env.payload, f"{env.topic} from {env.src}")
             if msg is not None:
                 delivery = Delivery(env.src, env.topic, msg, env.seq, env.sent_at_s, env.delivered_at_s)

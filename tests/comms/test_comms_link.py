@@ -228,3 +228,21 @@ def test_rc_broadcast_reaches_every_robot_and_the_simulator_at_once(zenoh_net):
                 uav_1=listener(heard, "uav/1", MissionControl, 10.0))
     assert heard == {"uav/0": (stop, 3.0), "uav/1": (stop, 3.0)}
     assert at_sim == [(stop, 3.0)]
+
+
+def test_handlers_run_at_the_delivery_time(zenoh_net):
+    mission = Mission(zenoh_net, {"rc": (0.0, 0.0, 0.0), "uav/0": (100.0, 0.0, 0.0)})
+    seen = []
+    mission.clocks["rc"].on(OffloadBatch, lambda d: seen.append((mission.clocks["rc"].now(), d.delivered_at_s)))
+
+    def uav(clock):
+        clock.sleep_until(1.0)
+        clock.send("rc", "w", window_batch(0, 1.0), charged_bytes=WINDOW)
+        clock.sleep_until(30.0)
+
+    def rc(clock):
+        clock.sleep_until(20.0)
+        assert clock.wait_for(OffloadBatch, timeout_s=0) is None  # a handled delivery is not queued
+
+    mission.run(uav_0=uav, rc=rc)
+    assert len(seen) == 1 and seen[0][0] == seen[0][1] == pytest.approx(1.0 + WINDOW * 8 / hand_rate(100.0))
