@@ -351,7 +351,7 @@ class TimeMaster:
 
     def _drop_if_gone(self, pid: str) -> None:
         with self._cond:
-            if self._alive.get(pid, True) or pid not in self.participants:
+            if self._stop or self._alive.get(pid, True) or pid not in self.participants:
                 return
             self.participants.discard(pid)
             self._requests.pop(pid, None)
@@ -381,8 +381,8 @@ class TimeMaster:
             if not self._cond.wait_for(lambda: self._stop or all(self._requests.get(p) for p in self.participants),
                                        wall_timeout):
                 return None
-            if self._stop:
-                return None
+            if self._stop or not self.participants:
+                return None  # with nobody left there is no one to grant time to
             reqs = {p: self._requests[p] for p in self.participants}
         for p, r in reqs.items():
             if self.shaper is not None and not self.shaper.has_received(p, r.sent, wall_timeout):
