@@ -318,6 +318,7 @@ class TimeMaster:
         self._t0, self._wall0 = float(t0), None
         self._requests: dict[str, TimeRequest | None] = {}
         self._min_epoch: dict[str, int] = {}
+        self._last_grant: bytes | None = None
         self._stop = False
         self._cond = threading.Condition()
         self._thread: threading.Thread | None = None
@@ -373,6 +374,9 @@ class TimeMaster:
                 log.info("%s left the lockstep at %.6f s", r.participant, self.t)
             elif r.epoch >= self._min_epoch.get(r.participant, 0):
                 self._requests[r.participant] = r
+            elif self._last_grant is not None:
+                # A repeated request from before its last grant: that grant did not reach it; send it again.
+                self._grant_pub.put(self._last_grant)
             self._cond.notify_all()
 
     def _ready(self, wall_timeout: float) -> dict[str, TimeRequest] | None:
@@ -433,8 +437,8 @@ class TimeMaster:
                 if t_next >= r.until_s or delivered.get(p, 0) > r.received:
                     self._requests[p] = None
                     self._min_epoch[p] = self.epoch
-            grant = TimeGrant(epoch=self.epoch, t_s=t_next, delivered=delivered)
-        self._grant_pub.put(grant.encode())
+            self._last_grant = TimeGrant(epoch=self.epoch, t_s=t_next, delivered=delivered).encode()
+        self._grant_pub.put(self._last_grant)
         return True
 
     def run(self, until_s: float = math.inf, wall_timeout_s: float | None = None) -> float:

@@ -32,3 +32,17 @@ def zenoh_net(port):
     yield sessions[0], client
     for s in reversed(sessions):
         s.close()
+
+
+def wait_matching(session, key: str, timeout_s: float = 10.0) -> None:
+    """Block until a subscriber for ``key`` is known to ``session`` (a put before that is lost)."""
+    import time
+
+    pub = session.declare_publisher(key)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while not pub.matching_status.matching:
+            assert time.monotonic() < deadline, f"no subscriber for {key} within {timeout_s} s"
+            time.sleep(0.01)
+    finally:
+        pub.undeclare()

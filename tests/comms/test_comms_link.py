@@ -14,6 +14,7 @@ from comms.keys import Keys, uav_node
 from comms.link import BROADCAST, LinkShaper, fixed_positions
 from comms.messages import Cfa, Frame, LinkNotice, MissionControl, MotionCommand, OffloadBatch
 from d3arc.config import Config
+from conftest import wait_matching
 
 C = 299_792_458.0
 B = 20e6
@@ -179,9 +180,10 @@ def test_outage_tells_the_sender(zenoh_net):
 def test_direct_mode_for_real_hardware(zenoh_net):
     _, client = zenoh_net
     keys = Keys("directtest")
-    a, b = WallClock(client(), keys, uav_node(0)), WallClock(client(), keys, "rc")
-    import time
-    time.sleep(0.3)
+    sa = client()
+    a, b = WallClock(sa, keys, uav_node(0)), WallClock(client(), keys, "rc")
+    wait_matching(sa, keys.radio_rx("rc"))
+    wait_matching(sa, keys.radio_rx("all"))
     cfa = Cfa(sender=0, timestep=0, position_m=(1.0, 2.0, 3.0), yaw_deg=0.0, confidence=0.55)
     a.send(BROADCAST, keys.cfa(), cfa)
     a.send("rc", keys.offload(0), window_batch(0, 0.0))

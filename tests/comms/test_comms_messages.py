@@ -9,6 +9,7 @@ import pytest
 
 from comms import messages as m
 from comms.keys import Keys
+from conftest import wait_matching
 
 FRAME = m.Frame(jpeg=b"\xff\xd8jpeg\xff\xd9", sim_time_s=3.25, position_m=(10.0, 20.0, 30.0),
                 attitude_deg=(0.5, -1.0, 270.0), gimbal_deg=(45.0, 0.0), fire_share=0.12)
@@ -106,8 +107,7 @@ def test_subscriber_survives_malformed_messages_over_zenoh(zenoh_net):
             done.set()
 
     sub = sub_session.declare_subscriber(keys.control(), m.guarded(handler))
-    import time
-    time.sleep(0.3)
+    wait_matching(pub, keys.control())
     for payload, _ in bad_payloads().values():
         pub.put(keys.control(), payload)
     pub.put(keys.control(), SAMPLES[5].encode())
