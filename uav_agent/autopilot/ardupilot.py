@@ -26,6 +26,7 @@ MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 COPTER_GUIDED = 4
 COPTER_LAND = 9
 TYPE_MASK_POSITION = 3576  # x, y, z used; everything else, yaw included, ignored
+TYPE_MASK_POSITION_YAW = 2552  # x, y, z and yaw: ArduPilot 4.x takes it, for autopilots without CONDITION_YAW
 MAV_CMD_CONDITION_YAW = 115
 MAV_CMD_DO_MOUNT_CONTROL = 205
 MAV_MOUNT_MODE_MAVLINK_TARGETING = 2
@@ -39,6 +40,7 @@ STREAMS = {
     32: 20.0,    # LOCAL_POSITION_NED
     33: 5.0,     # GLOBAL_POSITION_INT
     132: 10.0,   # DISTANCE_SENSOR
+    242: 0.5,    # HOME_POSITION
     245: 1.0,    # EXTENDED_SYS_STATE
     253: 1.0,    # STATUSTEXT (event-driven; accepted or not, harmless)
     285: 5.0,    # GIMBAL_DEVICE_ATTITUDE_STATUS
@@ -55,6 +57,7 @@ class ArduPilotLink(AutopilotLink):
         self._target: tuple[float, float, float] | None = None
         self._target_yaw_deg: float | None = None
         self._last_resend_ms = -10**9
+        self._yaw_in_target = False  # set once CONDITION_YAW turns out unsupported
         self._on_sample.append(self._resend_target)
 
     def _check_flavour(self) -> None:
@@ -85,10 +88,12 @@ class ArduPilotLink(AutopilotLink):
 
     def _send_target(self, stamp_ms: int) -> None:
         n, e, d = self._target
+        with_yaw = self._yaw_in_target and self._target_yaw_deg is not None
         self.send_message("SET_POSITION_TARGET_LOCAL_NED", {
-            "time_boot_ms": stamp_ms, "coordinate_frame": MAV_FRAME_LOCAL_NED, "type_mask": TYPE_MASK_POSITION,
+            "time_boot_ms": stamp_ms, "coordinate_frame": MAV_FRAME_LOCAL_NED,
+            "type_mask": TYPE_MASK_POSITION_YAW if with_yaw else TYPE_MASK_POSITION,
             "x": n, "y": e, "z": d, "vx": 0.0, "vy": 0.0, "vz": 0.0, "afx": 0.0, "afy": 0.0, "afz": 0.0,
-            "yaw": 0.0, "yaw_rate": 0.0})
+            "yaw": math.radians(self._target_yaw_deg) if with_yaw else 0.0, "yaw_rate": 0.0})
 
     async def wait_healthy(self, timeout_s: float = 90.0) -> None:
         def has_estimate() -> bool:
@@ -126,13 +131,22 @@ class ArduPilotLink(AutopilotLink):
             raise AutopilotError(f"autopilot {self.sysid}: not in GUIDED (mode {self.custom_mode}); "
                                  "take off first")
         self._target = (float(north_m), float(east_m), float(down_m))
+        new_yaw = self._target_yaw_deg is None or yaw_error_deg(yaw_deg, self._target_yaw_deg) > 0.1
+        self._target_yaw_deg = float(yaw_deg)
         now = self.latest()
         self._send_target(now.time_boot_ms if now else 0)
-        if self._target_yaw_deg is None or yaw_error_deg(yaw_deg, self._target_yaw_deg) > 0.1:
-            self._target_yaw_deg = float(yaw_deg)
+        if new_yaw and not self._yaw_in_target:
             # param1 heading (0..360), param2 rate (0: the autopilot's default), param3 direction
             # (0: the shorter way), param4 0: absolute.
-            await self.command_long(MAV_CMD_CONDITION_YAW, yaw_deg % 360.0, 0.0, 0.0, 0.0)
+            result = await self.command_long(MAV_CMD_CONDITION_YAW, yaw_deg % 360.0, 0.0, 0.0, 0.0, check=False)
+            if result == 3:  # UNSUPPORTED: carry the heading in the position target instead
+                log.info("autopilot %d has no CONDITION_YAW: yaw travels in the position target (mask %d)",
+                         self.sysid, TYPE_MASK_POSITION_YAW)
+                self._yaw_in_target = True
+                self._send_target(now.time_boot_ms if now else 0)
+            elif result != 0:
+                raise AutopilotError(f"autopilot {self.sysid}: CONDITION_YAW {MAV_RESULT.get(result, result)}"
+                                     + self._recent_status())
 
     async def set_gimbal(self, tilt_deg: float) -> None:
         try:

@@ -40,6 +40,7 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_NAV_LAND = 21
+MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
 MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
@@ -127,6 +128,8 @@ class AutopilotLink(abc.ABC):
         self._autopilot_type = -1
         self._landed_state = 0
         self._gps_fix = -1
+        self._home: tuple[float, float, float] | None = None
+        self._gimbal_control = False
         self._heartbeat_wall = 0.0
         self._ranges: dict[int, RangeReading] = {}
         self._status_texts: collections.deque[str] = collections.deque(maxlen=20)
@@ -147,7 +150,8 @@ class AutopilotLink(abc.ABC):
         self.telemetry_plugin = TelemetryAsync(self._system)
         self.action = ActionAsync(self._system)
         for name in ("LOCAL_POSITION_NED", "ATTITUDE", "HEARTBEAT", "EXTENDED_SYS_STATE", "DISTANCE_SENSOR",
-                     "OBSTACLE_DISTANCE", "GIMBAL_DEVICE_ATTITUDE_STATUS", "STATUSTEXT", "GPS_RAW_INT"):
+                     "OBSTACLE_DISTANCE", "GIMBAL_DEVICE_ATTITUDE_STATUS", "STATUSTEXT", "GPS_RAW_INT",
+                     "HOME_POSITION"):
             self._subscribe(name)
         deadline = time.monotonic() + self.connect_timeout_s
         while self._heartbeat_wall == 0.0:
@@ -238,6 +242,10 @@ class AutopilotLink(abc.ABC):
     def _on_gps_raw_int(self, _compid: int, f: dict) -> None:
         self._gps_fix = int(f.get("fix_type", 0))
 
+    def _on_home_position(self, _compid: int, f: dict) -> None:
+        self._home = (int(f.get("latitude", 0)) * 1e-7, int(f.get("longitude", 0)) * 1e-7,
+                      int(f.get("altitude", 0)) * 1e-3)
+
     def _on_statustext(self, _compid: int, f: dict) -> None:
         text = str(f.get("text", "")).rstrip("\x00")
         self._status_texts.append(text)
@@ -301,6 +309,11 @@ class AutopilotLink(abc.ABC):
     def status_texts(self) -> list[str]:
         """The autopilot's latest STATUSTEXT lines (arming refusals and the like)."""
         return list(self._status_texts)
+
+    @property
+    def home(self) -> tuple[float, float, float] | None:
+        """Home (the origin of the local NED frame) as (lat deg, lon deg, alt AMSL m), once reported."""
+        return self._home
 
     def seconds_since_heartbeat(self) -> float:
         """Wall-clock seconds since the autopilot's last heartbeat (a link-health figure)."""
@@ -420,9 +433,21 @@ class AutopilotLink(abc.ABC):
                                        f"still shows {self._custom_mode}" + self._recent_status())
             await asyncio.sleep(0.02)
 
+    async def set_speed(self, speed_m_s: float) -> bool:
+        """Ask for a horizontal speed (DO_CHANGE_SPEED, ground speed); False if the autopilot refuses."""
+        result = await self.command_long(MAV_CMD_DO_CHANGE_SPEED, 1.0, float(speed_m_s), -1.0, check=False)
+        if result != 0:
+            log.warning("autopilot %d: speed %.1f m/s %s", self._sysid, speed_m_s, MAV_RESULT.get(result, result))
+        return result == 0
+
     async def set_gimbal(self, tilt_deg: float) -> None:
         """Gimbal tilt below the horizon, degrees (0 horizon .. 90 down), yaw following the body."""
         tilt = max(0.0, min(90.0, float(tilt_deg)))
+        if not self._gimbal_control:
+            # Gimbal protocol v2: become the primary controller (-2: the sender), once; a manager
+            # without control arbitration answers UNSUPPORTED, which is fine.
+            await self.command_long(MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, -2, -2, -1, -1, 0, 0, 0, check=False)
+            self._gimbal_control = True
         await self.command_long(MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -tilt, 0.0, math.nan, math.nan,
                                 GIMBAL_MANAGER_FLAGS_ROLL_LOCK | GIMBAL_MANAGER_FLAGS_PITCH_LOCK, 0.0, 0.0)
 
