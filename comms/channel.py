@@ -159,8 +159,8 @@ def _plot(model: ChannelModel, path: str, bandwidth_hz: float | None, shadowing_
 
     ds = np.linspace(1.0, d_max, 400)
     budgets = [model.budget(float(d), bandwidth_hz, shadowing_db) for d in ds]
-    panels = [("rate [Mbit/s]", np.array([b.rate_bps / 1e6 for b in budgets]), (200, 80, 20)),
-              ("window transmission time [s] (33 x 519 KB)",
+    panels = [("rate, Mbit/s", np.array([b.rate_bps / 1e6 for b in budgets]), (200, 80, 20)),
+              ("window transmission time, s, 33 x 519 KB",
                np.array([b.window_transmission_s for b in budgets]), (20, 60, 200))]
     w, h, margin = 900, 320, 60
     img = np.full((h * len(panels), w, 3), 255, np.uint8)
@@ -181,7 +181,7 @@ def _plot(model: ChannelModel, path: str, bandwidth_hz: float | None, shadowing_
         pts = np.stack([x0 + (x1 - x0) * ds / d_max, y0 + (y1 - y0) * np.minimum(ys, y_hi) / y_hi], axis=1)
         cv2.polylines(img, [pts.astype(np.int32).reshape(-1, 1, 2)], False, colour, 2, cv2.LINE_AA)
         b_txt = f"b = {budgets[0].bandwidth_hz / 1e6:.1f} MHz, shadowing {shadowing_db:+.1f} dB"
-        cv2.putText(img, f"{label}   vs distance [m]   ({b_txt})", (x0, top + 20), font, 0.5, (0, 0, 0), 1,
+        cv2.putText(img, f"{label}  -  against distance, m  -  {b_txt}", (x0, top + 20), font, 0.5, (0, 0, 0), 1,
                     cv2.LINE_AA)
     if not cv2.imwrite(path, img):
         raise OSError(f"could not write {path}")

@@ -249,7 +249,8 @@ class LinkShaper:
         self._outage: set[str] = set()
         self._free_at: dict[str, float] = {}
         self._pending: list[_Pending] = []
-        self._lock = threading.Lock()
+        # Re-entrant: a local node's handler (flight-sim) may call set_outage from inside deliver_until.
+        self._lock = threading.RLock()
         self._arrived = threading.Condition(self._lock)
         self._rx_pubs: dict[str, zenoh.Publisher] = {}
         self._local: dict[str, list[tuple[Any, Handler]]] = {}
