@@ -38,7 +38,7 @@ import heapq
 import logging
 import math
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
 
 import zenoh
@@ -92,12 +92,14 @@ class Radio:
              timestep: int | None = None) -> int:
         """Queue ``msg`` for ``dest`` (a node id, or ``"*"`` for a CFA broadcast); returns its seq.
 
-        ``charged_bytes`` is what the channel charges (0: the encoded size); ``timestep`` selects the
+        ``charged_bytes`` is what the channel charges (default: the message's own ``charged_bytes``
+        field if it has one, as ``OffloadBatch`` does, else the encoded size); ``timestep`` selects the
         channel draw (default: ``self.timestep``, which the agent sets at each timestep).
         """
         if dest != BROADCAST:
             check_node(dest)
         payload = msg.encode()
+        charged_bytes = charged_bytes or getattr(msg, "charged_bytes", 0)
         with self._lock:
             self.sent += 1
             env = RadioEnvelope(src=self.node, dest=dest, seq=self.sent, topic=topic, payload=payload,
@@ -218,7 +220,7 @@ class _Pending:
     src: str
     seq: int
     dest: str
-    env: RadioEnvelope
+    env: RadioEnvelope = field(compare=False)
 
 
 class LinkShaper:

@@ -239,7 +239,7 @@ def test_handlers_run_at_the_delivery_time(zenoh_net):
 
     def uav(clock):
         clock.sleep_until(1.0)
-        clock.send("rc", "w", window_batch(0, 1.0), charged_bytes=WINDOW)
+        clock.send("rc", "w", window_batch(0, 1.0))  # charged as the batch's own charged_bytes says
         clock.sleep_until(30.0)
 
     def rc(clock):
