@@ -49,15 +49,17 @@ class Fire:
     def _consts(self):
         if "c" not in self._rng_cache:
             rng = np.random.default_rng([self.seed, 31])
-            n = 34
-            r = self.radius * np.sqrt(rng.random(n)) * 0.9
+            n = 26
+            r = self.radius * np.sqrt(rng.random(n)) * 0.85
             a = rng.random(n) * 2 * np.pi
+            # Tongues near the middle of the patch burn tallest.
+            tall = (1.0 - 0.55 * (r / self.radius) ** 2) * rng.uniform(0.55, 1.0, n)
             self._rng_cache["c"] = dict(
-                fx=r * np.cos(a), fy=r * np.sin(a), fh=rng.uniform(0.35, 1.0, n),
+                fx=r * np.cos(a), fy=r * np.sin(a), fh=tall,
                 ff1=rng.uniform(1.3, 3.7, n), ff2=rng.uniform(4.0, 7.5, n), fp1=rng.random(n) * 2 * np.pi,
-                fp2=rng.random(n) * 2 * np.pi, fw=rng.uniform(1.3, 2.6, n),
-                sphase=rng.random(40), sx=rng.normal(0, 1, 40), sy=rng.normal(0, 1, 40),
-                sshade=rng.uniform(-0.08, 0.08, 40))
+                fp2=rng.random(n) * 2 * np.pi, fw=rng.uniform(1.1, 2.0, n),
+                sphase=rng.random(48), sx=rng.normal(0, 1, 48), sy=rng.normal(0, 1, 48),
+                sshade=rng.uniform(-0.08, 0.08, 48))
         return self._rng_cache["c"]
 
     def wind(self, t: float) -> np.ndarray:
@@ -66,39 +68,44 @@ class Fire:
         s = self.wind_speed * (1.0 + 0.25 * math.sin(2 * math.pi * t / 17.0 + 1.0))
         return np.array([math.sin(h), math.cos(h)]) * s
 
+    # Along each tongue, from its root to its tip: height fraction, width, colour, strength.
+    _TONGUE = ((0.12, 1.00, (1.00, 0.86, 0.45), 1.00),
+               (0.36, 0.78, (1.00, 0.66, 0.22), 0.95),
+               (0.60, 0.52, (1.00, 0.45, 0.10), 0.85),
+               (0.84, 0.30, (0.92, 0.30, 0.06), 0.70))
+
     def flames(self, t: float) -> Particles:
         c = self._consts()
         fh = self.flame_height
-        flick = 1.0 + 0.22 * np.sin(2 * np.pi * c["ff1"] * t + c["fp1"]) + 0.12 * np.sin(2 * np.pi * c["ff2"] * t + c["fp2"])
+        flick = (1.0 + 0.22 * np.sin(2 * np.pi * c["ff1"] * t + c["fp1"])
+                 + 0.14 * np.sin(2 * np.pi * c["ff2"] * t + c["fp2"]))
         h = fh * c["fh"] * flick
-        lean = self.wind(t) * 0.6
-        # Each tongue: a bright yellow core low, an orange-red tip above it.
-        cx = np.concatenate([c["fx"] + lean[0] * 0.2 * h / fh, c["fx"] + lean[0] * 0.6 * h / fh])
-        cy = np.concatenate([c["fy"] + lean[1] * 0.2 * h / fh, c["fy"] + lean[1] * 0.6 * h / fh])
-        cz = np.concatenate([self.z + 0.28 * h, self.z + 0.68 * h])
-        sh = np.concatenate([c["fw"], c["fw"] * 0.7])
-        sv = np.concatenate([0.26 * h, 0.2 * h])
-        core = np.array([1.0, 0.78, 0.30])
-        tip = np.array([1.0, 0.38, 0.06])
-        n = len(h)
-        rgb = np.concatenate([np.tile(core, (n, 1)), np.tile(tip, (n, 1))])
-        strength = np.concatenate([0.9 * flick, 0.75 * flick]).clip(0.2, None)
-        centres = np.stack([self.x + cx, self.y + cy, cz], axis=1)
-        return Particles(centres, sh, sv, rgb, strength)
+        lean = self.wind(t) * 0.8
+        parts = []
+        for frac, width, rgb, strength in self._TONGUE:
+            # Tips flicker more than roots and lean with the wind.
+            tip = frac ** 1.5
+            sway = 0.6 * np.sin(2 * np.pi * c["ff2"] * t * 0.7 + c["fp1"]) * tip
+            x = self.x + c["fx"] + lean[0] * tip * h / fh * 2.0 + sway
+            y = self.y + c["fy"] + lean[1] * tip * h / fh * 2.0 + sway
+            z = self.z + frac * h
+            s = strength * (1.0 + (flick - 1.0) * (0.5 + tip))
+            parts.append((np.stack([x, y, z], 1), c["fw"] * width, 0.16 * h, np.tile(rgb, (len(h), 1)), s))
+        return Particles(*(np.concatenate([p[i] for p in parts]) for i in range(5)))
 
     def smoke(self, t: float) -> Particles:
         c = self._consts()
-        life = 16.0
+        life = 18.0
         age = np.mod(t / life + c["sphase"], 1.0)
         base = self.z + 0.75 * self.flame_height
         top = self.z + self.height
         w = self.wind(t)
-        sigma = 2.5 + 7.0 * age
+        sigma = 2.0 + 6.5 * age
         z = base + (top - base - 0.8 * sigma) * np.sqrt(age)
         drift = age * life * 0.9
         x = self.x + w[0] * drift + c["sx"] * (1.0 + 3.0 * age)
         y = self.y + w[1] * drift + c["sy"] * (1.0 + 3.0 * age)
-        opacity = 0.5 * np.clip(age / 0.08, 0, 1) * (1.0 - age) ** 0.8
+        opacity = 0.32 * np.clip(age / 0.06, 0, 1) * (1.0 - age) ** 0.9
         g = (0.34 + 0.32 * age + c["sshade"])[:, None]
         rgb = np.concatenate([g * 1.02, g * 0.98, g * 0.95], axis=1)
         return Particles(np.stack([x, y, z], axis=1), sigma, sigma * 0.85, rgb, opacity)

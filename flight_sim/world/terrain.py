@@ -22,6 +22,26 @@ def _smooth_noise(rng: np.random.Generator, n: int, cell: int) -> np.ndarray:
     return up[cell:cell + n, cell:cell + n]
 
 
+def remap_points(img: np.ndarray, mx: np.ndarray, my: np.ndarray, border=cv2.BORDER_REPLICATE) -> np.ndarray:
+    """Bilinear samples of ``img`` at float pixel coordinates (any shape) via OpenCV remap, which is
+    several times faster than numpy gathers; returns shape ``mx.shape + img.shape[2:]``."""
+    shape = np.shape(mx)
+    mx = np.asarray(mx, np.float32).ravel()
+    my = np.asarray(my, np.float32).ravel()
+    n = mx.size
+    cols = 16384  # remap limits each side of its maps to SHRT_MAX
+    rows = max(1, -(-n // cols))
+    if rows > 1:
+        pad = rows * cols - n
+        mx = np.concatenate([mx, np.zeros(pad, np.float32)]).reshape(rows, cols)
+        my = np.concatenate([my, np.zeros(pad, np.float32)]).reshape(rows, cols)
+    else:
+        mx, my = mx.reshape(1, -1), my.reshape(1, -1)
+    out = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=border)
+    out = out.reshape((rows * mx.shape[1],) + img.shape[2:])[:n]
+    return out.reshape(shape + img.shape[2:])
+
+
 def mountain_heights(seed: int, n: int, spacing: float, low: float, high: float) -> np.ndarray:
     """A mountainous height field: ridged large-scale noise (sharp ridges, V valleys) plus detail."""
     rng = np.random.default_rng([seed, 11])
@@ -78,8 +98,12 @@ class Terrain:
         mx = pad(cx).reshape(by, B, bx, B).max(axis=(1, 3))
         my = pad(cy).reshape(by, B, bx, B).max(axis=(1, 3))
         g = np.hypot(mx, my).astype(np.float32) + 1e-3
-        self._slope_blocks = cv2.dilate(g, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+        # 5 x 5: the bound of a block then also covers the 3 x 3 neighbourhood of each adjacent block,
+        # so the bilinear blend of neighbouring bounds the marcher samples stays an upper bound.
+        self._slope_blocks = cv2.dilate(g, np.ones((5, 5), np.uint8), borderType=cv2.BORDER_REPLICATE)
         self._block_m = B * self.spacing
+        up = np.repeat(np.repeat(self._slope_blocks, B, axis=0), B, axis=1)[:ny, :nx]
+        self._height_slope = np.ascontiguousarray(np.dstack([self.heights, up]).astype(np.float32))
 
     def local_slope(self, x, y):
         bx = np.clip(((x - self.x0) / self._block_m).astype(np.int64), 0, self._slope_blocks.shape[1] - 1)
@@ -114,9 +138,7 @@ class Terrain:
 
     def lookup32(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Fast float32 bilinear height for the ray marcher (OpenCV remap on a 1 x N map)."""
-        mx = ((x - self.x0) * (1.0 / self.spacing)).astype(np.float32).reshape(1, -1)
-        my = ((y - self.y0) * (1.0 / self.spacing)).astype(np.float32).reshape(1, -1)
-        return cv2.remap(self.heights, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).ravel()
+        return remap_points(self.heights, (x - self.x0) * (1.0 / self.spacing), (y - self.y0) * (1.0 / self.spacing))
 
     def normal(self, x, y):
         """Unit upward normal(s) of the surface at (x, y), shape (..., 3)."""
@@ -131,64 +153,82 @@ class Terrain:
 
     # -- ray casting ---------------------------------------------------------------------------------
     def raycast(self, origins: np.ndarray, dirs: np.ndarray, max_t, *, rel_step: float = 0.01,
-                abs_step: float = 0.05, max_iter: int = 160) -> np.ndarray:
+                abs_step: float = 0.05, max_iter: int = 200, t_start=None) -> np.ndarray:
         """Distance along each unit ray to the first terrain hit, ``inf`` for none within ``max_t``.
 
-        Sphere tracing for height fields: with clearance c above the ground and |grad h| <= L, the ray
-        (horizontal speed a, vertical speed dz) cannot reach the ground before c / (L a - dz), so that
-        step is safe; a ray with L a <= dz climbs faster than any slope and never hits. ``rel_step`` and
-        ``abs_step`` set the smallest step (precision falls off with distance, which is what a camera
-        needs); a crossing found by a minimum step is refined by bisection.
+        Sphere tracing for height fields: with clearance c above the ground and |grad h| <= L nearby,
+        the ray (horizontal speed a, vertical speed dz) cannot reach the ground before c / (L a - dz),
+        so that step is safe; a ray with L a <= dz everywhere never hits. L comes from a per-block
+        bound, valid for steps of up to two blocks. ``rel_step`` and ``abs_step`` set the smallest step
+        (precision falls off with distance, which is what a camera needs); a crossing found by a
+        minimum step is refined by bisection. ``t_start`` lets a caller that knows the ray is clear up
+        to some distance (a coarser pass) begin there.
         """
         o = np.asarray(origins, np.float64).reshape(-1, 3)
         d = np.asarray(dirs, np.float64).reshape(-1, 3)
         n = len(o)
         max_t = np.broadcast_to(np.asarray(max_t, np.float64), (n,)).copy()
-        t = np.zeros(n)
-        # Start where the ray enters the slab below the highest peak.
         above = o[:, 2] > self.h_max
         down = d[:, 2] < -1e-12
-        t_enter = np.where(above & down, (o[:, 2] - self.h_max) / np.where(down, -d[:, 2], 1.0), 0.0)
-        t[:] = t_enter
+        # Start where the ray enters the slab below the highest peak.
+        t0 = np.where(above & down, (o[:, 2] - self.h_max) / np.where(down, -d[:, 2], 1.0), 0.0)
+        if t_start is not None:
+            t0 = np.maximum(t0, np.asarray(t_start, np.float64))
+        a_all = np.hypot(d[:, 0], d[:, 1])
+        never = (above & ~down) | (self.lipschitz * a_all - d[:, 2] <= 0) & (o[:, 2] > self.height(o[:, 0], o[:, 1]))
         result = np.full(n, np.inf)
-        never = above & ~down
-        a = np.hypot(d[:, 0], d[:, 1])
-        rate = self.lipschitz * a - d[:, 2]
-        active = np.nonzero(~never & (t <= max_t))[0]
-        block = self._block_m
-        t_prev = t.copy()
+        t_prev = t0.copy()
+        t_last = t0.copy()
+        idx = np.nonzero(~never & (t0 <= max_t))[0]
+        # Working state in grid units (x, y) and metres (z), compacted as rays finish.
+        inv = 1.0 / self.spacing
+        gx = ((o[idx, 0] - self.x0) * inv).astype(np.float32)
+        gy = ((o[idx, 1] - self.y0) * inv).astype(np.float32)
+        oz = o[idx, 2].astype(np.float32)
+        dxg = (d[idx, 0] * inv).astype(np.float32)
+        dyg = (d[idx, 1] * inv).astype(np.float32)
+        dz = d[idx, 2].astype(np.float32)
+        a = a_all[idx].astype(np.float32)
+        t = t0[idx].astype(np.float32)
+        tp = t.copy()
+        tmax = max_t[idx].astype(np.float32)
+        ny, nx = self.heights.shape
+        span = np.float32(2 * self._block_m)
+        hmax = np.float32(self.h_max)
         for _ in range(max_iter):
-            if active.size == 0:
+            if idx.size == 0:
                 break
-            ta = t[active]
-            oa, da = o[active], d[active]
-            px = oa[:, 0] + ta * da[:, 0]
-            py = oa[:, 1] + ta * da[:, 1]
-            pz = oa[:, 2] + ta * da[:, 2]
-            c = pz - self.lookup32(px, py)
-            eps = 0.02 + 0.0005 * ta
-            hit = c <= eps
-            # A ray climbing faster than the steepest slope anywhere never comes down to the ground.
-            ra = self.local_slope(px, py) * a[active] - da[:, 2]
-            out = (~self.inside(px, py)) | (ta > max_t[active]) | ((rate[active] <= 0) & (c > 0))
-            out |= (pz > self.h_max + 1e-6) & (da[:, 2] >= 0)
-            if hit.any():
-                hi_idx = active[hit]
-                result[hi_idx] = np.where(c[hit] < 0, -1.0, ta[hit])  # -1 marks "needs bisection"
-            keep = ~hit & ~out
-            active = active[keep]
-            c, ra, ta = c[keep], ra[keep], ta[keep]
-            step = np.where(ra > 0, c / np.maximum(ra, 1e-9), np.inf)
-            step = np.minimum(step * 0.95, block / np.maximum(a[active], 1e-3))
-            step = np.maximum(step, abs_step + rel_step * ta)
-            t_prev[active] = ta
-            t[active] = ta + step
-        if active.size:
-            self._finish_by_sampling(o, d, t, t_prev, max_t, active, result, abs_step)
+            px = gx + t * dxg
+            py = gy + t * dyg
+            hs = remap_points(self._height_slope, px, py)
+            c = oz + t * dz - hs[:, 0]
+            ra = hs[:, 1] * a - dz
+            hit = c <= 0.02 + 0.0005 * t
+            out = (px < 0) | (px > nx - 1) | (py < 0) | (py > ny - 1) | (t > tmax)
+            out |= (dz >= 0) & (c + hs[:, 0] > hmax)
+            done = hit | out
+            if done.any():
+                hidx = idx[hit]
+                result[hidx] = np.where(c[hit] < 0, -1.0, t[hit])  # -1 marks "needs bisection"
+                t_prev[hidx] = tp[hit]
+                t_last[hidx] = t[hit]
+                keep = ~done
+                idx = idx[keep]
+                gx, gy, oz, dxg, dyg, dz, a, t, tmax, c, ra = (v[keep] for v in (gx, gy, oz, dxg, dyg, dz, a, t,
+                                                                                 tmax, c, ra))
+            step = np.where(ra > 0, c / np.maximum(ra, 1e-9), np.inf) * np.float32(0.95)
+            step = np.minimum(step, span / np.maximum(a, 1e-3))
+            step = np.maximum(step, abs_step + rel_step * t)
+            tp = t
+            t = t + step
+        if idx.size:
+            t_last[idx] = t
+            t_prev[idx] = tp
+            self._finish_by_sampling(o, d, t_last, t_prev, max_t, idx, result, abs_step)
         # Rays that crossed below the surface on a minimum step: bisect between the last two samples.
         cross = np.nonzero(result < 0)[0]
         if cross.size:
-            lo, hi = t_prev[cross].copy(), t[cross].copy()
+            lo, hi = t_prev[cross].copy(), t_last[cross].copy()
             oc, dc = o[cross], d[cross]
             for _ in range(10):
                 mid = 0.5 * (lo + hi)

@@ -1,0 +1,159 @@
+"""What the camera precomputes once per world: the top-down ground texture with baked sun shading and
+canopy, the per-tree colours, the sky and haze colours.
+
+The ground texture is a mip pyramid so that distant ground is sampled at a texel size near the pixel
+footprint (no shimmering). Built lazily and cached on the world object, shared by every camera.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+TEXEL_M = 0.5                       # ground texture resolution at level 0
+SUN_AZIMUTH_DEG = 135.0             # NED heading of the sun (south-east): terrain relief reads well
+SUN_ELEVATION_DEG = 42.0
+SKY_ZENITH = np.array([0.30, 0.47, 0.78], np.float32)
+SKY_HORIZON = np.array([0.74, 0.80, 0.86], np.float32)
+HAZE = np.array([0.70, 0.75, 0.80], np.float32)
+HAZE_DISTANCE_M = 700.0             # e-folding distance of the aerial perspective
+
+
+def sun_vector() -> np.ndarray:
+    az, el = math.radians(SUN_AZIMUTH_DEG), math.radians(SUN_ELEVATION_DEG)
+    return np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)])
+
+
+class Scene:
+    def __init__(self, world):
+        self.world = world
+        t = world.terrain
+        self.x0, self.y0 = t.x0, t.y0
+        nx = int(round((t.x1 - t.x0) / TEXEL_M)) + 1
+        ny = int(round((t.y1 - t.y0) / TEXEL_M)) + 1
+        rng = np.random.default_rng([world.seed, 71])
+        self.tree_rgb = self._tree_colours(rng)
+        base = self._ground(rng, nx, ny)
+        self._bake_canopy(base)
+        self.levels = [base]
+        while min(self.levels[-1].shape[:2]) > 64 and len(self.levels) < 6:
+            self.levels.append(cv2.pyrDown(self.levels[-1]))
+        self.detail = self._detail_tile(rng)
+
+    # -- ground --------------------------------------------------------------------------------------
+    def _ground(self, rng, nx, ny) -> np.ndarray:
+        t = self.world.terrain
+        # Heights and normals at the texel grid (bilinear upsampling of the terrain grid).
+        mx, my = np.meshgrid(np.arange(nx, dtype=np.float32) * (TEXEL_M / t.spacing),
+                             np.arange(ny, dtype=np.float32) * (TEXEL_M / t.spacing))
+        h = cv2.remap(t.heights, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        del mx, my
+        gx = cv2.Sobel(h, cv2.CV_32F, 1, 0, ksize=3) / (8 * TEXEL_M)
+        gy = cv2.Sobel(h, cv2.CV_32F, 0, 1, ksize=3) / (8 * TEXEL_M)
+        n = np.stack([-gx, -gy, np.ones_like(gx)], -1)
+        n /= np.linalg.norm(n, axis=-1, keepdims=True)
+        s = sun_vector().astype(np.float32)
+        lambert = np.clip(n @ s, 0, 1)
+        slope = np.hypot(gx, gy)
+        rel = (h - t.h_min) / max(t.h_max - t.h_min, 1e-6)
+        # Hollows are darker (sky occlusion): height below its 40 m neighbourhood average.
+        k = int(40 / TEXEL_M) | 1
+        small = cv2.resize(h, (nx // 8, ny // 8), interpolation=cv2.INTER_AREA)
+        avg = cv2.resize(cv2.blur(small, (k // 8 | 1, k // 8 | 1)), (nx, ny), interpolation=cv2.INTER_LINEAR)
+        occl = np.clip(1.0 + (h - avg) / 40.0, 0.75, 1.08)
+
+        def noise(cell_m, amp):
+            c = max(2, int(cell_m / TEXEL_M))
+            kx, ky = nx // c + 3, ny // c + 3
+            g = rng.random((ky, kx), dtype=np.float32)
+            return amp * (cv2.resize(g, (kx * c, ky * c), interpolation=cv2.INTER_CUBIC)[c:c + ny, c:c + nx] - 0.5)
+
+        mottling = noise(40, 0.5) + noise(12, 0.35) + noise(4, 0.25) + noise(1.5, 0.2)
+        # Forest floor under the canopy, grass in meadows, rock and scree on steep slopes and summits.
+        density = self._canopy_density(nx, ny)
+        floor = np.array([0.17, 0.20, 0.10], np.float32)
+        grass = np.array([0.40, 0.45, 0.20], np.float32)
+        dry = np.array([0.52, 0.47, 0.30], np.float32)
+        rock = np.array([0.47, 0.45, 0.42], np.float32)
+        w_rock = np.clip((slope - 0.75) / 0.5, 0, 1) + np.clip((rel - 0.9) / 0.08, 0, 1) * 0.7
+        w_rock = np.clip(w_rock + 0.3 * noise(25, 1.0), 0, 1)[..., None]
+        w_dry = np.clip(0.5 + noise(60, 1.6) + 0.4 * rel - 0.4, 0, 1)[..., None]
+        open_ground = grass * (1 - w_dry) + dry * w_dry
+        d = density[..., None]
+        albedo = floor * d + open_ground * (1 - d)
+        albedo = albedo * (1 - w_rock) + rock * w_rock
+        albedo = albedo * (1.0 + mottling[..., None])
+        shade = (0.42 + 0.85 * lambert) * occl
+        colour = albedo * shade[..., None]
+        return np.clip(colour * 255.0, 0, 255).astype(np.uint8)
+
+    def _canopy_density(self, nx, ny) -> np.ndarray:
+        """Smoothed tree cover (0..1) on the texel grid: the forest floor under and between crowns."""
+        f = self.world.forest
+        c = 8
+        dens = np.zeros((ny // c + 1, nx // c + 1), np.float32)
+        i = ((f.x - self.x0) / (TEXEL_M * c)).astype(int)
+        j = ((f.y - self.y0) / (TEXEL_M * c)).astype(int)
+        ok = (i >= 0) & (i < dens.shape[1]) & (j >= 0) & (j < dens.shape[0])
+        np.add.at(dens, (j[ok], i[ok]), 1.0)
+        dens = cv2.GaussianBlur(dens, (0, 0), 2.0) * 4.0
+        return np.clip(cv2.resize(dens, (nx, ny), interpolation=cv2.INTER_LINEAR), 0, 1)
+
+    def _tree_colours(self, rng) -> np.ndarray:
+        n = len(self.world.forest)
+        base = np.array([0.10, 0.20, 0.09], np.float32)
+        var = rng.normal(0, 1, (n, 3)).astype(np.float32) * np.array([0.018, 0.03, 0.015], np.float32)
+        tone = rng.uniform(0.8, 1.25, (n, 1)).astype(np.float32)
+        return np.clip(base * tone + var, 0.02, 0.6)
+
+    def _bake_canopy(self, img: np.ndarray) -> None:
+        """Crowns and their shadows seen from above, for the trees too small to draw as sprites."""
+        f = self.world.forest
+        s = sun_vector()
+        sh = -s[:2] / math.tan(math.radians(SUN_ELEVATION_DEG))
+        sub = 4  # sub-texel precision of cv2 drawing (shift bits = 2)
+        shade = np.zeros(img.shape[:2], np.uint8)
+        for i in range(len(f)):
+            cx = (f.x[i] - self.x0) / TEXEL_M
+            cy = (f.y[i] - self.y0) / TEXEL_M
+            H = f.height[i] * 0.55 / TEXEL_M
+            cv2.circle(shade, (int((cx + sh[0] * H) * sub), int((cy + sh[1] * H) * sub)),
+                       int(f.crown_radius[i] / TEXEL_M * 0.95 * sub), 255, -1, cv2.LINE_AA, 2)
+        # Shadows darken the ground they fall on rather than paint it one colour.
+        k = 1.0 - 0.5 * cv2.GaussianBlur(shade, (0, 0), 1.5).astype(np.float32) / 255.0
+        img[:] = (img * k[..., None]).astype(np.uint8)
+        for i in range(len(f)):
+            cx = (f.x[i] - self.x0) / TEXEL_M
+            cy = (f.y[i] - self.y0) / TEXEL_M
+            r = f.crown_radius[i] / TEXEL_M
+            col = self.tree_rgb[i]
+            dark = tuple(int(v) for v in np.clip(col * 255 * 0.85, 0, 255))
+            lit = tuple(int(v) for v in np.clip(col * 255 * 1.45, 0, 255))
+            cv2.circle(img, (int(cx * sub), int(cy * sub)), int(r * sub), dark, -1, cv2.LINE_AA, 2)
+            off = 0.3 * r
+            cv2.circle(img, (int((cx + s[0] * off) * sub), int((cy + s[1] * off) * sub)), int(r * 0.55 * sub),
+                       lit, -1, cv2.LINE_AA, 2)
+
+    def _detail_tile(self, rng) -> np.ndarray:
+        """A 256 x 256 tileable brightness pattern (about 1.0 mean) for close-up ground and crowns."""
+        g = rng.random((64, 64), dtype=np.float32)
+        g = np.tile(g, (3, 3))
+        up = cv2.resize(g, (768, 768), interpolation=cv2.INTER_CUBIC)[256:512, 256:512]
+        fine = rng.random((256, 256), dtype=np.float32)
+        fine = cv2.GaussianBlur(np.tile(fine, (3, 3)), (0, 0), 0.8)[256:512, 256:512]
+        return (0.78 + 0.28 * up + 0.22 * (fine - 0.5) * 2).astype(np.float32)
+
+    def level_for(self, footprint_m: float) -> int:
+        lv = int(max(0, math.floor(math.log2(max(footprint_m, 1e-6) / TEXEL_M) + 0.5)))
+        return min(lv, len(self.levels) - 1)
+
+
+def scene_of(world) -> Scene:
+    """The world's scene, built on first use and kept on the world object."""
+    sc = getattr(world, "_camera_scene", None)
+    if sc is None:
+        sc = Scene(world)
+        world._camera_scene = sc
+    return sc
