@@ -31,6 +31,7 @@ class Commander:
         self.armed = False
         self.mode = F.HOLD
         self.crashed = False
+        self.terminated = False
         self.landed = True
         self.landed_state = ON_GROUND
         self.failsafe = ""
@@ -76,8 +77,9 @@ class Commander:
     def arm(self, t: float, force: bool) -> int:
         if self.armed:
             return ACCEPTED
-        if self.crashed:
-            self.v.statustext(CRITICAL, "Arming denied: crash detected")
+        if self.crashed or self.terminated:
+            self.v.statustext(CRITICAL, "Arming denied: crash detected" if self.crashed else
+                              "Arming denied: flight termination active")
             return DENIED
         why = "" if force else self.prearm_failure()
         if why:
@@ -238,6 +240,14 @@ class Commander:
         v.statustext(CRITICAL, "Geofence violation: holding")
         self.set_mode(F.HOLD, t, internal=True)
         self.failsafe = "geofence"
+
+    def terminate(self, t: float) -> None:
+        """Flight termination: motors off for good; the vehicle falls and the crash detector takes over."""
+        if self.terminated or self.crashed:
+            return
+        self.terminated = True
+        self.armed = False
+        self.v.statustext(EMERGENCY, "Flight termination active: motors stopped")
 
     def crash(self, t: float, why: str) -> None:
         if self.crashed:

@@ -123,6 +123,7 @@ class MavlinkEndpoint:
             "REQUEST_DATA_STREAM": self._on_request_data_stream,
             "GIMBAL_MANAGER_SET_ATTITUDE": self._on_gimbal_set_attitude,
             "GIMBAL_MANAGER_SET_PITCHYAW": self._on_gimbal_set_pitchyaw,
+            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }
         self.rx_messages = 0
         self.rx_errors = 0
@@ -389,9 +390,10 @@ class MavlinkEndpoint:
         return v.commander.set_mode(F.MISSION if p[0] > 0.5 else F.HOLD, v.t)
 
     def _cmd_185(self, m, p):     # DO_FLIGHTTERMINATION
-        if _finite(p[0]) and p[0] > 0.5:
-            self.v.commander.crash(self.v.t, "flight termination commanded")
-            return ACCEPTED
+        if not _finite(p[0]):
+            return DENIED
+        if p[0] > 0.5:
+            self.v.commander.terminate(self.v.t)
         return ACCEPTED
 
     def _cmd_511(self, m, p):     # SET_MESSAGE_INTERVAL
@@ -597,7 +599,7 @@ class MavlinkEndpoint:
     # -- mission protocol ------------------------------------------------------------------------
     def _mission_ack(self, m, result: int, mission_type: int) -> None:
         self.mav.mission_ack_send(target_system=m.get_srcSystem(), target_component=m.get_srcComponent(),
-                                  type=result, mission_type=mission_type, opaque_id=0)
+                                  type=result, mission_type=mission_type)
 
     def _on_mission_count(self, m) -> None:
         mt = getattr(m, "mission_type", 0)
@@ -662,7 +664,7 @@ class MavlinkEndpoint:
             if up.retries > 5:
                 self.v.mission.upload = None
                 self.mav.mission_ack_send(target_system=up.peer[0], target_component=up.peer[1],
-                                          type=M.OPERATION_CANCELLED, mission_type=up.mission_type, opaque_id=0)
+                                          type=M.OPERATION_CANCELLED, mission_type=up.mission_type)
             else:
                 self._request_item(up, len(up.items))
 
@@ -672,7 +674,7 @@ class MavlinkEndpoint:
             self._mission_ack(m, M.UNSUPPORTED, mt)
             return
         self.mav.mission_count_send(target_system=m.get_srcSystem(), target_component=m.get_srcComponent(),
-                                    count=len(self.v.mission.items(mt)), mission_type=mt, opaque_id=0)
+                                    count=len(self.v.mission.items(mt)), mission_type=mt)
 
     def _on_mission_request(self, m) -> None:
         mt = getattr(m, "mission_type", 0)
@@ -724,8 +726,29 @@ class MavlinkEndpoint:
 
     def _on_timesync(self, m) -> None:
         if m.tc1 == 0:
-            self.mav.timesync_send(tc1=int(self.v.t * 1e9), ts1=m.ts1, target_system=m.get_srcSystem(),
-                                   target_component=m.get_srcComponent())
+            self.mav.timesync_send(tc1=int(self.v.t * 1e9), ts1=m.ts1)
+
+    def _on_ftp(self, m) -> None:
+        """The simulator has no file system to serve: NAK every MAVFTP request at once, so clients
+        (MAVProxy's parameter fetch, QGroundControl's metadata) fall back to the plain protocols
+        instead of waiting out their FTP timeouts."""
+        req = bytes(m.payload)
+        if len(req) < 12:
+            return
+        opcode = req[3]
+        if opcode in (128, 129):       # an ACK/NAK sent to us: nothing to answer
+            return
+        err = 10 if opcode in (4, 6, 7, 8, 9, 13) else 7   # FileNotFound for opens/lists, else UnknownCommand
+        out = bytearray(251)
+        seq = (int.from_bytes(req[0:2], "little") + 1) & 0xFFFF   # a reply carries the request's seq + 1
+        out[0:2] = seq.to_bytes(2, "little")
+        out[2] = req[2]                # session
+        out[3] = 129                   # NAK
+        out[4] = 1                     # size of data: the error code
+        out[5] = opcode                # req_opcode
+        out[12] = err
+        self.mav.file_transfer_protocol_send(target_network=0, target_system=m.get_srcSystem(),
+                                             target_component=m.get_srcComponent(), payload=list(out))
 
     def _on_request_data_stream(self, m) -> None:
         hz = float(m.req_message_rate) if m.start_stop else 0.0

@@ -232,7 +232,9 @@ class Vehicle:
         if what == "takeoff_done":
             self.statustext(INFO, "Takeoff complete")
             if c.mode == F.TAKEOFF:
+                target = self.navigator.sp.copy()
                 c.set_mode(F.HOLD, t, internal=True)
+                self.navigator.sp = target     # loiter at the take-off point, not where the climb was braked
         elif what == "mission_done":
             self.statustext(INFO, "Mission finished, loitering")
         elif what == "mission_rtl":
@@ -276,10 +278,10 @@ class Vehicle:
             self.limits.xy_speed = self.navigator.cruise() if self.flavour.name == "px4" else self.limits.xy_speed
             self.gimbal.step(sdt, math.degrees(s.yaw))
             self.battery.step(sdt, self.body.motors.thrust, c.armed, self.battery_capacity_mah())
-        if c.crashed:
+        if c.crashed or c.terminated:
             if not self.body.frozen:
                 self.body.step([0.0] * 4)
-                if s.on_ground and abs(s.vz) < 0.2:
+                if c.crashed and s.on_ground and abs(s.vz) < 0.2:
                     self.body.freeze()
         elif c.armed:
             flying = not c.landed or self.wants_to_fly()

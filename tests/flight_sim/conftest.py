@@ -1,24 +1,47 @@
+import math
+from dataclasses import dataclass
+
+import numpy as np
 import pytest
 
 
-class FlatWorld:
-    """Stand-in with the world's interface (flight_sim/README.md): flat terrain at a fixed height."""
+@dataclass(frozen=True)
+class Box:
+    lo: tuple
+    hi: tuple
 
-    def __init__(self, height: float = 0.0, size=(530.0, 530.0, 165.0)):
+
+class FlatWorld:
+    """Stand-in with the world's interface (flight_sim/README.md): flat terrain, optionally a step up
+    (a cliff) east of ``cliff_x``, no trees; the base station near the box's south-west corner."""
+
+    def __init__(self, height: float = 0.0, size=(530.0, 530.0, 165.0), base=(40.0, 40.0),
+                 cliff_x: float = math.inf, cliff_height: float = 0.0):
         self.height = height
-        self.size = size
+        self.bounds = Box((0.0, 0.0, 0.0), tuple(size))
+        self.base_station = np.array([base[0], base[1], height])
+        self.cliff_x, self.cliff_height = cliff_x, cliff_height
 
     def terrain_height(self, x: float, y: float) -> float:
-        return self.height
+        return self.height + (self.cliff_height if x >= self.cliff_x else 0.0)
+
+    def spawn_points(self, n: int):
+        return [(self.base_station[0] + 4.0 * i, self.base_station[1], self.height) for i in range(n)]
 
     def ray_distance(self, origin, direction, max_range: float) -> float:
-        import math
-        oz, dz = origin[2], direction[2]
+        ox, oy, oz = origin
+        dx, dy, dz = direction
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        dx, dy, dz = dx / norm, dy / norm, dz / norm
+        best = max_range
         if dz < -1e-9:
-            d = (oz - self.height) / -dz
-            if d <= max_range:
-                return d
-        return math.inf
+            best = min(best, (oz - self.height) / -dz)
+        if dx > 1e-9 and ox < self.cliff_x and oz < self.height + self.cliff_height:
+            best = min(best, (self.cliff_x - ox) / dx)
+        return best
+
+    def ray_distances(self, origins, directions, max_range):
+        return np.array([self.ray_distance(o, d, max_range) for o, d in zip(origins, directions)])
 
 
 @pytest.fixture

@@ -31,14 +31,19 @@ def flight_sim(tmp_path, *args: str, base_port: int, listen_port: int, speed: fl
             raise RuntimeError("flight-sim exited at start:\n" + (tmp_path / "flight-sim.log").read_text())
         yield proc
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5)
+        stop_process(proc, signal.SIGTERM)
         log.close()
+
+
+def stop_process(proc: subprocess.Popen, sig=None, grace: float = 5.0) -> None:
+    """Ask a child to stop (``sig``, or just wait when None), then kill it if it has not within ``grace`` s."""
+    if proc.poll() is None and sig is not None:
+        proc.send_signal(sig)
+    try:
+        proc.wait(timeout=grace)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=grace)
 
 
 def log_text(tmp_path) -> str:

@@ -1,0 +1,84 @@
+"""An in-process simulation on a free-running thread with a pymavlink client on loopback, so protocol
+tests can both speak MAVLink and look inside the vehicle."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from d3arc.config import Config  # noqa: E402
+from flight_sim.sim import Ports, Simulation  # noqa: E402
+
+
+@contextlib.contextmanager
+def running_sim(world, base_port: int, n: int = 1, speed: float = 4.0, flavour: str = "px4", tlog_dir=None,
+                config=None, spawn=None):
+    sim = Simulation(config or Config(), n, flavour, world=world,
+                     ports=Ports(base_port, base_port + 40, 0, 0), tlog_dir=tlog_dir, spawn=spawn)
+    stop = threading.Event()
+    errors = []
+
+    def loop():
+        try:
+            sim.run(speed=speed, should_stop=stop.is_set)
+        except BaseException as e:   # surfaced by the test, not swallowed
+            errors.append(e)
+
+    th = threading.Thread(target=loop, daemon=True)
+    th.start()
+    try:
+        yield sim
+    finally:
+        stop.set()
+        th.join(timeout=10)
+        sim.close()
+    if errors:
+        raise errors[0]
+
+
+class Client:
+    """pymavlink GCS on udpin:127.0.0.1:<port> (where the vehicle sends)."""
+
+    def __init__(self, port: int, sysid: int = 255, url: str | None = None):
+        self.m = mavutil.mavlink_connection(url or f"udpin:127.0.0.1:{port}", source_system=sysid,
+                                            source_component=190, dialect="ardupilotmega")
+        self.mav = self.m.mav
+
+    def close(self):
+        self.m.close()
+
+    def wait(self, mtype, timeout=10.0, cond=lambda m: True, fresh=False):
+        if fresh:
+            self.drain()
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            msg = self.m.recv_match(type=mtype, blocking=True, timeout=0.2)
+            if msg is not None and cond(msg):
+                return msg
+        raise AssertionError(f"no {mtype} within {timeout} s")
+
+    def command(self, cmd, *params, target=1, timeout=5.0):
+        # Drop the backlog first: a client that has not read for a while has a full socket buffer,
+        # and the kernel would drop the ack arriving behind it.
+        self.drain()
+        p = list(params) + [0.0] * (7 - len(params))
+        self.mav.command_long_send(target, 1, cmd, 0, *p)
+        return self.wait("COMMAND_ACK", timeout, lambda a: a.command == cmd).result
+
+    def drain(self):
+        while self.m.recv_match(blocking=False) is not None:
+            pass
+
+
+def wait_until(fn, timeout: float, what: str = "condition", period: float = 0.05):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if fn():
+            return True
+        time.sleep(period)
+    raise AssertionError(f"timed out waiting for {what}")

@@ -1,0 +1,99 @@
+"""pymavlink and MAVProxy against the real ``flight-sim`` process: connect, list parameters, arm, take off."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from .harness import Client
+from .simproc import flight_sim, log_text, stop_process
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(90)
+def test_pymavlink_connect_params_arm_takeoff(tmp_path):
+    base = 27540
+    with flight_sim(tmp_path, "--vehicles", "1", base_port=base, listen_port=base + 40, speed=3.0):
+        c = Client(base)
+        try:
+            hb = c.wait("HEARTBEAT", 10)
+            assert hb.autopilot == 12 and hb.type == 2
+            c.mav.param_request_list_send(1, 1)
+            first = c.wait("PARAM_VALUE", 5)
+            names = {first.param_id}
+            while len(names) < first.param_count:
+                names.add(c.wait("PARAM_VALUE", 5).param_id)
+            assert {"MIS_TAKEOFF_ALT", "MPC_XY_CRUISE", "COM_OF_LOSS_T"} <= names
+            c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 6.0, 9)
+            c.wait("PARAM_VALUE", 5, lambda m: m.param_id == "MIS_TAKEOFF_ALT" and m.param_value == 6.0)
+            deadline = time.monotonic() + 15
+            while c.command(400, 1) != 0:        # the estimator needs a moment after start
+                assert time.monotonic() < deadline, "arming refused"
+                time.sleep(0.3)
+            assert c.command(22, *[float("nan")] * 7) == 0
+            c.wait("GLOBAL_POSITION_INT", 30, lambda m: m.relative_alt > 5500)
+            hb = c.wait("HEARTBEAT", 5, fresh=True)
+            assert hb.base_mode & 128
+        except BaseException:
+            print(log_text(tmp_path)[-3000:])
+            raise
+        finally:
+            c.close()
+
+
+def _mavproxy() -> str | None:
+    exe = Path(sys.executable).with_name("mavproxy.py")
+    return str(exe) if exe.exists() else shutil.which("mavproxy.py")
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(90)
+def test_mavproxy_connect_params_arm_takeoff(tmp_path):
+    exe = _mavproxy()
+    if exe is None:
+        pytest.skip("MAVProxy is not installed (pip install MAVProxy)")
+    base, gcs = 27640, 27650
+    with flight_sim(tmp_path, "--vehicles", "1", base_port=base, listen_port=base + 40, speed=2.0,
+                    gcs_port=gcs, gcs_bind_port=base + 60):
+        watch = Client(gcs)     # sees the vehicle independently of MAVProxy, on the GCS port
+        out = open(tmp_path / "mavproxy.log", "wb")
+        mp = subprocess.Popen([sys.executable, exe, f"--master=udpin:127.0.0.1:{base}", "--no-state"],
+                              stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, cwd=tmp_path,
+                              env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        try:
+            def text():
+                return (tmp_path / "mavproxy.log").read_text(errors="replace")
+
+            def until(what, timeout):
+                end = time.monotonic() + timeout
+                while time.monotonic() < end:
+                    if what in text():
+                        return
+                    time.sleep(0.2)
+                raise AssertionError(f"MAVProxy never printed {what!r}:\n{text()[-3000:]}")
+
+            until("Received 7", 30)      # "Received <N> parameters"
+            for cmd in ("param set MIS_TAKEOFF_ALT 5", "arm throttle"):
+                mp.stdin.write((cmd + "\n").encode())
+                mp.stdin.flush()
+                time.sleep(0.5)
+            until("COMPONENT_ARM_DISARM: ACCEPTED", 15)
+            mp.stdin.write(b"takeoff 5\n")
+            mp.stdin.flush()
+            until("NAV_TAKEOFF: ACCEPTED", 15)
+            watch.wait("GLOBAL_POSITION_INT", 30, lambda m: m.relative_alt > 4500)
+        finally:
+            watch.close()
+            try:
+                mp.stdin.write(b"exit\n")
+                mp.stdin.close()
+            except OSError:
+                pass
+            stop_process(mp)
+            out.close()

@@ -1,0 +1,283 @@
+"""The PX4-flavour wire, spoken with pymavlink: identity, parameters, commands and acks, streams,
+missions and AUTO, gimbal v2, distance sensors, battery, geofence, crash, offboard failsafe, tlog."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+
+from .conftest import FlatWorld
+from .harness import Client, running_sim, wait_until
+
+PORT = 25540
+M = None
+
+
+@pytest.fixture
+def px4(tmp_path):
+    with running_sim(FlatWorld(0.0), PORT, n=2, speed=5.0, tlog_dir=tmp_path) as sim:
+        c = Client(PORT)
+        try:
+            c.wait("HEARTBEAT", 5)
+            yield sim, c
+        finally:
+            c.close()
+
+
+def _airborne(sim, c, alt=5.0):
+    v = sim.vehicles[0]
+    wait_until(lambda: v.commander.gps_ok, 5, "gps")
+    c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", alt, 9)
+    c.wait("PARAM_VALUE", 5, lambda m: m.param_id == "MIS_TAKEOFF_ALT")
+    assert c.command(400, 1) == 0
+    assert c.command(22, *[math.nan] * 7) == 0
+    wait_until(lambda: v.commander.mode == "HOLD" and v.position()[2] - v.home[2] > alt - 0.7, 20, "takeoff")
+    return v
+
+
+def test_heartbeat_identity_and_unique_uid(px4):
+    sim, c = px4
+    hb = c.wait("HEARTBEAT", 3, lambda m: m.get_srcSystem() == 1)
+    assert (hb.type, hb.autopilot, hb.base_mode & 1) == (2, 12, 1)
+    assert hb.custom_mode == (4 << 16) | (3 << 24)        # AUTO.LOITER (Hold)
+    c.mav.command_long_send(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)
+    av1 = c.wait("AUTOPILOT_VERSION", 3)
+    assert av1.capabilities & (4 | 8 | 16 | 128 | 8192) == 4 | 8 | 16 | 128 | 8192
+    uids = {ep.uid for ep in sim.endpoints}
+    assert len(uids) == 2 and av1.uid in uids
+
+
+def test_full_parameter_list_and_bytewise_ints(px4):
+    sim, c = px4
+    n = len(sim.vehicles[0].params.names)
+    c.mav.param_request_list_send(1, 1)
+    got = {}
+    while len(got) < n:
+        m = c.wait("PARAM_VALUE", 5)
+        assert m.param_count == n
+        got[m.param_index] = m
+    by_name = {m.param_id: m for m in got.values()}
+    assert "MIS_TAKEOFF_ALT" in by_name and "SYS_AUTOSTART" in by_name
+    sa = by_name["SYS_AUTOSTART"]
+    assert sa.param_type == 6 and struct.unpack("<i", struct.pack("<f", sa.param_value))[0] == 4001
+    # set an INT32 bytewise, read it back
+    c.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", 7.5, 9)
+    c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "COM_DISARM_PRFLT")
+    wire = struct.unpack("<f", struct.pack("<i", 3))[0]
+    c.mav.param_set_send(1, 1, b"GF_ACTION", wire, 6)
+    v = c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "GF_ACTION")
+    assert struct.unpack("<i", struct.pack("<f", v.param_value))[0] == 3
+    assert sim.vehicles[0].params["GF_ACTION"] == 3
+    c.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
+    assert c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "MPC_XY_CRUISE").param_value == pytest.approx(5.0)
+
+
+def test_commands_in_the_wrong_state(px4):
+    sim, c = px4
+    v = sim.vehicles[0]
+    wait_until(lambda: v.commander.gps_ok, 5, "gps")
+    assert c.command(4242) == 3                            # unknown command: UNSUPPORTED
+    assert c.command(192, -1, 1, 0, math.nan, 47.3978, 8.5456, 520) == 1   # reposition disarmed
+    assert c.command(176, 1, 6, 0) == 1                   # OFFBOARD without a setpoint stream
+    assert c.command(176, 1, 99, 0) == 2                  # no such mode
+    v = _airborne(sim, c, 4.0)
+    assert c.command(400, 0) == 2                          # disarm in the air without force: DENIED
+    assert v.commander.armed
+
+
+def test_message_interval_request_ping_timesync(px4):
+    sim, c = px4
+    assert c.command(511, 30, 1e6 / 2) == 0               # ATTITUDE at 2 Hz of simulated time
+    assert sim.endpoints[0].streams[30][0] == pytest.approx(0.5)
+    assert c.command(511, 30, -1) == 0
+    assert 30 not in sim.endpoints[0].streams
+    assert c.command(511, 9999, 1000) == 3
+    c.mav.command_long_send(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0)
+    c.wait("HOME_POSITION", 3)
+    c.mav.ping_send(123456, 7, 0, 0)
+    p = c.wait("PING", 3, lambda m: m.get_srcSystem() == 1)
+    assert (p.seq, p.time_usec, p.target_system) == (7, 123456, 255)
+    c.mav.timesync_send(0, 987654321)
+    ts = c.wait("TIMESYNC", 3, lambda m: m.ts1 == 987654321)
+    assert ts.tc1 > 0
+
+
+def test_sim_clock_in_time_fields(px4):
+    sim, c = px4
+    a = c.wait("ATTITUDE", 3)
+    assert abs(a.time_boot_ms / 1000.0 - sim.t) < 1.0
+    st = c.wait("SYSTEM_TIME", 3)
+    assert abs((st.time_unix_usec / 1e6 - sim.epoch_unix) - st.time_boot_ms / 1000.0) < 0.05
+
+
+def test_telemetry_streams_present(px4):
+    sim, c = px4
+    for t in ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "EXTENDED_SYS_STATE",
+              "BATTERY_STATUS", "GPS_RAW_INT", "SYS_STATUS", "DISTANCE_SENSOR", "OBSTACLE_DISTANCE",
+              "GIMBAL_DEVICE_ATTITUDE_STATUS", "GIMBAL_MANAGER_STATUS", "VFR_HUD"):
+        c.wait(t, 4)
+    ss = c.wait("SYS_STATUS", 3, lambda m: m.onboard_control_sensors_health & (1 << 28))
+    assert ss.onboard_control_sensors_health & 32
+    b = c.wait("BATTERY_STATUS", 3)
+    assert 95 <= b.battery_remaining <= 100 and b.voltages[0] > 4000
+    ds = [c.wait("DISTANCE_SENSOR", 3) for _ in range(12)]
+    assert {d.id for d in ds} == set(range(6))
+    assert all(d.max_distance == 4000 for d in ds)
+    gp = c.wait("GLOBAL_POSITION_INT", 3, fresh=True)
+    lat, lon, _ = sim.vehicles[0].geo.to_geodetic(*sim.vehicles[0].position())
+    assert abs(gp.lat / 1e7 - lat) < 1e-6 and abs(gp.lon / 1e7 - lon) < 1e-6
+
+
+def test_mission_upload_download_clear_and_auto(px4):
+    sim, c = px4
+    v = sim.vehicles[0]
+    wait_until(lambda: v.commander.gps_ok, 5, "gps")
+    geo = v.geo
+    hx, hy, _ = v.home
+    wps = [(hx + 15, hy), (hx + 15, hy + 15)]
+    items = []
+    for i, (x, y) in enumerate(wps):
+        lat, lon, _ = geo.to_geodetic(x, y, 0)
+        items.append((i, 6, 16, 0.0, 1.0, 0.0, math.nan, int(lat * 1e7), int(lon * 1e7), 8.0))
+    c.mav.mission_count_send(1, 1, len(items), 0)
+    for _ in items:
+        req = c.wait("MISSION_REQUEST_INT", 3)
+        seq, frame, cmd, p1, p2, p3, p4, x, y, z = items[req.seq]
+        c.mav.mission_item_int_send(1, 1, seq, frame, cmd, 0, 1, p1, p2, p3, p4, x, y, z, 0)
+    assert c.wait("MISSION_ACK", 3).type == 0
+    # download
+    c.mav.mission_request_list_send(1, 1, 0)
+    assert c.wait("MISSION_COUNT", 3).count == 2
+    c.mav.mission_request_int_send(1, 1, 1, 0)
+    it = c.wait("MISSION_ITEM_INT", 3)
+    assert (it.seq, it.x, it.y, it.z) == (1, items[1][7], items[1][8], 8.0)
+    c.mav.mission_ack_send(1, 1, 0, 0)
+    # fence and rally lists, as QGroundControl asks at connect: empty but answered
+    for mt in (1, 2):
+        c.mav.mission_request_list_send(1, 1, mt)
+        assert c.wait("MISSION_COUNT", 3, lambda m: m.mission_type == mt).count == 0
+    # AUTO from the ground: arm, mission mode, visits both waypoints
+    assert c.command(400, 1) == 0
+    assert c.command(176, 1, 4, 4) == 0
+    reached = set()
+    while len(reached) < 2:
+        reached.add(c.wait("MISSION_ITEM_REACHED", 40).seq)
+    x, y, z = v.position()
+    assert math.hypot(x - wps[1][0], y - wps[1][1]) < 2.5 and abs(z - v.home[2] - 8.0) < 1.0
+    # clear
+    c.mav.mission_clear_all_send(1, 1, 0)
+    assert c.wait("MISSION_ACK", 3).type == 0
+    assert v.mission.items(0) == []
+
+
+def test_mission_outside_fence_is_refused(px4):
+    sim, c = px4
+    v = sim.vehicles[0]
+    wait_until(lambda: v.commander.gps_ok, 5, "gps")
+    lat, lon, _ = v.geo.to_geodetic(-50.0, 20.0, 0.0)      # west of the world box
+    c.mav.mission_count_send(1, 1, 1, 0)
+    c.wait("MISSION_REQUEST_INT", 3)
+    c.mav.mission_item_int_send(1, 1, 0, 6, 16, 0, 1, 0, 2, 0, math.nan, int(lat * 1e7), int(lon * 1e7), 10, 0)
+    assert c.wait("MISSION_ACK", 3).type == 0
+    assert c.command(300, 0, 0) == 2
+
+
+def test_gimbal_v2(px4):
+    sim, c = px4
+    v = sim.vehicles[0]
+    c.mav.command_long_send(1, 1, 512, 0, 280, 0, 0, 0, 0, 0, 0)
+    info = c.wait("GIMBAL_MANAGER_INFORMATION", 3)
+    assert info.gimbal_device_id == 1 and info.pitch_min == pytest.approx(-math.pi / 2)
+    c.mav.command_long_send(1, 1, 512, 0, 283, 0, 0, 0, 0, 0, 0)
+    assert c.wait("GIMBAL_DEVICE_INFORMATION", 3).gimbal_device_id == 1
+    assert c.command(1001, -2, -2, -1, -1, 0, 0, 1) == 0          # take primary control
+    st = c.wait("GIMBAL_MANAGER_STATUS", 3, lambda m: m.primary_control_sysid == 255)
+    assert st.primary_control_compid == 190
+    assert c.command(1000, -60, 30, math.nan, math.nan, 0, 0, 1) == 0
+    wait_until(lambda: abs(v.gimbal.pitch + 60) < 0.5 and abs(v.gimbal.yaw_rel - 30) < 0.5, 5, "slew")
+    att = c.wait("GIMBAL_DEVICE_ATTITUDE_STATUS", 3, fresh=True)
+    from flight_sim.control.mathutil import euler_from_quat
+    _, pitch, yaw = euler_from_quat(tuple(att.q))
+    assert math.degrees(pitch) == pytest.approx(-60, abs=1) and math.degrees(yaw) == pytest.approx(30, abs=1)
+    # tilt is clamped to 0..-90, slewed at the rate limit
+    assert c.command(1000, -150, 0, math.nan, math.nan, 0, 0, 1) == 0
+    wait_until(lambda: abs(v.gimbal.pitch + 90) < 0.5, 5, "clamp")
+    # another sysid is not primary: denied
+    # a second GCS speaking to the vehicle's listen port from its own port: answered there
+    other = Client(0, sysid=42, url=f"udpout:127.0.0.1:{PORT + 40}")
+    try:
+        other.mav.command_long_send(1, 1, 1000, 0, -10, 0, math.nan, math.nan, 0, 0, 1)
+        assert other.wait("COMMAND_ACK", 3, lambda a: a.command == 1000).result == 2
+    finally:
+        other.close()
+    # stream-mode attitude setpoint with yaw lock
+    from flight_sim.control.mathutil import quat_from_euler
+    q = quat_from_euler(0, math.radians(-20), math.radians(90))
+    c.mav.gimbal_manager_set_attitude_send(1, 1, 16, 1, list(q), math.nan, math.nan, math.nan)
+    wait_until(lambda: abs(v.gimbal.pitch + 20) < 0.5 and v.gimbal.yaw_lock, 5, "set_attitude")
+
+
+def test_offboard_loss_fails_safe_to_hold_then_land(px4):
+    sim, c = px4
+    v = _airborne(sim, c, 5.0)
+    for _ in range(5):
+        c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, 2.0, 0.0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert c.command(176, 1, 6, 0) == 0
+    assert v.commander.mode == "OFFBOARD"
+    # stop streaming: hold after COM_OF_LOSS_T of wall time, then land
+    wait_until(lambda: v.commander.mode == "HOLD", 3, "failsafe hold")
+    wait_until(lambda: v.commander.mode == "LAND", 10, "failsafe land")
+
+
+def test_geofence_holds_at_the_world_box(px4):
+    sim, c = px4
+    v = _airborne(sim, c, 5.0)
+    n, e, _ = v.world_to_local(*v.position())
+    # stream a velocity setpoint west, towards x = 0 (the world's western wall)
+    import threading
+    stop = threading.Event()
+
+    def stream():
+        while not stop.is_set():
+            c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 0.0, -5.0, 0.0,
+                                                     0, 0, 0, 0, 0)
+            stop.wait(0.05)
+    th = threading.Thread(target=stream, daemon=True)
+    th.start()
+    try:
+        wait_until(lambda: v.commander.mode == "OFFBOARD" or c.command(176, 1, 6, 0) == 0, 3, "offboard")
+        wait_until(lambda: v.commander.failsafe == "geofence", 30, "fence")
+    finally:
+        stop.set()
+        th.join()
+    x, y, z = v.position()
+    assert v.commander.mode == "HOLD" and x > -0.5
+
+
+def test_battery_exhaustion_lands(px4):
+    sim, c = px4
+    v = _airborne(sim, c, 5.0)
+    v.battery.remaining = 0.052
+    wait_until(lambda: v.commander.mode == "LAND", 8, "emergency land")
+    wait_until(lambda: not v.commander.armed, 30, "landed and disarmed")
+    assert any("Emergency battery" in t for _, t in v.statustexts)
+
+
+def test_tlog_opens_in_pymavlink(px4, tmp_path):
+    sim, c = px4
+    c.wait("GLOBAL_POSITION_INT", 3)
+    for ep in sim.endpoints:
+        ep.tlog.flush()
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(tmp_path / "vehicle1.tlog"))
+    types, stamps = set(), []
+    while True:
+        m = log.recv_match()
+        if m is None:
+            break
+        types.add(m.get_type())
+        stamps.append(m._timestamp)
+    assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE"} <= types
+    assert stamps == sorted(stamps) and stamps[0] >= sim.epoch_unix - 1
