@@ -39,7 +39,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--tlog-dir", default="flight_sim_logs", help="where vehicle<sysid>.tlog files go")
     p.add_argument("--no-tlog", action="store_true", help="write no telemetry logs")
     p.add_argument("--lockstep", action="store_true",
-                   help="let the comms clock's lockstep master grant simulated time (needs comms.clock)")
+                   help="host the mission: Zenoh router, radio shaping, the lockstep time master, camera frames")
+    p.add_argument("--zenoh-port", type=int, default=None, help="--lockstep: Zenoh router port on loopback (7447)")
+    p.add_argument("--no-degradation", action="store_true",
+                   help="--lockstep: leave limited-detection robots' cameras undegraded (their cap still applies)")
     p.add_argument("--quiet", "-q", action="store_true", help="log warnings only")
     return p
 
@@ -102,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
              "off" if args.no_tlog else args.tlog_dir)
     try:
         if args.lockstep:
-            return _run_lockstep(sim, config, stop)
+            return _run_lockstep(sim, config, stop, args)
         wall0 = time.monotonic()
         sim.run(speed=0.0 if args.fast else args.speed, duration=args.duration, should_stop=lambda: stop["now"])
         wall = time.monotonic() - wall0
@@ -112,16 +115,29 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _run_lockstep(sim: Simulation, config, stop) -> int:
-    try:
-        from comms import clock  # noqa: F401
-    except ImportError:
-        print("flight-sim: --lockstep needs comms.clock, which this checkout does not have yet; "
-              "Simulation.step_until(t) is the seam it will drive", file=sys.stderr)
+def _run_lockstep(sim: Simulation, config, stop, args) -> int:
+    from comms.session import DEFAULT_PORT
+
+    from .mission_host import MissionHost
+
+    if config.mission.robots != len(sim.vehicles):
+        print(f"flight-sim: --lockstep: the scenario has {config.mission.robots} robots (mission.robots) but "
+              f"--vehicles is {len(sim.vehicles)}; the time master would wait for robots that never come",
+              file=sys.stderr)
         return 2
-    print("flight-sim: --lockstep: comms.clock has no lockstep master API this simulator knows yet",
-          file=sys.stderr)
-    return 2
+    port = args.zenoh_port or DEFAULT_PORT
+    try:
+        host = MissionHost(sim, config, port, degrade_limited=not args.no_degradation)
+    except Exception as e:  # zenoh raises its own error type when the port is taken
+        print(f"flight-sim: cannot host the mission on Zenoh port {port}: {e}", file=sys.stderr)
+        return 1
+    log.info("mission %r: Zenoh router on port %d, lockstep participants rc + %d robots",
+             config.mission.name, port, len(sim.vehicles))
+    try:
+        host.run(should_stop=lambda: stop["now"] or (args.duration is not None and sim.t >= args.duration))
+    finally:
+        host.close()
+    return 0
 
 
 if __name__ == "__main__":

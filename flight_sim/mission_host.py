@@ -1,0 +1,331 @@
+"""What flight-sim hosts for a mission in lockstep: the Zenoh router, the radio medium, the mission clock
+and the cameras.
+
+    host = MissionHost(sim, config, zenoh_port=7447)
+    host.run(should_stop=lambda: False)      # until every participant has left, or should_stop()
+    host.close()
+
+Parts (comms/README.md, "Flight-sim (the master's owner)"):
+
+- the Zenoh **router** every agent and the RC connect to (``comms.session.open_router``);
+- the **LinkShaper** (the radio medium), with each robot at its vehicle's position and the RC at the
+  world's base station; the simulator's own node ``sim`` hears what the RC broadcasts;
+- the **TimeMaster**: participants ``rc`` and ``uav/<i>`` for every vehicle; ``advance`` steps the
+  physics (``Simulation.step_until``);
+- one **camera queryable** per vehicle on ``uav/<i>/frames`` (``uav_agent/sensing.py``'s ``ZenohCamera``):
+  parameters ``t0``, ``n``, ``fps``; the reply is an ``OffloadBatch`` of ``Frame`` records (JPEG + sim time,
+  position, attitude, gimbal, ground-truth fire share), rendered with the world camera at the CNN input
+  resolution (``sensing.render_width_px`` x ``render_height_px``) from the pose the vehicle had at ``t0``;
+- the presence token ``presence/sim``.
+
+Before every participant has joined, no mission time passes (the clock's first call is a barrier), so
+no physics frame runs and the vehicles would be silent. Agents connect to their autopilot *before*
+they join the clock (MAVSDK waits for a heartbeat on the wall clock), so until then the host answers
+MAVLink at mission time 0 and sends a heartbeat per wall second. Nothing it does then moves a vehicle.
+
+The MAVLink gate (DESIGN.md: "A participant's time request should carry ... the MAVLink sequence
+number of its last command"): ``gate`` holds a step while a participant's ``mavlink_seq`` note is ahead
+of what its vehicle has applied, pumping the vehicle's MAVLink input at the current time meanwhile. It
+needs the vehicle to count what it applied (``Vehicle.applied_seq``) and the agent to set the note
+(``clock.set_note("mavlink_seq", ...)``); while either is missing the gate lets every step through and
+the order of a setpoint and the next step relies on loopback UDP being delivered before the agent's
+Zenoh time request reaches this process.
+
+Limited-detection robots (``d3arc.decision.limited_detection_robots``, the same draw the RC and the
+agents make) get a degraded camera (``Degradation.draw``: blur, glare or exposure) unless
+``degrade_limited`` is off. That adds a physical reason to the paper's confidence cap, which the RC and
+the agents still apply.
+"""
+
+from __future__ import annotations
+
+import bisect
+import collections
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import cv2
+
+from comms.channel import ChannelModel
+from comms.clock import TimeMaster
+from comms.keys import RC, SIM, Keys, uav_index, uav_node
+from comms.link import LinkShaper
+from comms.messages import Frame, MissionControl, OffloadBatch, TimeRequest, decode
+from comms.session import declare_presence, open_router
+
+from .camera import Camera, Degradation
+from .world.geometry import CameraPose
+
+log = logging.getLogger("flight_sim.mission")
+
+JPEG_QUALITY = 90
+MAX_WINDOW_FRAMES = 1000
+PREROLL_HEARTBEAT_S = 1.0        # wall seconds between heartbeats while the participants join
+POSE_HISTORY = 20_000            # grants of pose history kept per vehicle (about a minute at 0.1 s ticks)
+CAMERA_CLEARANCE_M = 0.25        # a camera on a landed vehicle still sits above the ground
+
+
+@dataclass(frozen=True)
+class PoseSample:
+    t: float
+    position: tuple[float, float, float]
+    attitude_deg: tuple[float, float, float]     # body roll, pitch, yaw (NED heading)
+    gimbal_tilt_deg: float                        # below the horizon, 0..90
+    gimbal_pan_deg: float                         # from the nose
+    camera_yaw_deg: float                         # the camera's heading (NED)
+
+
+def pose_of(vehicle, t: float) -> PoseSample:
+    (x, y, z), heading, pitch, cam_yaw = vehicle.camera_pose()
+    s = vehicle.body.state
+    return PoseSample(float(t), (float(x), float(y), float(z)),
+                      (math.degrees(s.roll), math.degrees(s.pitch), float(heading)),
+                      float(min(90.0, max(0.0, -pitch))), float(vehicle.gimbal.yaw_rel), float(cam_yaw))
+
+
+def parse_window(parameters: str) -> tuple[float, int, float]:
+    """``t0=<s>;n=<frames>;fps=<Hz>`` -> (t0, n, fps); ValueError naming what is wrong."""
+    vals = {}
+    for part in parameters.split(";"):
+        if "=" in part:
+            k, v = part.split("=", 1)
+            vals[k.strip()] = v.strip()
+    try:
+        t0, n, fps = float(vals["t0"]), int(vals["n"]), float(vals["fps"])
+    except KeyError as e:
+        raise ValueError(f"missing parameter {e.args[0]!r}: expected t0=<s>;n=<frames>;fps=<Hz>") from None
+    except ValueError:
+        raise ValueError(f"bad window parameters {parameters!r}: expected t0=<s>;n=<frames>;fps=<Hz>") from None
+    if not (math.isfinite(t0) and t0 >= 0):
+        raise ValueError(f"t0 = {t0} is not a mission time (>= 0 s)")
+    if not 1 <= n <= MAX_WINDOW_FRAMES:
+        raise ValueError(f"n = {n} frames is out of range 1..{MAX_WINDOW_FRAMES}")
+    if not (math.isfinite(fps) and 0 < fps <= 1000):
+        raise ValueError(f"fps = {fps} is out of range (0, 1000]")
+    return t0, n, fps
+
+
+class MissionHost:
+    def __init__(self, sim, config, zenoh_port: int, *, degrade_limited: bool = True, max_step_s: float | None = None,
+                 session=None):
+        self.sim, self.config = sim, config
+        self.keys = Keys(config.mission.name)
+        self.n = len(sim.vehicles)
+        self.nodes = [uav_node(i) for i in range(self.n)]
+        self.base_station = tuple(float(c) for c in sim.world.base_station[:3])
+        self.ended = threading.Event()
+        self.end_reason = ""
+        self._own_session = session is None
+        self.session = open_router(zenoh_port) if session is None else session
+        self._entities = []
+        self._render_lock = threading.Lock()
+        self._poses = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
+        self._pose_times = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
+        self._record_poses(sim.t)
+        self.frames_served = 0
+        try:
+            self.shaper = LinkShaper(self.session, self.keys, ChannelModel.from_config(config), self._positions)
+            self.shaper.attach_local(SIM, lambda d: self._on_control(d.msg), MissionControl)
+            self.master = TimeMaster(self.session, self.keys, [RC] + self.nodes, advance=self._advance,
+                                     gate=self._gate, shaper=self.shaper, max_step_s=max_step_s, t0=sim.t,
+                                     on_lost=self._on_lost)
+            self.cameras = self._make_cameras(degrade_limited)
+            for i in range(self.n):
+                self._entities.append(self.session.declare_queryable(self.keys.frames(i), self._frame_handler(i)))
+            self._entities.append(self.session.declare_subscriber(self.keys.control(), self._on_control_sample))
+            self._entities.append(declare_presence(self.session, self.keys.presence(SIM)))
+        except Exception:
+            self.close()
+            raise
+
+    # -- the world seen by the radio and the cameras ----------------------------------------------------
+    def _positions(self, _t: float) -> dict[str, tuple[float, float, float]]:
+        # Called while the master is not advancing: the vehicles are where time t has them.
+        pos = {RC: self.base_station}
+        for node, v in zip(self.nodes, self.sim.vehicles):
+            pos[node] = tuple(float(c) for c in v.position())
+        return pos
+
+    def _record_poses(self, t: float) -> None:
+        for i, v in enumerate(self.sim.vehicles):
+            self._poses[i].append(pose_of(v, t))
+            self._pose_times[i].append(float(t))
+
+    def pose_at(self, i: int, t: float) -> PoseSample:
+        """The pose vehicle ``i`` had at mission time ``t`` (the last sample at or before it; samples are
+        taken at every grant, so at the start of a sensing window, itself a grant time)."""
+        times = self._pose_times[i]
+        k = bisect.bisect_right(times, t + 1e-9) - 1
+        return self._poses[i][max(k, 0)]
+
+    def _make_cameras(self, degrade_limited: bool) -> list[Camera]:
+        limited: tuple[int, ...] = ()
+        if degrade_limited:
+            from d3arc.decision import limited_detection_robots
+            limited = limited_detection_robots(self.config)
+        cams = []
+        seed = self.config.mission.seed
+        for i in range(self.n):
+            deg = Degradation.draw(seed * 1000 + i) if i in limited else None
+            cams.append(Camera.from_config(self.sim.world, self.config, degradation=deg, seed=seed * 1000 + i))
+            if deg is not None:
+                log.info("robot %d is limited-detection: its camera is degraded (%s)", i, deg)
+        return cams
+
+    def warm_up(self) -> None:
+        """Build the camera's scene (textures, tree sprites) before the first window is asked for."""
+        with self._render_lock:
+            try:
+                self.render(0, 0.0, 1, self.cameras[0].fps)
+            except Exception as e:  # a warm-up failure shows again, with its reason, on the first query
+                log.debug("camera warm-up: %s", e)
+
+    # -- camera service -------------------------------------------------------------------------------
+    def render(self, i: int, t0: float, n: int, fps: float) -> OffloadBatch:
+        cam = self.cameras[i]
+        p = self.pose_at(i, t0)
+        x, y, z = p.position
+        ground = float(self.sim.world.terrain_height(x, y))
+        pose = CameraPose(x, y, max(z, ground + CAMERA_CLEARANCE_M), p.camera_yaw_deg, p.gimbal_tilt_deg)
+        if fps != cam.fps:
+            cam.fps = fps
+        frames = cam.render_window(pose, t0, n)
+        out = []
+        for f in frames:
+            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(f.image, cv2.COLOR_RGB2BGR),
+                                   [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+            if not ok:
+                raise RuntimeError("JPEG encoding failed")
+            out.append(Frame(jpeg=buf.tobytes(), sim_time_s=float(f.t), position_m=(x, y, pose.z),
+                             attitude_deg=p.attitude_deg, gimbal_deg=(p.gimbal_tilt_deg, p.gimbal_pan_deg),
+                             fire_share=float(f.fire_share)))
+        return OffloadBatch(robot=i, timestep=0, frames=tuple(out), charged_bytes=0, sent_at_s=float(t0))
+
+    def _frame_handler(self, i: int):
+        key = self.keys.frames(i)
+
+        def handle(query) -> None:
+            # The agent waits in this get, not in the clock: the master cannot advance meanwhile, so the
+            # pose history and the fire are those of the agent's present.
+            try:
+                t0, n, fps = parse_window(str(query.parameters))
+                with self._render_lock:
+                    batch = self.render(i, t0, n, fps)
+                query.reply(key, batch.encode())
+                self.frames_served += n
+            except Exception as e:
+                log.warning("camera %d: window %r refused: %s", i, str(query.parameters), e)
+                try:
+                    query.reply_err(f"camera {i}: {e}".encode())
+                except Exception:
+                    pass
+
+        return handle
+
+    # -- the clock ------------------------------------------------------------------------------------
+    def _advance(self, _t_from: float, t_to: float) -> None:
+        self.sim.step_until(t_to)
+        self._record_poses(t_to)
+
+    def _gate(self, pid: str, req: TimeRequest) -> bool:
+        want = req.notes.get("mavlink_seq")
+        i = uav_index(pid)
+        if want is None or i is None or i >= self.n:
+            return True
+        v = self.sim.vehicles[i]
+        applied = getattr(v, "applied_seq", None)
+        if applied is None:
+            return True
+        if applied >= want:
+            return True
+        # The command may be in the socket already: take it in at the present mission time.
+        v.endpoint.poll(self.sim.t)
+        return getattr(v, "applied_seq", want) >= want
+
+    def _on_lost(self, pid: str) -> None:
+        log.error("%s vanished: the mission clock goes on without it", pid)
+
+    def _on_control_sample(self, sample) -> None:
+        msg = decode(sample.payload.to_bytes(), str(sample.key_expr), MissionControl)
+        if msg is not None:
+            self._on_control(msg)
+
+    def _on_control(self, msg: MissionControl) -> None:
+        if msg.command == "terminate" and not self.ended.is_set():
+            self.end_reason = msg.reason or ("success" if msg.success else "terminated")
+            log.info("the RC ended the mission at %.3f s (%s)", msg.at_s, self.end_reason)
+            self.ended.set()
+
+    # -- the whole mission ------------------------------------------------------------------------------
+    def preroll(self, should_stop=lambda: False) -> bool:
+        """Answer MAVLink at the present mission time until every participant has asked for time;
+        False if stopped first."""
+        threading.Thread(target=self.warm_up, name="camera-warm-up", daemon=True).start()
+        last_hb = 0.0
+        reported = None
+        while not should_stop():
+            waiting = self.master.waiting_for()
+            if not waiting:
+                return True
+            for ep in self.sim.endpoints:
+                ep.poll(self.sim.t)
+            wall = time.monotonic()
+            if wall - last_hb >= PREROLL_HEARTBEAT_S:
+                last_hb = wall
+                for ep in self.sim.endpoints:
+                    ep.send_heartbeat()
+            if waiting != reported:
+                log.info("waiting for %s to join the mission clock", ", ".join(waiting))
+                reported = waiting
+            time.sleep(0.02)
+        return False
+
+    def run(self, should_stop=lambda: False, linger_s: float = 20.0) -> float:
+        """Pre-roll, then grant time until every participant has left, ``should_stop()``, or ``linger_s``
+        wall seconds after the RC ended the mission; returns the mission time reached."""
+        if not self.preroll(should_stop):
+            self.master.stop()
+            return self.master.t
+        log.info("every participant joined: the mission clock starts at %.3f s", self.master.t)
+        wall0 = time.monotonic()
+        thread = self.master.start()
+        ended_at = None
+        while thread.is_alive():
+            if should_stop():
+                log.info("stopping the mission clock at %.3f s", self.master.t)
+                break
+            if self.ended.is_set():
+                ended_at = ended_at or time.monotonic()
+                if time.monotonic() - ended_at > linger_s:
+                    log.warning("participants still in the clock %.0f s after the mission ended: %s",
+                                linger_s, ", ".join(sorted(self.master.participants)) or "none")
+                    break
+            thread.join(0.1)
+        self.master.stop()
+        wall = time.monotonic() - wall0
+        log.info("mission clock stopped at %.3f s after %.1f s wall (%.1fx real time); %d frames rendered",
+                 self.master.t, wall, self.master.t / max(wall, 1e-9), self.frames_served)
+        return self.master.t
+
+    def close(self) -> None:
+        for e in self._entities:
+            try:
+                e.undeclare()
+            except Exception:
+                pass
+        self._entities = []
+        for part in ("master", "shaper"):
+            obj = getattr(self, part, None)
+            if obj is not None:
+                try:
+                    obj.close()
+                except Exception as e:
+                    log.debug("closing %s: %s", part, e)
+        if self._own_session:
+            try:
+                self.session.close()
+            except Exception:
+                pass
