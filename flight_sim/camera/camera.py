@@ -185,6 +185,14 @@ class Camera:
         t = self._cast(pose, dirs)
         sky = ~np.isfinite(t)
         tf = np.where(sky, FAR_M, t)
+        if s > 1:
+            # Scaling up across a silhouette would blend near and far depths into a bright seam of
+            # haze; pull the far side of each depth edge to the near depth instead (the near surface
+            # grows by at most one cast cell, which the scaling-up then softens).
+            tmin = cv2.erode(tf.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.float64)
+            edge = tf > 1.25 * tmin
+            tf = np.where(edge, tmin, tf)
+            sky &= ~edge
         hit = o[None, None, :] + tf[..., None] * dirs
         # Per-pixel terms that vary smoothly are computed here on the cast grid, then scaled up:
         # final ground colour = texture x K + B (haze, sky, vignette folded in), with a detail pattern
@@ -523,31 +531,37 @@ class Camera:
                 layers.append((p, is_flame))
         if not layers:
             return None
-        u0 = max(0, int(min(np.min(p[0] - 3 * p[2]) for p, _ in layers)))
-        u1 = min(wi, int(max(np.max(p[0] + 3 * p[2]) for p, _ in layers)) + 1)
-        v0 = max(0, int(min(np.min(p[1] - 3 * p[3]) for p, _ in layers)))
-        v1 = min(hi, int(max(np.max(p[1] + 3 * p[3]) for p, _ in layers)) + 1)
-        if u0 >= u1 or v0 >= v1:
+        boxes = []
+        for p, _ in layers:
+            boxes.append((max(0, int(np.min(p[0] - 3 * p[2]))), min(wi, int(np.max(p[0] + 3 * p[2])) + 1),
+                          max(0, int(np.min(p[1] - 3 * p[3]))), min(hi, int(np.max(p[1] + 3 * p[3])) + 1)))
+        boxes = [bx if bx[0] < bx[1] and bx[2] < bx[3] else None for bx in boxes]
+        live = [bx for bx in boxes if bx is not None]
+        if not live:
             return None
-        bw, bh = u1 - u0, v1 - v0
-        # Fire and smoke are soft: a grid of at most ~128 cells, never finer than an output pixel.
-        q = max(self.ss, int(math.ceil(max(bw, bh) / 128)))
-        lw, lh = -(-bw // q), -(-bh // q)
-        xs = u0 + (np.arange(lw) + 0.5) * q
-        ys = v0 + (np.arange(lh) + 0.5) * q
-        dpad = np.full((lh * q, lw * q), FAR_M, np.float32)
-        dpad[:bh, :bw] = bg.depth[v0:v1, u0:u1]
-        depth = dpad.reshape(lh, q, lw, q).min(axis=(1, 3))
-        vig = cv2.resize(np.ascontiguousarray(self._vignette_i[v0:v1:q, u0:u1:q, 0]), (lw, lh))
+        u0, u1 = min(bx[0] for bx in live), max(bx[1] for bx in live)
+        v0, v1 = min(bx[2] for bx in live), max(bx[3] for bx in live)
         region = bg.colour[v0:v1, u0:u1].copy()
-        flame = None
-        for (u, v, su, sv, dist, rgb, strength), is_flame in layers:
+        flame = np.zeros((v1 - v0, u1 - u0), np.float32)
+        for ((u, v, su, sv, dist, rgb, strength), is_flame), box in zip(layers, boxes):
+            if box is None:
+                continue
+            lu0, lu1, lv0, lv1 = box
+            bw, bh = lu1 - lu0, lv1 - lv0
+            # Each layer on its own grid of at most ~128 cells over its box (flames stay sharp when
+            # the plume is large), never finer than an output pixel.
+            q = max(self.ss, int(math.ceil(max(bw, bh) / 128)))
+            lw, lh = -(-bw // q), -(-bh // q)
+            xs = lu0 + (np.arange(lw) + 0.5) * q
+            ys = lv0 + (np.arange(lh) + 0.5) * q
+            sub = (slice(lv0 - v0, lv1 - v0), slice(lu0 - u0, lu1 - u0))
+            vig = cv2.resize(np.ascontiguousarray(self._vignette_i[lv0:lv1:q, lu0:lu1:q, 0]), (lw, lh))
             # Widen sub-cell blobs to the cell so that they are sampled, not missed.
             su = np.sqrt(su ** 2 + 0.25 * q * q)
             sv = np.sqrt(sv ** 2 + 0.25 * q * q)
             gx = np.exp(-0.5 * ((xs[None, :] - u[:, None]) / su[:, None]) ** 2).astype(np.float32)
             gy = np.exp(-0.5 * ((ys[None, :] - v[:, None]) / sv[:, None]) ** 2).astype(np.float32)
-            dens = (strength * (1.4 if is_flame else 1.0)).astype(np.float32)
+            dens = (strength * (1.0 if is_flame else 1.0)).astype(np.float32)
             # One product for the five maps: r, g, b (density-weighted), density, density x distance.
             wts = np.concatenate([rgb, np.ones((len(u), 1)), dist[:, None]], 1).astype(np.float32) * dens[:, None]
             wy = (wts[:, :, None] * gy[:, None, :]).reshape(len(u), 5 * lh)
@@ -559,31 +573,34 @@ class Camera:
             col = np.moveaxis(stack[:3], 0, -1) * (inv * alpha)[..., None] * vig[..., None]
             if is_flame:
                 # Flames: occlusion per pixel at full resolution, so trees cut them sharply.
-                col *= 1.9  # emission: brighter than any lit surface, saturating to yellow-white
+                col *= 1.6  # emission: brighter than any lit surface, saturating to yellow-white
                 grid = np.dstack([col, alpha, d])
                 if q > 1:
                     grid = cv2.resize(grid, (lw * q, lh * q), interpolation=cv2.INTER_LINEAR)
                 grid = grid[:bh, :bw]
-                occ = bg.depth[v0:v1, u0:u1] - grid[..., 4]
+                occ = bg.depth[lv0:lv1, lu0:lu1] - grid[..., 4]
                 occ *= 1.0 / 3.0
                 occ += 1.0
                 np.clip(occ, 0.0, 1.0, out=occ)
-                flame = grid[..., 3] * occ
-                region *= (1.0 - flame)[..., None]
-                region += grid[..., :3] * occ[..., None]
+                a = grid[..., 3] * occ
+                r = region[sub]
+                r *= (1.0 - a)[..., None]
+                r += grid[..., :3] * occ[..., None]
+                flame[sub] = a
             else:
-                # Smoke: soft, occluded per grid cell against the min-pooled depth.
+                # Smoke: soft, occluded per grid cell against the min-pooled depth buffer.
+                dpad = np.full((lh * q, lw * q), FAR_M, np.float32)
+                dpad[:bh, :bw] = bg.depth[lv0:lv1, lu0:lu1]
+                depth = dpad.reshape(lh, q, lw, q).min(axis=(1, 3))
                 occ = np.clip((depth - d) * (1.0 / 6.0) + 1.0, 0.0, 1.0)
                 grid = np.dstack([col * occ[..., None], 1.0 - alpha * occ])
                 if q > 1:
                     grid = cv2.resize(grid, (lw * q, lh * q), interpolation=cv2.INTER_LINEAR)
                 grid = grid[:bh, :bw]
-                region *= grid[..., 3:4]
-                region += grid[..., :3]
-                if flame is not None:
-                    flame = flame * grid[..., 3]
-        if flame is None:
-            flame = np.zeros((bh, bw), np.float32)
+                r = region[sub]
+                r *= grid[..., 3:4]
+                r += grid[..., :3]
+                flame[sub] *= grid[..., 3]
         return (v0, v1, u0, u1), region, flame
 
     def _frame_rng(self, seed: int, t: float) -> np.random.Generator:

@@ -35,12 +35,16 @@ class Scene:
         ny = int(round((t.y1 - t.y0) / TEXEL_M)) + 1
         rng = np.random.default_rng([world.seed, 71])
         self.tree_rgb = self._tree_colours(rng)
-        base = self._ground(rng, nx, ny)
+        base, shade = self._ground(rng, nx, ny)
         self._bake_canopy(base)
+        # Sun shading after the canopy, so that the forest on a shaded slope is shaded too.
+        base = np.clip(base * shade[..., None], 0, 255).astype(np.uint8)
+        del shade
         self.levels = [base]
         while min(self.levels[-1].shape[:2]) > 64 and len(self.levels) < 6:
             self.levels.append(cv2.pyrDown(self.levels[-1]))
         self.detail = self._detail_tile(rng)
+        del self.world  # shared between equal worlds: keep no reference to one of them
 
     # -- ground --------------------------------------------------------------------------------------
     def _ground(self, rng, nx, ny) -> np.ndarray:
@@ -85,9 +89,8 @@ class Scene:
         albedo = floor * d + open_ground * (1 - d)
         albedo = albedo * (1 - w_rock) + rock * w_rock
         albedo = albedo * (1.0 + mottling[..., None])
-        shade = (0.42 + 0.85 * lambert) * occl
-        colour = albedo * shade[..., None]
-        return np.clip(colour * 255.0, 0, 255).astype(np.uint8)
+        shade = ((0.42 + 0.85 * lambert) * occl).astype(np.float32)
+        return np.clip(albedo * 255.0, 0, 255).astype(np.uint8), shade
 
     def _canopy_density(self, nx, ny) -> np.ndarray:
         """Smoothed tree cover (0..1) on the texel grid: the forest floor under and between crowns."""
@@ -129,11 +132,13 @@ class Scene:
             cy = (f.y[i] - self.y0) / TEXEL_M
             r = f.crown_radius[i] / TEXEL_M
             col = self.tree_rgb[i]
-            dark = tuple(int(v) for v in np.clip(col * 255 * 0.85, 0, 255))
-            lit = tuple(int(v) for v in np.clip(col * 255 * 1.45, 0, 255))
-            cv2.circle(img, (int(cx * sub), int(cy * sub)), int(r * sub), dark, -1, cv2.LINE_AA, 2)
-            off = 0.3 * r
-            cv2.circle(img, (int((cx + s[0] * off) * sub), int((cy + s[1] * off) * sub)), int(r * 0.55 * sub),
+            # Dark crowns with a small highlight: from afar they read as canopy, and under a tree
+            # sprite as the shade at its foot.
+            dark = tuple(int(v) for v in np.clip(col * 255 * 0.7, 0, 255))
+            lit = tuple(int(v) for v in np.clip(col * 255 * 1.15, 0, 255))
+            cv2.circle(img, (int(cx * sub), int(cy * sub)), int(0.7 * r * sub), dark, -1, cv2.LINE_AA, 2)
+            off = 0.35 * r
+            cv2.circle(img, (int((cx + s[0] * off) * sub), int((cy + s[1] * off) * sub)), int(r * 0.35 * sub),
                        lit, -1, cv2.LINE_AA, 2)
 
     def _detail_tile(self, rng) -> np.ndarray:
@@ -151,9 +156,20 @@ class Scene:
 
 
 def scene_of(world) -> Scene:
-    """The world's scene, built on first use and kept on the world object."""
+    """The world's scene, built on first use. Kept on the terrain object and keyed by the forest, so
+    the missions of one world seed (which share the terrain and differ only by the burnt patch) share
+    scenes when their forests are equal."""
     sc = getattr(world, "_camera_scene", None)
+    if sc is not None:
+        return sc
+    f = world.forest
+    key = (len(f), float(f.x.sum()), float(f.y.sum()), world.seed)
+    cache = world.terrain.__dict__.setdefault("_camera_scenes", {})
+    sc = cache.get(key)
     if sc is None:
         sc = Scene(world)
-        world._camera_scene = sc
+        if len(cache) >= 4:
+            cache.pop(next(iter(cache)))
+        cache[key] = sc
+    world._camera_scene = sc
     return sc

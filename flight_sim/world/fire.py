@@ -49,15 +49,15 @@ class Fire:
     def _consts(self):
         if "c" not in self._rng_cache:
             rng = np.random.default_rng([self.seed, 31])
-            n = 26
+            n = 28
             r = self.radius * np.sqrt(rng.random(n)) * 0.85
             a = rng.random(n) * 2 * np.pi
             # Tongues near the middle of the patch burn tallest.
-            tall = (1.0 - 0.55 * (r / self.radius) ** 2) * rng.uniform(0.55, 1.0, n)
+            tall = (1.0 - 0.5 * (r / self.radius) ** 2) * rng.uniform(0.35, 1.0, n)
             self._rng_cache["c"] = dict(
                 fx=r * np.cos(a), fy=r * np.sin(a), fh=tall,
                 ff1=rng.uniform(1.3, 3.7, n), ff2=rng.uniform(4.0, 7.5, n), fp1=rng.random(n) * 2 * np.pi,
-                fp2=rng.random(n) * 2 * np.pi, fw=rng.uniform(1.1, 2.0, n),
+                fp2=rng.random(n) * 2 * np.pi, fw=rng.uniform(0.7, 1.5, n),
                 sphase=rng.random(48), sx=rng.normal(0, 1, 48), sy=rng.normal(0, 1, 48),
                 sshade=rng.uniform(-0.08, 0.08, 48))
         return self._rng_cache["c"]
@@ -100,13 +100,13 @@ class Fire:
         base = self.z + 0.75 * self.flame_height
         top = self.z + self.height
         w = self.wind(t)
-        sigma = 2.0 + 6.5 * age
+        sigma = 2.5 + 8.0 * age
         z = base + (top - base - 0.8 * sigma) * np.sqrt(age)
         drift = age * life * 0.9
         x = self.x + w[0] * drift + c["sx"] * (1.0 + 3.0 * age)
         y = self.y + w[1] * drift + c["sy"] * (1.0 + 3.0 * age)
-        opacity = 0.32 * np.clip(age / 0.06, 0, 1) * (1.0 - age) ** 0.9
-        g = (0.34 + 0.32 * age + c["sshade"])[:, None]
+        opacity = 0.95 * np.clip(age / 0.06, 0, 1) * (1.0 - age) ** 0.7
+        g = (0.30 + 0.28 * age + c["sshade"])[:, None]
         rgb = np.concatenate([g * 1.02, g * 0.98, g * 0.95], axis=1)
         return Particles(np.stack([x, y, z], axis=1), sigma, sigma * 0.85, rgb, opacity)
 
