@@ -51,6 +51,7 @@ MAV_DATA_STREAM_ALL = 0
 
 class ArduPilotLink(AutopilotLink):
     flavour = "ardupilot"
+    SPEED_PARAMS = ("WPNAV_SPEED", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN")  # cm/s
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)

@@ -40,7 +40,6 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_NAV_LAND = 21
-MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
 MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
@@ -130,6 +129,7 @@ class AutopilotLink(abc.ABC):
         self._gps_fix = -1
         self._home: tuple[float, float, float] | None = None
         self._gimbal_control = False
+        self._speed_baseline: dict[str, float] | None = None
         self._heartbeat_wall = 0.0
         self._ranges: dict[int, RangeReading] = {}
         self._status_texts: collections.deque[str] = collections.deque(maxlen=20)
@@ -433,12 +433,29 @@ class AutopilotLink(abc.ABC):
                                        f"still shows {self._custom_mode}" + self._recent_status())
             await asyncio.sleep(0.02)
 
-    async def set_speed(self, speed_m_s: float) -> bool:
-        """Ask for a horizontal speed (DO_CHANGE_SPEED, ground speed); False if the autopilot refuses."""
-        result = await self.command_long(MAV_CMD_DO_CHANGE_SPEED, 1.0, float(speed_m_s), -1.0, check=False)
-        if result != 0:
-            log.warning("autopilot %d: speed %.1f m/s %s", self._sysid, speed_m_s, MAV_RESULT.get(result, result))
-        return result == 0
+    # The parameters that cap the speed in the position-following mode, per flavour (see set_speed_factor).
+    SPEED_PARAMS: tuple[str, ...] = ()
+
+    async def set_speed_factor(self, factor: float) -> bool:
+        """Fly ``factor`` times the autopilot's own speed limits (1 restores them); False if refused.
+
+        In OFFBOARD / GUIDED both autopilots fly position setpoints at their maximum speed parameters,
+        not at a DO_CHANGE_SPEED request, so fv_CFA scales those parameters (read once, then restored).
+        """
+        if not self.SPEED_PARAMS:
+            return False
+        from mavsdk.asyncio.plugins.param import ParamAsync
+
+        params = ParamAsync(self._system)
+        try:
+            if self._speed_baseline is None:
+                self._speed_baseline = {n: await params.get_param_float(n) for n in self.SPEED_PARAMS}
+            for name, base in self._speed_baseline.items():
+                await params.set_param_float(name, float(base * factor))
+        except Exception as exc:  # ParamError: unknown parameter or no answer
+            log.warning("autopilot %d: speed factor %.2f refused (%s)", self._sysid, factor, exc)
+            return False
+        return True
 
     async def set_gimbal(self, tilt_deg: float) -> None:
         """Gimbal tilt below the horizon, degrees (0 horizon .. 90 down), yaw following the body."""

@@ -29,6 +29,7 @@ TYPE_MASK_POSITION_YAW = 2552     # x, y, z and yaw used; velocity, acceleration
 
 class Px4Link(AutopilotLink):
     flavour = "px4"
+    SPEED_PARAMS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN")
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)

@@ -1,0 +1,141 @@
+"""``uav-agent``: one UAV agent process (the companion computer of one drone).
+
+    uav-agent --id 0                                   # flight-sim vehicle 0, PX4 flavour, lockstep clock
+    uav-agent --id 1 --flavour ardupilot --autopilot tcpout://127.0.0.1:5760
+    uav-agent --id 0 --autopilot serial:///dev/ttyACM0:921600 --clock wall --rc-position 250,40,12
+
+Exit status: 0 when the mission ended (terminated by the RC, or the mission clock stopped), 1 on a
+configuration error, 2 when the autopilot could not be brought to the mission altitude, 3 on any
+other failure (the message says which step and why).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+
+from d3arc.config import ConfigError, load
+
+from .autopilot import FLAVOURS, AutopilotError, default_url, open_link
+
+log = logging.getLogger("uav_agent")
+
+
+def _vector(text: str) -> tuple[float, float, float]:
+    parts = [float(p) for p in text.split(",")]
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError("expected x,y,z in metres")
+    return parts[0], parts[1], parts[2]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="uav-agent", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--id", type=int, required=True, help="robot index I (0..N-1); node uav/I")
+    p.add_argument("--autopilot", metavar="URL", help="MAVSDK connection URL (default udpin://0.0.0.0:<14540+I>)")
+    p.add_argument("--flavour", choices=sorted(FLAVOURS), default="px4", help="autopilot flavour (default px4)")
+    p.add_argument("--sysid", type=int, help="MAVLink system id of the autopilot (default I+1 with the default "
+                                             "URL, else the first autopilot heard)")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the built-in defaults)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one scenario value (repeatable)")
+    p.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
+                   help="mission clock: lockstep with flight-sim's time master (simulation) or the wall clock")
+    p.add_argument("--zenoh-port", type=int, default=None, help="Zenoh router port on loopback (default 7447)")
+    p.add_argument("--rc-position", type=_vector, metavar="X,Y,Z",
+                   help="the RC's (base station's) world ENU position in metres, for the distance and rate")
+    p.add_argument("--models", default="models", help="folder of trained networks (d3arc/d3ar strategies)")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    return p
+
+
+def _interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format=f"%(asctime)s uav/{args.id} %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("mavsdk").setLevel(logging.WARNING)
+    try:
+        config = load(args.scenario, args.overrides)
+    except ConfigError as exc:
+        print(f"uav-agent: {exc}", file=sys.stderr)
+        return 1
+    if not 0 <= args.id < config.mission.robots:
+        print(f"uav-agent: --id {args.id} is outside 0..{config.mission.robots - 1} (mission.robots)",
+              file=sys.stderr)
+        return 1
+    # SIGTERM (the mission supervisor, Ctrl-C in a terminal) ends the agent through the same path.
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return run(args, config)
+    except KeyboardInterrupt:
+        log.info("interrupted")
+        return 0
+
+
+def run(args, config) -> int:
+    # Imported here so that --help and configuration errors answer without loading Zenoh and MAVSDK.
+    from comms.clock import ClockStopped, LockstepClock, WallClock
+    from comms.keys import Keys, uav_node
+    from comms.session import DEFAULT_PORT, open_client
+
+    from .agent import Agent
+    from .motion import Vehicle
+    from .runner import LinkRunner
+    from .sensing import CameraUnavailable, ZenohCamera
+
+    url = args.autopilot or default_url(args.id)
+    sysid = args.sysid if args.sysid is not None else (args.id + 1 if args.autopilot is None else None)
+    runner = LinkRunner()
+    link = open_link(args.flavour, url, system_id=sysid,
+                     default_half_fov_deg=180.0 / config.sensing.lidar_count)
+    session = clock = agent = None
+    try:
+        try:
+            runner.call(link.connect())
+        except AutopilotError as exc:
+            log.error("%s", exc)
+            return 2
+        keys = Keys(config.mission.name)
+        session = open_client(args.zenoh_port or DEFAULT_PORT)
+        node = uav_node(args.id)
+        lockstep = args.clock == "lockstep"
+        clock = LockstepClock(session, keys, node) if lockstep else WallClock(session, keys, node)
+        vehicle = Vehicle(runner, link, clock)
+        agent = Agent(config, args.id, vehicle, clock, session, ZenohCamera(session, keys, args.id),
+                      rc_position_m=args.rc_position, models_dir=args.models, lockstep=lockstep)
+        try:
+            agent.start(same_clock=lockstep)
+        except AutopilotError as exc:
+            log.error("could not take off: %s", exc)
+            return 2
+        reason = agent.run()
+        log.info("mission over (%s)", reason)
+        return 0
+    except ClockStopped as exc:
+        log.info("%s: the agent stops", exc)
+        return 0
+    except (AutopilotError, CameraUnavailable, FileNotFoundError) as exc:
+        # FileNotFoundError: detector weights or trained networks missing, named in the message.
+        log.error("%s", exc)
+        return 3
+    finally:
+        if agent is not None:
+            agent.close()
+        for closer in (lambda: clock.close() if clock is not None else None,
+                       lambda: runner.call(link.close(), 10.0),
+                       lambda: session.close() if session is not None else None):
+            try:
+                closer()
+            except Exception as exc:  # the others must still be released
+                log.debug("while closing: %s", exc)
+        runner.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

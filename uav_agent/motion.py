@@ -1,0 +1,214 @@
+"""Flying one motion command on the mission clock: obstacle check, setpoints, arrival, movement time.
+
+The agent's thread sits in the mission clock while the vehicle flies (so that simulated time can
+pass), and looks at the vehicle once per ``tick_s`` of that clock through telemetry stamped at the
+current time. The movement time is measured, on the mission clock, from the command to the first
+sample that shows the vehicle settled at its goal (position within ``arrive_m``, heading within
+``arrive_yaw_deg``, speed under ``settle_speed_m_s``).
+
+The obstacle check runs on the whole displacement before the vehicle moves, and again on what is
+left of it at every tick with the newest ranges, so that an obstacle that comes within sd_min while
+the vehicle flies halts the motion toward it too (the goal is then cut back to where the check
+allows from the current position).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+from .autopilot import AutopilotLink, AutopilotTimeout, ObstacleRanges, Telemetry
+from .autopilot.link import yaw_error_deg
+from .obstacle import ObstacleCheck, check_motion
+from .runner import LinkRunner
+
+log = logging.getLogger("uav_agent.motion")
+
+TELEMETRY_WALL_S = 1.0     # wall seconds to wait for the sample due now before the clock is nudged on
+TELEMETRY_TRIES = 20
+STAMP_SLACK_MS = 3
+IMMEDIATE_WALL_S = 0.2  # wall seconds a link call may take before it is taken to wait for the vehicle
+
+
+class Vehicle:
+    """The autopilot link as the agent's (blocking) thread sees it, on the mission clock ``clock``.
+
+    ``time_boot_ms`` and the mission clock: in simulation flight-sim keeps both, and they are the
+    same clock; on real hardware they differ by the autopilot's boot time, which :meth:`calibrate`
+    measures once.
+
+    Which sample is "the one at time t": the autopilot streams LOCAL_POSITION_NED on a fixed grid of
+    its clock (a period and a phase, learnt from the stream), so the sample at t is the one stamped at
+    the last grid point at or before t. Waiting for exactly that stamp, rather than taking whatever
+    arrived last, makes the choice independent of how fast datagrams travel on a loaded machine.
+    """
+
+    def __init__(self, runner: LinkRunner, link: AutopilotLink, clock, *, tick_s: float = 0.1):
+        self.runner, self.link, self.clock, self.tick_s = runner, link, clock, tick_s
+        self.offset_ms = 0
+        self._period_ms = 0
+        self._phase_ms = 0
+
+    def call(self, coro, timeout_s: float | None = 300.0):
+        """Run a link coroutine to its end, letting mission time pass meanwhile.
+
+        The vehicle answers commands only as its simulation steps, and it steps only while every
+        participant sits in the clock: so the agent waits in the clock, one tick at a time.
+        """
+        future = asyncio.run_coroutine_threadsafe(coro, self.runner.loop)
+        started = time.monotonic()
+        try:
+            # What needs no reply (a setpoint) is done at once: no mission time may pass for it.
+            return future.result(IMMEDIATE_WALL_S)
+        except concurrent.futures.TimeoutError:
+            pass
+        while not future.done():
+            if timeout_s is not None and time.monotonic() - started > timeout_s:
+                future.cancel()
+                raise AutopilotTimeout(f"autopilot call still running after {timeout_s:.0f} s (wall)")
+            self.clock.sleep(self.tick_s)
+        return future.result()
+
+    def call_now(self, coro, timeout_s: float = 10.0):
+        """Run a link coroutine that needs no reply from the vehicle (no mission time passes)."""
+        return self.runner.call(coro, timeout_s)
+
+    def calibrate(self, same_clock: bool) -> None:
+        """Learn the stream's period and phase, and (unless ``same_clock``) the offset of ``time_boot_ms``."""
+        first = self.call(self.link.telemetry(timeout_s=60.0))
+        second = self.call(self.link.telemetry(after_ms=first.time_boot_ms + 1, timeout_s=60.0))
+        self._period_ms = max(1, second.time_boot_ms - first.time_boot_ms)
+        self._phase_ms = second.time_boot_ms % self._period_ms
+        if not same_clock:
+            self.offset_ms = second.time_boot_ms - int(round(self.clock.now() * 1000.0))
+        log.info("telemetry every %d ms (phase %d ms); time_boot_ms = mission clock + %d ms", self._period_ms,
+                 self._phase_ms, self.offset_ms)
+
+    def stamp_ms(self, t_s: float | None = None) -> int:
+        t = self.clock.now() if t_s is None else t_s
+        return int(math.floor(t * 1000.0 + 1e-6)) + self.offset_ms
+
+    def sample(self) -> Telemetry:
+        """Telemetry stamped at the current mission time (the last stream instant at or before it)."""
+        now = self.stamp_ms()
+        if self._period_ms:
+            # A few ms of slack: a stamp made by truncating float seconds may land a millisecond early.
+            want = now - (now - self._phase_ms) % self._period_ms - min(STAMP_SLACK_MS, self._period_ms // 2)
+        else:
+            want = now
+        for _ in range(TELEMETRY_TRIES):
+            try:
+                return self.runner.call(self.link.telemetry(after_ms=want, timeout_s=TELEMETRY_WALL_S))
+            except AutopilotTimeout:
+                # Not produced yet (the stream's grid moved, or the vehicle has not stepped to now):
+                # let one period of mission time pass and take the first sample after it.
+                self.clock.sleep(max(self._period_ms, 1) / 1000.0)
+        raise AutopilotTimeout(f"no telemetry stamped at {want} ms (last: {self.link.latest()})")
+
+    def ranges(self) -> ObstacleRanges:
+        return self.link.obstacle_ranges()
+
+
+@dataclass
+class MoveOutcome:
+    """What flying one command gave: times on the mission clock, displacements in NED metres."""
+
+    start_s: float
+    end_s: float
+    commanded_ned: tuple[float, float, float]
+    allowed_ned: tuple[float, float, float]
+    reached: bool
+    final: Telemetry
+    suppressions: list[ObstacleCheck] = field(default_factory=list)
+
+    @property
+    def motion_s(self) -> float:
+        return self.end_s - self.start_s
+
+    @property
+    def suppressed_m(self) -> float:
+        return math.dist(self.commanded_ned, self.allowed_ned)
+
+
+def _add(a, b):
+    return tuple(x + y for x, y in zip(a, b))
+
+
+def _sub(a, b):
+    return tuple(x - y for x, y in zip(a, b))
+
+
+def widen(readings, half_fov_deg: float):
+    """Readings standing for at least ``half_fov_deg`` each side of their bearing.
+
+    A LiDAR reports its beam (flight-sim's are 3 degrees wide); the paper's six of them guard 360
+    degrees, so each stands for its 60-degree sector: an obstacle it sees may lie anywhere in it.
+    """
+    return [r if r.half_fov_deg >= half_fov_deg else dataclasses.replace(r, half_fov_deg=half_fov_deg)
+            for r in readings]
+
+
+def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float, tilt_deg: float, *,
+        safety_distance_m: float, time_limit_s: float, sector_half_fov_deg: float = 0.0, arrive_m: float = 0.5,
+        arrive_yaw_deg: float = 5.0, settle_speed_m_s: float = 0.5) -> MoveOutcome:
+    """Fly to ``target_ned`` (local NED m) with heading ``yaw_deg`` and gimbal ``tilt_deg``.
+
+    ``time_limit_s`` (mission clock) bounds the move: past it the vehicle holds where it is and the
+    outcome says it did not reach its goal. ``sector_half_fov_deg`` widens each range reading to the
+    sector its sensor guards (180 / number of LiDARs).
+    """
+    clock = vehicle.clock
+    start_s = clock.now()
+    s0 = vehicle.sample()
+    commanded = _sub(target_ned, s0.position)
+    yaw0 = s0.yaw_deg if math.isfinite(s0.yaw_deg) else yaw_deg
+    first = check_motion(commanded, yaw0, widen(vehicle.ranges().readings, sector_half_fov_deg), safety_distance_m)
+    suppressions = [first] if first.suppressed else []
+    goal = _add(s0.position, first.allowed)
+    if first.suppressed:
+        log.info("obstacle within %.1f m: %.1f m of the commanded move suppressed (sensors %s)",
+                 safety_distance_m, first.suppressed_m, [r.sensor_id for r in first.blocking])
+    vehicle.call(vehicle.link.set_gimbal(tilt_deg))
+    vehicle.call(vehicle.link.set_position_ned(*goal, yaw_deg))
+    reached, sample = False, s0
+    while True:
+        clock.sleep(vehicle.tick_s)
+        sample = vehicle.sample()
+        speed = math.sqrt(sample.v_north_m_s ** 2 + sample.v_east_m_s ** 2 + sample.v_down_m_s ** 2)
+        yaw_ok = not math.isfinite(sample.yaw_deg) or yaw_error_deg(sample.yaw_deg, yaw_deg) <= arrive_yaw_deg
+        if sample.distance_to(*goal) <= arrive_m and yaw_ok and speed <= settle_speed_m_s:
+            reached = True
+            break
+        if clock.now() - start_s > time_limit_s:
+            log.warning("move not settled after %.1f s (%.1f m from its goal): holding where it is",
+                        clock.now() - start_s, sample.distance_to(*goal))
+            vehicle.call(vehicle.link.hold())
+            break
+        remaining = _sub(goal, sample.position)
+        yaw_now = sample.yaw_deg if math.isfinite(sample.yaw_deg) else yaw_deg
+        check = check_motion(remaining, yaw_now, widen(vehicle.ranges().readings, sector_half_fov_deg),
+                             safety_distance_m)
+        if check.suppressed and check.suppressed_m > arrive_m:
+            goal = _add(sample.position, check.allowed)
+            suppressions.append(check)
+            log.info("obstacle within %.1f m in flight: %.1f m of the remaining move suppressed (sensors %s)",
+                     safety_distance_m, check.suppressed_m, [r.sensor_id for r in check.blocking])
+            vehicle.call(vehicle.link.set_position_ned(*goal, yaw_deg))
+    allowed = _sub(goal, s0.position)
+    return MoveOutcome(start_s, clock.now(), commanded, allowed, reached, sample, suppressions)
+
+
+def movement_time_limit_s(distance_m: float, speed_m_s: float, vertical_m: float, vertical_speed_m_s: float,
+                          yaw_change_deg: float) -> float:
+    """A generous bound on one move (mission clock): three times the straight-line time plus slack."""
+    straight = distance_m / speed_m_s + abs(vertical_m) / vertical_speed_m_s
+    turning = abs(yaw_change_deg) / 30.0
+    return 3.0 * (straight + turning) + 10.0
+
+
+__all__ = ["MoveOutcome", "Vehicle", "fly", "movement_time_limit_s"]

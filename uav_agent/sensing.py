@@ -1,0 +1,120 @@
+"""Sensing and detection of one window: camera frames over Zenoh, the onboard CNNs, the SCS.
+
+Frames are pull-based (DESIGN.md, lockstep traps): the agent asks the camera for the window it is
+sensing, ``n`` frames at ``fps`` from ``t0`` on the mission clock, on the key ``uav/<i>/frames``.
+The onboard CNN runs for real on every frame (its outputs are the confidences), while the time it is
+charged is the paper's T_computation at this timestep's CPU frequency, never this machine's.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from comms.keys import Keys
+from comms.messages import DecodeError, Frame, OffloadBatch, decode_strict
+
+log = logging.getLogger("uav_agent.sensing")
+
+
+class CameraUnavailable(RuntimeError):
+    """The camera gave no frames for a window: the agent cannot sense, and says so."""
+
+
+class Camera(Protocol):
+    def window(self, t0_s: float, n: int, fps: float) -> list[Frame]:
+        """``n`` frames at ``fps`` from mission time ``t0_s``."""
+
+
+class ZenohCamera:
+    """The camera of robot ``index``, served by a Zenoh queryable (flight-sim renders the window).
+
+    Query parameters: ``t0`` (mission seconds), ``n`` (frames), ``fps``. The reply is an
+    ``OffloadBatch``-shaped window or a sequence of ``Frame`` records; ``timeout_s`` is wall-clock
+    (rendering 33 frames on a loaded machine may take a while, and costs no mission time).
+    """
+
+    def __init__(self, session, keys: Keys, index: int, timeout_s: float = 60.0):
+        self.session, self.key, self.timeout_s = session, keys.frames(index), timeout_s
+
+    def window(self, t0_s: float, n: int, fps: float) -> list[Frame]:
+        params = f"t0={t0_s:.6f};n={int(n)};fps={fps:g}"
+        started = time.monotonic()
+        frames: list[Frame] = []
+        for reply in self.session.get(f"{self.key}?{params}", timeout=self.timeout_s):
+            if reply.ok is None:
+                log.warning("camera %s: error reply: %s", self.key, reply.err.payload.to_bytes()[:200])
+                continue
+            frames.extend(_frames_of(reply.ok.payload.to_bytes()))
+        if not frames:
+            raise CameraUnavailable(f"no frames on {self.key} for t0={t0_s:.3f} s, n={n} within "
+                                    f"{time.monotonic() - started:.1f} s (is flight-sim's camera running?)")
+        return frames
+
+
+def _frames_of(payload: bytes) -> list[Frame]:
+    try:
+        msg = decode_strict(payload)
+    except DecodeError as exc:
+        log.warning("camera reply not understood: %s", exc)
+        return []
+    if isinstance(msg, OffloadBatch):
+        return list(msg.frames)
+    frames = getattr(msg, "frames", None)
+    if frames is not None:
+        return list(frames)
+    log.warning("camera reply of type %s has no frames", type(msg).__name__)
+    return []
+
+
+def decode_frames(frames: Sequence[Frame]) -> list[np.ndarray]:
+    """JPEG frames -> BGR uint8 images for the CNNs."""
+    import cv2
+
+    images = []
+    for f in frames:
+        img = cv2.imdecode(np.frombuffer(f.jpeg, dtype=np.uint8), cv2.IMREAD_COLOR)
+        if img is not None:
+            images.append(img)
+    return images
+
+
+@dataclass(frozen=True)
+class Detection:
+    model: str
+    confidences: tuple[float, ...]
+    scs: float
+    capped: bool = False
+
+
+class OnboardDetectors:
+    """Both onboard CNNs, loaded once (``detectors.load``), and the limited-detection cap."""
+
+    def __init__(self, cap: float | None):
+        import detectors
+
+        self._detectors = detectors
+        self._models: dict[str, object] = {}
+        self.cap = cap
+
+    def model(self, kind: str):
+        if kind not in self._models:
+            self._models[kind] = self._detectors.load(kind)
+        return self._models[kind]
+
+    def detect(self, kind: str, frames: Sequence[Frame]) -> Detection:
+        images = decode_frames(frames)
+        conf = [float(c) for c in self.model(kind).predict(images)] if images else []
+        return self.score(kind, conf)
+
+    def score(self, kind: str, confidences: Sequence[float]) -> Detection:
+        """SCS of a window, with this robot's limited-detection cap (None: a standard-detection robot)."""
+        scs = float(self._detectors.stable_confidence_score(confidences)) if confidences else 0.0
+        capped = self.cap is not None and scs > self.cap
+        if capped:
+            scs = self.cap
+        return Detection(kind, tuple(confidences), scs, capped)
