@@ -137,7 +137,7 @@ def _run_lockstep(sim: Simulation, config, stop, args) -> int:
         host.run(should_stop=lambda: stop["now"] or (args.duration is not None and sim.t >= args.duration))
     finally:
         host.close()
-    return 0
+    return 1 if host.failed else 0
 
 
 if __name__ == "__main__":

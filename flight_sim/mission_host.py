@@ -126,6 +126,7 @@ class MissionHost:
         self._pose_times = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
         self._record_poses(sim.t)
         self.frames_served = 0
+        self.failed = False
         try:
             self.shaper = LinkShaper(self.session, self.keys, ChannelModel.from_config(config), self._positions)
             self.shaper.attach_local(SIM, lambda d: self._on_control(d.msg), MissionControl)
@@ -226,8 +227,14 @@ class MissionHost:
         return handle
 
     # -- the clock ------------------------------------------------------------------------------------
-    def _advance(self, _t_from: float, t_to: float) -> None:
-        self.sim.step_until(t_to)
+    def _advance(self, t_from: float, t_to: float) -> None:
+        try:
+            self.sim.step_until(t_to)
+        except Exception:
+            # The master's thread ends with this; the mission cannot go on without its physics.
+            log.exception("the simulation failed stepping from %.3f s to %.3f s", t_from, t_to)
+            self.failed = True
+            raise
         self._record_poses(t_to)
 
     def _gate(self, pid: str, req: TimeRequest) -> bool:
