@@ -163,7 +163,14 @@ class MavlinkEndpoint:
                     msgs = parser.parse_buffer(data)
                 except Exception:   # pymavlink raises on some malformed frames even in robust mode
                     self.rx_errors += 1
-                    continue
+                    msgs = None
+                # A UDP datagram holds whole packets: whatever a bad one left half-parsed must not
+                # make the parser wait for (and swallow) the next datagram's bytes.
+                if parser.buf_index < len(parser.buf) or msgs is None:
+                    parser.buf = bytearray()
+                    parser.buf_index = 0
+                    parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+                    parser.have_prefix_error = False
                 for m in msgs or ():
                     self._handle(m)
         self.check_upload_timeout()
@@ -541,8 +548,8 @@ class MavlinkEndpoint:
         v = self.v
         x, y, z = world
         vn, ve, vd = vel
-        if not any(a == a for a in (x, y, z, vn, ve, vd, yaw, yaw_rate)):
-            return   # nothing usable in it: PX4 ignores such a setpoint
+        if not any(a == a for a in (x, y, z, vn, ve, vd)):
+            return   # no position or velocity to fly (a heading alone is no trajectory): ignored
         if x == x and y == y:
             x, y, _ = v.fence_clamp(x, y, 0.0)
         if z == z:

@@ -225,6 +225,8 @@ class Vehicle:
 
     def on_crash(self, t: float) -> None:
         self.body.motors.stop()
+        if self.body.height_above_ground < -0.05:
+            self.body.freeze()
 
     def on_navigator_event(self, what: str) -> None:
         c = self.commander

@@ -127,11 +127,15 @@ class QuadBody:
         s.on_ground = any(w.get_double_value() > 0.5 for w in self._wow_nodes)
 
     def freeze(self) -> None:
-        """Stop integrating: the vehicle stays where it came to rest (crashed)."""
+        """Stop integrating: the vehicle stays where it came to rest (crashed). A body that ended
+        inside rising terrain is put back on its surface rather than left to the gear springs, which
+        would fling it out."""
         self.motors.stop()
         self.frozen = True
         s = self.state
         s.vx = s.vy = s.vz = s.p = s.q = s.r = 0.0
+        if self.height_above_ground < 0.0:
+            s.z = s.ground_z + self.params.gear_height_m
 
     @property
     def height_above_ground(self) -> float:

@@ -281,3 +281,34 @@ def test_tlog_opens_in_pymavlink(px4, tmp_path):
         stamps.append(m._timestamp)
     assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE"} <= types
     assert stamps == sorted(stamps) and stamps[0] >= sim.epoch_unix - 1
+
+
+def test_terrain_collision_is_a_crash_that_stays(tmp_path):
+    world = FlatWorld(0.0, base=(40.0, 40.0), cliff_x=70.0, cliff_height=30.0)
+    with running_sim(world, PORT + 200, n=1, speed=5.0) as sim:
+        c = Client(PORT + 200)
+        try:
+            c.wait("HEARTBEAT", 5)
+            v = _airborne(sim, c, 8.0)
+            lat, lon, _ = v.geo.to_geodetic(100.0, 40.0, 0.0)
+            # reposition east, through the cliff face at x = 70 m, 8 m up a 30 m cliff
+            assert c.command(192, -1, 1, 0, math.nan, lat, lon, v.geo.alt0_m + 8.0) == 0
+            wait_until(lambda: v.commander.crashed, 30, "crash")
+            assert any(sev == 0 and "Crash" in t for sev, t in v.statustexts)
+            hb = c.wait("HEARTBEAT", 3, fresh=True)
+            assert hb.system_status == 6 and not hb.base_mode & 128
+            assert c.command(400, 1) == 2            # stays crashed
+            x, y, z = v.position()
+            sim_z = z
+            wait_until(lambda: True, 1)
+            assert abs(v.position()[2] - sim_z) < 0.05 and x < 72.0
+        finally:
+            c.close()
+
+
+def test_flight_termination_falls_and_crashes(px4):
+    sim, c = px4
+    v = _airborne(sim, c, 10.0)
+    assert c.command(185, 1) == 0
+    wait_until(lambda: v.commander.crashed, 15, "impact")
+    assert any("impact" in t for _, t in v.statustexts)
