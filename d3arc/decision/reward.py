@@ -13,7 +13,7 @@ import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -113,8 +113,10 @@ def mutual_reward(terms: RewardTerms, mu: Sequence[float], normaliser: Normalise
     return float(rr)
 
 
-def reward_record(terms: RewardTerms, mu: Sequence[float], normaliser: Normaliser | None,
-                  use_ap: bool) -> Mapping[str, float]:
-    """The terms and rr_k as logged in mission.jsonl (raw terms; rr with the normaliser when there is one)."""
+def reward_record(terms: RewardTerms, mu: Sequence[float], normaliser: Normaliser | None) -> dict[str, float]:
+    """The raw terms and rr_k as logged in mission.jsonl: ``rr`` with the area-prioritization term (the
+    paper's reward with coverage efficiency), ``rr_without_ap`` without it (the reward before coverage,
+    which D3AR optimises), both normalised when a fitted normaliser is given."""
     return {"eta": terms.eta, "constr": terms.constr, "time_s": terms.time, "ap": terms.ap,
-            "rr": mutual_reward(terms, mu, normaliser, use_ap), "normalised": normaliser is not None}
+            "rr": mutual_reward(terms, mu, normaliser, True),
+            "rr_without_ap": mutual_reward(terms, mu, normaliser, False), "normalised": normaliser is not None}

@@ -1,0 +1,165 @@
+"""The RC's mission logic, message by message, without a bus."""
+
+import numpy as np
+import pytest
+
+from comms.messages import Cfa, ReadinessReport
+from d3arc.config import load
+from d3arc.metrics import summarise
+from rc_station.core import RcCore
+from rc_station.mission_log import MissionLog, encode
+
+
+def report(robot, task, t, scs=0.0, pos=(200.0, 200.0, 40.0), in_cfa=False, decision="full"):
+    return ReadinessReport(robot=robot, timestep=task, position_m=pos, yaw_deg=0.0, gimbal_tilt_deg=30.0,
+                           cpu_freq_ratio=0.6, distance_to_rc_m=80.0, bandwidth_hz=20e6, rate_bps=60e6,
+                           prev_scs=0.0, prev_elapsed_s=0.0, decision=decision if task else "", scs=scs,
+                           motion_s=4.0 if task else 0.0, sensing_s=3.0 if task else 0.0,
+                           computation_s=1.7 if task and decision != "offload" else 0.0,
+                           transmission_s=2.0 if decision == "offload" else 0.0, ready_at_s=t, in_cfa=in_cfa)
+
+
+def core(*overrides, robots=2):
+    cfg = load(overrides=[f"mission.robots={robots}", "mission.limited_detection_share=0.0", *overrides])
+    log = MissionLog(None)
+    return RcCore(cfg, log), log
+
+
+def of_type(log, kind):
+    return [r for r in log.records if r["type"] == kind]
+
+
+def test_timesteps_group_reports_within_tl_and_close_with_their_reward():
+    rc, log = core()
+    a = rc.on_report(report(0, 0, 10.0), 10.0)
+    b = rc.on_report(report(1, 0, 10.15), 10.15)        # within 200 ms: same timestep
+    assert a.commands[0].timestep == b.commands[0].timestep == 1
+    c = rc.on_report(report(0, 1, 20.0, scs=0.3), 20.0)  # a new timestep; k = 1 closes
+    assert c.commands[0].timestep == 2
+    (ts,) = of_type(log, "timestep")
+    assert ts["k"] == 1 and ts["ready"] == [0, 1] and ts["duration_s"] == pytest.approx(10.0)
+    assert ts["eta_k"] == 0.0 and ts["reward"]["constr"] == pytest.approx(0.75)
+    assert ts["reward"]["rr"] == pytest.approx(0.0 - 2 * 0.75 - 10.0 - 2 * ts["reward"]["ap"])
+    cmd2 = of_type(log, "command")[-1]
+    assert cmd2["rc_state"][6:] == [0.0, pytest.approx(10.0)]  # eta_{k-1}, T(k-1)
+
+
+def test_commands_stay_in_range_and_geofence_and_are_deterministic():
+    def run():
+        rc, log = core()
+        outs = [rc.on_report(report(0, 0, 1.0, pos=(3.0, 527.0, 40.0)), 1.0),
+                rc.on_report(report(1, 0, 1.1), 1.1)]
+        return outs, log
+
+    outs, log = run()
+    edge = outs[0].commands[0]
+    assert 0 <= edge.position_m[0] <= 23 and 507 <= edge.position_m[1] <= 530
+    assert not edge.position_is_offset and 0 <= edge.gimbal_tilt_deg <= 90 and 0 <= edge.yaw_deg < 360
+    mid = outs[1].commands[0]
+    assert all(abs(p - q) <= 20 for p, q in zip(mid.position_m, (200, 200, 40)))
+    _, log2 = run()
+    assert [encode(r) for r in log.records] == [encode(r) for r in log2.records]
+
+
+def test_ch_rbs_prefers_promising_regions():
+    rc, log = core(robots=2)
+    rc.on_report(report(0, 0, 0.0, pos=(90.0, 90.0, 40.0)), 0.0)
+    rc.on_report(report(1, 0, 0.0, pos=(150.0, 90.0, 40.0)), 0.0)
+    # Robot 1 saw something in its cube (120..180); robot 0, next door, gets sent towards it.
+    rc.on_report(report(1, 1, 5.0, scs=0.4, pos=(150.0, 90.0, 40.0)), 5.0)
+    out = rc.on_report(report(0, 1, 5.1, scs=0.0, pos=(115.0, 90.0, 40.0)), 5.1)
+    assert out.commands[0].position_m[0] >= 120.0
+    assert of_type(log, "command")[-1]["ap"] == pytest.approx(0.75 - 0.4)
+
+
+def test_early_completion_hovers_then_completes():
+    rc, log = core()
+    rc.on_report(report(0, 0, 0.0), 0.0)
+    out = rc.on_report(report(0, 1, 10.0, scs=0.8), 10.0)
+    cmd = out.commands[0]
+    assert cmd.position_m == (200.0, 200.0, 40.0) and cmd.yaw_deg == 0.0 and cmd.gimbal_tilt_deg == 30.0
+    assert of_type(log, "command")[-1]["kind"] == "hover"
+    out = rc.on_report(report(0, 2, 20.0, scs=0.9), 20.0)
+    assert out.ended and not out.commands and rc.success
+    end = of_type(log, "mission_end")[0]
+    assert end["reason"] == "success" and end["completed_by"] == 0
+    s = summarise(log.records)
+    assert s["success"] and s["mission_duration_s"] == pytest.approx(20.0) and s["tufd_s"] == pytest.approx(10.0)
+    assert s["mscs"] == pytest.approx(0.9) and s["false_positive"] is None
+    assert s["movement_time_s"] == pytest.approx(8.0) and s["computation_time_s"] == pytest.approx(3.4)
+    assert s["robots"]["0"]["onboard_full"] == 2 and not s["time_limit_reached"]
+    assert rc.on_report(report(1, 0, 21.0), 21.0).commands == []  # nothing after the end
+
+
+def test_random_strategy_ends_at_the_first_reliable_timestep():
+    rc, log = core("mission.strategy=random")
+    rc.on_report(report(0, 0, 0.0), 0.0)
+    assert rc.on_report(report(0, 1, 10.0, scs=0.76), 10.0).ended
+
+
+def test_cfa_relay_and_no_commands_to_robots_in_cfa():
+    rc, log = core(robots=3)
+    rc.on_report(report(0, 0, 0.0, pos=(100.0, 100.0, 40.0)), 0.0)
+    rc.on_report(report(1, 0, 0.0, pos=(150.0, 100.0, 40.0)), 0.0)
+    rc.on_report(report(2, 0, 0.0, pos=(400.0, 400.0, 40.0)), 0.0)
+    cfa = Cfa(sender=0, timestep=1, position_m=(100.0, 100.0, 40.0), yaw_deg=90.0, confidence=0.6)
+    out = rc.on_cfa(cfa, 9.0)
+    assert [r for r, _ in out.relays] == [2]            # robot 1 is within 100 m: it heard the broadcast
+    assert rc.on_cfa(cfa, 9.5).relays == []             # the same call twice is relayed once
+    out = rc.on_report(report(1, 1, 10.0, scs=0.1, in_cfa=True), 10.0)
+    assert out.commands == []
+    out = rc.on_report(report(1, 2, 14.0, scs=0.1, in_cfa=False), 14.0)
+    assert len(out.commands) == 1 and of_type(log, "cfa_exit")[0]["robot"] == 1
+
+
+def test_cfa_is_inert_for_strategies_without_it():
+    rc, _ = core("mission.strategy=h-rbs", robots=2)
+    rc.on_report(report(0, 0, 0.0, pos=(100.0, 100.0, 40.0)), 0.0)
+    rc.on_report(report(1, 0, 0.0, pos=(400.0, 400.0, 40.0)), 0.0)
+    assert rc.on_cfa(Cfa(0, 1, (100.0, 100.0, 40.0), 0.0, 0.6), 1.0).relays == []
+    assert len(rc.on_report(report(1, 1, 5.0, in_cfa=True), 5.0).commands) == 1
+
+
+def test_time_limit_and_lost_robots_end_the_mission():
+    rc, log = core("mission.time_limit_s=60")
+    assert not rc.on_time(1000.0).ended                 # no mission before the first timestep
+    rc.on_report(report(0, 0, 5.0), 5.0)
+    assert rc.deadline() == 65.0 and not rc.on_time(64.9).ended
+    assert rc.on_time(65.0).ended and summarise(log.records)["time_limit_reached"]
+    rc, log = core()
+    rc.on_report(report(0, 0, 5.0), 5.0)
+    assert not rc.on_robot_lost(1, 6.0).ended
+    assert rc.on_report(report(1, 0, 6.5), 6.5).commands == []  # a lost robot gets no commands
+    assert rc.on_robot_lost(0, 7.0).ended and rc.end_reason == "no_robots"
+
+
+def test_remote_detection_is_capped_for_limited_robots_and_gives_ground_truth():
+    cfg = load(overrides=["mission.robots=2", "mission.limited_detection_share=1.0"])
+    for seed in range(50):
+        cfg2 = load(overrides=["mission.robots=2", "mission.limited_detection_share=0.5", f"mission.seed={seed}"])
+        rc = RcCore(cfg2, MissionLog(None))
+        if rc.limited:
+            break
+    limited = rc.limited[0]
+    out = rc.on_remote_detection(limited, 3, [0.9] * 33, 0.9, 12.0, fire_share=0.0)
+    assert out.detections[0].scs == pytest.approx(cfg.mission.limited_detection_cap)
+    other = 1 - limited
+    assert rc.on_remote_detection(other, 3, [0.9] * 33, 0.9, 12.0).detections[0].scs == 0.9
+
+
+def test_false_positive_from_offloaded_ground_truth():
+    rc, log = core()
+    rc.on_report(report(0, 0, 0.0), 0.0)
+    for task, t in ((1, 10.0), (2, 20.0)):
+        rc.on_remote_detection(0, task, [0.9] * 33, 0.9, t - 1, fire_share=0.0)
+        rc.on_report(report(0, task, t, scs=0.9, decision="offload"), t)
+    s = summarise(log.records)
+    assert s["success"] and s["false_positive"] is True and s["tufd_s"] is None
+    assert s["transmission_time_s"] == pytest.approx(4.0) and s["robots"]["0"]["offloads"] == 2
+
+
+def test_mission_log_lines_are_canonical(tmp_path):
+    log = MissionLog(tmp_path / "m.jsonl")
+    log({"type": "x", "b": np.float64(1.5), "a": np.int64(2), "inf": float("inf")})
+    log.close()
+    assert (tmp_path / "m.jsonl").read_text() == '{"a":2,"b":1.5,"inf":null,"type":"x"}\n'
