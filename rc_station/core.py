@@ -33,9 +33,10 @@ from d3arc.decision.cfa import distance_m
 from d3arc.decision.reward import Normaliser, reward_record
 from d3arc.decision.rfnn import NORMALISER_FILE
 
-# Lowest altitude (m, world frame) the RC sends a robot to: the geofence floor. The RC has no terrain
-# map; the robots' obstacle avoidance keeps them off the ground, the floor keeps the commands sane.
-GEOFENCE_FLOOR_M = 5.0
+# The RC has no terrain map. A robot's geofence floor is half the take-off altitude below where it
+# reported ready after take-off (i.e. half the take-off altitude above its home), the same floor the
+# agent keeps for its own CFA moves; LiDAR obstacle avoidance guards the rest.
+FLOOR_SHARE_OF_ALTITUDE = 0.5
 
 
 @dataclass
@@ -70,6 +71,8 @@ class Track:
     lost: bool = False
     cfa_call: CfaCall | None = None
     last_task: int = -1
+    bounds: Bounds | None = None
+    last_command: MotionCommand | None = None
     stats: dict = field(default_factory=lambda: {"reports": 0, "commands": 0, "hovers": 0, "cfa_sent": 0,
                                                  "cfa_steps": 0, "remote_detections": 0})
 
@@ -103,7 +106,6 @@ class RcCore:
         self.tracks = {r: Track(r, r in self.limited, EarlyCompletion.from_config(config))
                        for r in range(config.mission.robots)}
         self.history = RegionHistory(self.d.region_size_m)
-        self.bounds = Bounds.world(config, floor_m=GEOFENCE_FLOOR_M)
         self.base_ranges = ActionRanges.from_config(config)
         self.open: Timestep | None = None
         self.k = 0
@@ -130,9 +132,16 @@ class RcCore:
         tr = self.tracks.get(rep.robot)
         if self.ended or tr is None or tr.lost:
             return out
-        if rep.timestep <= tr.last_task and rep.timestep > 0:
-            return out  # a repeated report of a task already counted
+        if rep.timestep <= tr.last_task:
+            # A report already counted, sent again (the agent repeats its last one when it loses sight
+            # of the RC): answer with the same command, so it is not left waiting, and count nothing.
+            if tr.last_command is not None and not tr.in_cfa:
+                out.commands.append(tr.last_command)
+            return out
         tr.last_task = rep.timestep
+        if tr.bounds is None:
+            floor = float(rep.position_m[2]) - FLOOR_SHARE_OF_ALTITUDE * self.config.mission.altitude_m
+            tr.bounds = Bounds.world(self.config, floor_m=max(0.0, floor))
         tr.position = tuple(float(v) for v in rep.position_m)
         tr.yaw_deg, tr.tilt_deg = float(rep.yaw_deg), float(rep.gimbal_tilt_deg)
         tr.distance_to_rc_m = float(rep.distance_to_rc_m)
@@ -272,12 +281,12 @@ class RcCore:
         state = RcState(*tr.position, tr.yaw_deg, tr.tilt_deg, tr.distance_to_rc_m, ts.eta_prev,
                         ts.duration_prev_s)
         if hover:
-            cands = hover_candidate(tr.position, tr.yaw_deg, tr.tilt_deg, self.bounds)
+            cands = hover_candidate(tr.position, tr.yaw_deg, tr.tilt_deg, tr.bounds)
             index = 0
         else:
             ranges = self.base_ranges.scaled(scale)
             cands = sample_candidates(stream(self.seed, "candidates", tr.robot, ts.k), self.d.candidates,
-                                      tr.position, tr.yaw_deg, tr.tilt_deg, ranges, self.bounds)
+                                      tr.position, tr.yaw_deg, tr.tilt_deg, ranges, tr.bounds)
         ap_all = self.history.penalties(cands.targets, self.d.eta_min, self.d.rho)
         if not hover:
             ctx = RcContext(stream(self.seed, "rc_choice", tr.robot, ts.k), ap_all if self.mech.coverage else None)
@@ -297,6 +306,7 @@ class RcCore:
                   "rc_state": state.vector().tolist(), "action": [float(a) for a in action],
                   "target": [float(v) for v in target], "heading_deg": heading, "ap": ap, "violation": violation,
                   "early": branch, "scale": list(scale)})
+        tr.last_command = cmd
         out.commands.append(cmd)
         return out
 

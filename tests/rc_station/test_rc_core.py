@@ -38,8 +38,10 @@ def test_timesteps_group_reports_within_tl_and_close_with_their_reward():
     assert c.commands[0].timestep == 2
     (ts,) = of_type(log, "timestep")
     assert ts["k"] == 1 and ts["ready"] == [0, 1] and ts["duration_s"] == pytest.approx(10.0)
-    assert ts["eta_k"] == 0.0 and ts["reward"]["constr"] == pytest.approx(0.75)
-    assert ts["reward"]["rr"] == pytest.approx(0.0 - 2 * 0.75 - 10.0 - 2 * ts["reward"]["ap"])
+    violations = sum(c["violation"] for c in of_type(log, "command") if c["k"] == 1)
+    assert ts["eta_k"] == 0.0 and ts["reward"]["constr"] == pytest.approx(0.75 + violations)
+    assert ts["reward"]["rr"] == pytest.approx(0.0 - 2 * (0.75 + violations) - 10.0 - 2 * ts["reward"]["ap"])
+    assert ts["reward"]["rr_without_ap"] == pytest.approx(-2 * (0.75 + violations) - 10.0)
     cmd2 = of_type(log, "command")[-1]
     assert cmd2["rc_state"][6:] == [0.0, pytest.approx(10.0)]  # eta_{k-1}, T(k-1)
 
@@ -163,3 +165,20 @@ def test_mission_log_lines_are_canonical(tmp_path):
     log({"type": "x", "b": np.float64(1.5), "a": np.int64(2), "inf": float("inf")})
     log.close()
     assert (tmp_path / "m.jsonl").read_text() == '{"a":2,"b":1.5,"inf":null,"type":"x"}\n'
+
+
+def test_a_repeated_report_gets_the_same_command_and_counts_nothing():
+    rc, log = core()
+    first = rc.on_report(report(0, 0, 1.0), 1.0).commands[0]
+    n = len(log.records)
+    again = rc.on_report(report(0, 0, 3.0), 3.0).commands
+    assert again == [first] and len(log.records) == n
+
+
+def test_geofence_floor_is_half_the_take_off_altitude_below_the_first_ready_position():
+    rc, log = core("mission.altitude_m=20")
+    rc.on_report(report(0, 0, 1.0, pos=(200.0, 200.0, 52.0)), 1.0)
+    for task in range(1, 15):
+        cmd = rc.on_report(report(0, task, 10.0 * task, pos=(200.0, 200.0, 43.0)), 10.0 * task).commands[0]
+        assert cmd.position_m[2] >= 42.0
+    assert any(c["violation"] > 0 for c in of_type(log, "command"))
