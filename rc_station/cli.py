@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import _thread
 import argparse
 import logging
+import signal
 import sys
 from pathlib import Path
 
@@ -68,7 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     session = open_client(args.port or DEFAULT_PORT)
     keys = Keys(config.mission.name)
     clock = LockstepClock(session, keys, "rc") if args.clock == "lockstep" else WallClock(session, keys, "rc")
-    station = RcStation(config, clock, session, out_dir, args.models, detector=detector, policy=policy)
+    station = RcStation(config, clock, session, out_dir, args.models, detector=detector, policy=policy,
+                        interrupt_main_on_stop=True)
+    # A supervisor's SIGTERM ends the mission as "stopped" with its log and summary written, as Ctrl-C does.
+    signal.signal(signal.SIGTERM, lambda *_: _thread.interrupt_main())
     try:
         summary = station.run()
     except KeyboardInterrupt:

@@ -16,8 +16,8 @@ whose token disappears is lost, and the mission ends when every robot is lost.
 
 from __future__ import annotations
 
+import _thread
 import logging
-import math
 import queue
 from pathlib import Path
 from typing import Callable
@@ -57,7 +57,8 @@ class RcStation:
     """One mission of the RC. ``clock`` is a comms Clock with a radio and an inbox for node ``rc``."""
 
     def __init__(self, config: Config, clock, session, out_dir: str | Path | None, models_dir: str | Path = "models",
-                 detector=None, detector_loader: Callable[[], object] | None = None, policy=None):
+                 detector=None, detector_loader: Callable[[], object] | None = None, policy=None,
+                 interrupt_main_on_stop: bool = False):
         self.config, self.clock, self.session = config, clock, session
         self.keys = Keys(config.mission.name)
         self.out_dir = Path(out_dir) if out_dir is not None else None
@@ -69,6 +70,9 @@ class RcStation:
         self._present: set[int] = set()
         self._token = self._presence_sub = self._control_sub = None
         self._stop_requested = False
+        # In the rc-station command the loop runs on the main thread, where a stop must also get through
+        # a clock wait that may never return (a time master that died without a last grant).
+        self._interrupt_main = interrupt_main_on_stop
         self.summary: dict | None = None
 
     # -------------------------------------------------------------------------------- presence
@@ -95,6 +99,8 @@ class RcStation:
             msg = decode(sample.payload.to_bytes(), str(sample.key_expr), MissionControl)
             if msg is not None and msg.command == "stop":
                 self._stop_requested = True
+                if self._interrupt_main and not self.core.ended:
+                    _thread.interrupt_main()
 
         self._control_sub = self.session.declare_subscriber(self.keys.control(), on_control)
 

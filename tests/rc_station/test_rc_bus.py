@@ -123,3 +123,17 @@ def dying_agent(clock, session, keys, port):
 def test_mission_ends_when_no_robot_is_left(tmp_path):
     summary, _ = run_mission(tmp_path, "bus2", dying_agent)
     assert summary["end_reason"] == "no_robots" and summary["robots"]["0"]["lost"]
+
+
+def stopping_operator(clock, session, keys, port):
+    clock.send("rc", "state", ready(0, 0, clock.now(), (50.0, 10.0, 20.0)))
+    clock.wait_for(MotionCommand, 60)
+    # d3arc run on Ctrl-C: a stop put straight on the control key, not through the radio.
+    session.put(keys.control(), MissionControl(command="stop", mission=keys.mission, reason="operator").encode())
+    end = clock.wait_for(MissionControl, 60).msg
+    assert end.command == "terminate" and end.reason == "stopped" and not end.success
+
+
+def test_operator_stop_ends_the_mission_with_its_log(tmp_path):
+    summary, log = run_mission(tmp_path, "bus3", stopping_operator)
+    assert summary["end_reason"] == "stopped" and b'"reason":"stopped"' in log
