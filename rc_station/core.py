@@ -164,6 +164,7 @@ class RcCore:
                   "decision": rep.decision, "scs": scs, "position": list(tr.position), "yaw_deg": tr.yaw_deg,
                   "tilt_deg": tr.tilt_deg, "region": list(region), "distance_to_rc_m": tr.distance_to_rc_m,
                   "cpu_freq_ratio": rep.cpu_freq_ratio, "bandwidth_hz": rep.bandwidth_hz, "rate_bps": rep.rate_bps,
+                  "prev_scs": rep.prev_scs, "prev_elapsed_s": rep.prev_elapsed_s,
                   "motion_s": rep.motion_s, "sensing_s": rep.sensing_s, "computation_s": rep.computation_s,
                   "transmission_s": rep.transmission_s, "ready_at_s": rep.ready_at_s, "in_cfa": tr.in_cfa})
         return out.extend(self._decide(tr, ts, scs, completed_task, t))

@@ -182,3 +182,26 @@ def test_geofence_floor_is_half_the_take_off_altitude_below_the_first_ready_posi
         cmd = rc.on_report(report(0, task, 10.0 * task, pos=(200.0, 200.0, 43.0)), 10.0 * task).commands[0]
         assert cmd.position_m[2] >= 42.0
     assert any(c["violation"] > 0 for c in of_type(log, "command"))
+
+
+def test_warm_up_samples_pair_commands_with_the_reports_and_rewards_they_led_to():
+    from d3arc.decision import Normaliser, mutual_reward
+    from d3arc.decision.reward import RewardTerms
+    from d3arc.decision.samples import from_records
+
+    rc, log = core("mission.strategy=random")
+    rc.on_report(report(0, 0, 0.0), 0.0)
+    rc.on_report(report(1, 0, 0.1), 0.1)
+    rc.on_report(report(0, 1, 10.0, scs=0.3, decision="offload"), 10.0)
+    rc.on_report(report(1, 1, 12.0, scs=0.1, decision="quantized"), 12.0)
+    rc.on_report(report(0, 2, 20.0, scs=0.2, decision="full"), 20.0)
+    rc.end(25.0, "stopped")
+    s = from_records(log.records)
+    assert len(s) == 3 and s.rc.shape == (3, 13) and s.robot.shape == (3, 11)
+    assert s.robot[:, 8:].tolist() == [[1, 0, 0], [0, 0, 1], [0, 1, 0]]
+    first_cmd = of_type(log, "command")[0]
+    assert s.rc[0].tolist() == first_cmd["rc_state"] + first_cmd["action"]
+    k2 = of_type(log, "timestep")[1]                   # the timestep robot 0's first outcome opened
+    assert s.terms[0].tolist() == [k2["reward"][t] for t in ("eta", "constr", "time_s", "ap")]
+    norm = Normaliser.fit(s.terms)
+    assert np.isfinite(mutual_reward(norm.transform(RewardTerms(*s.terms[0])), [1, 2, 1, 2]))
