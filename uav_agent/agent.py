@@ -206,6 +206,7 @@ class Agent:
         d = self.clock.wait_for(lambda d: isinstance(d.msg, MotionCommand) and d.msg.robot == self.robot, POLL_S)
         if d is None:
             return None
+        log.debug("command %d from %s (seq %d, delivered at %.3f s)", d.msg.timestep, d.src, d.seq, d.delivered_at_s)
         if self.cfa_call is not None:
             log.info("command for timestep %d dropped: this robot is answering a call for aid", d.msg.timestep)
             return self._cfa_task()

@@ -33,6 +33,7 @@ TELEMETRY_WALL_S = 1.0     # wall seconds to wait for the sample due now before 
 TELEMETRY_TRIES = 20
 STAMP_SLACK_MS = 3
 IMMEDIATE_WALL_S = 0.2  # wall seconds a link call may take before it is taken to wait for the vehicle
+SETTLE_WALL_S = 0.03    # wall seconds after each tick for the vehicle's answer to reach the link
 
 
 class Vehicle:
@@ -67,12 +68,18 @@ class Vehicle:
             return future.result(IMMEDIATE_WALL_S)
         except concurrent.futures.TimeoutError:
             pass
-        while not future.done():
+        while True:
             if timeout_s is not None and time.monotonic() - started > timeout_s:
                 future.cancel()
                 raise AutopilotTimeout(f"autopilot call still running after {timeout_s:.0f} s (wall)")
             self.clock.sleep(self.tick_s)
-        return future.result()
+            # What the vehicle answered during that tick reaches the link within milliseconds on
+            # loopback: wait for it before asking for more time, so that the number of ticks a call
+            # takes depends on the vehicle's clock, not on how fast this machine is.
+            try:
+                return future.result(SETTLE_WALL_S)
+            except concurrent.futures.TimeoutError:
+                pass
 
     def call_now(self, coro, timeout_s: float = 10.0):
         """Run a link coroutine that needs no reply from the vehicle (no mission time passes)."""

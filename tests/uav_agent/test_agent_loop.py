@@ -1,14 +1,16 @@
 """The robot loop of one agent against a real ``flight-sim`` vehicle, with a scripted RC on Zenoh.
 
-What is real: the flight-sim process (PX4 flavour, MAVLink on loopback), the autopilot link, Zenoh
-(a router and clients on loopback), the comms radio and wall clock, the decision core's time model,
-resources and CFA rules. What is scripted: the RC (commands, the remote result, a relayed call for
-aid), the camera (a queryable answering with plain frames) and the CNN confidences, because the
-camera server, the trained weights and the lockstep master are not in this checkout yet.
+Real: the flight-sim process (PX4 flavour, MAVLink on loopback), the autopilot link, Zenoh, the comms
+radio and clocks, the decision core's time model, resources and CFA rules. Scripted: the RC (commands,
+the remote result, a relayed call for aid) and the CNN confidences (no trained weights in this
+checkout), and stage 2 (so that one run sees both an offload and an onboard window).
 
-One mission: take off, report ready, fly an RC command, offload the window (the RC answers 0.6),
-broadcast a CFA for that best-so-far SCS, then join another robot's (relayed) call, fly its own CFA
-steps at fv_CFA speed with s / fv_CFA sensing, leave the CFA on arrival, and stop on "terminate".
+1. Wall clock (a Zenoh router and a camera stand-in of the test's own): take off, report ready, fly an
+   RC command, offload (the RC answers 0.6), broadcast a CFA for that best-so-far SCS, join another
+   robot's relayed call, fly an own CFA step at fv_CFA with s / fv_CFA sensing, leave on arrival, stop.
+2. Lockstep with ``flight-sim --lockstep`` (its router, time master, link shaper and rendered camera
+   frames): the transmission time is the shaper's charge at the rate the robot computed, the onboard
+   time is the paper's T_computation, and two runs give the same mission times.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from agent_simproc import flight_sim
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(170)]
 
 BASE, LISTEN, ZENOH = 34560, 34600, 37447
+LOCKSTEP_BASE, LOCKSTEP_LISTEN, LOCKSTEP_ZENOH = 34565, 34605, 37448
 
 
 class ScriptedDetectors:
@@ -170,3 +173,99 @@ def test_agent_flies_commands_offloads_calls_and_answers_a_cfa(tmp_path):
     assert math.dist(last.position_m, (moved.position_m[0], moved.position_m[1] + 35.0, moved.position_m[2])) <= 30.0
     ids = [r.timestep for r in reports]
     assert ids == sorted(set(ids)), ids
+
+
+def test_agent_in_lockstep_with_flight_sim_camera_and_shaped_link(tmp_path):
+    """The same agent on the lockstep clock of ``flight-sim --lockstep`` (its router, time master, link
+    shaper and camera), with a scripted RC that is a lockstep participant too: real rendered frames,
+    a transmission time charged by the shaper, and every duration on simulated time."""
+    from comms.clock import LockstepClock
+    from comms.keys import Keys
+    from comms.messages import DetectionResult, MissionControl, MotionCommand, OffloadBatch, ReadinessReport
+    from comms.session import open_client
+    from d3arc.config import load
+    from d3arc.decision import window_transmission_time_s
+    from flight_sim.world.world import World
+    from uav_agent.agent import Agent
+    from uav_agent.autopilot import open_link
+    from uav_agent.motion import Vehicle
+    from uav_agent.runner import LinkRunner
+    from uav_agent.sensing import ZenohCamera
+
+    overrides = ["mission.robots=1", "mission.name=agentlock", "mission.strategy=ch-rbs", "mission.altitude_m=25",
+                 "sensing.sensing_period_s=1.0", "mission.limited_detection_share=0"]
+    config = load(None, overrides)
+    keys = Keys("agentlock")
+    base_station = tuple(float(c) for c in World.from_config(config).base_station[:3])
+    sets = [a for o in overrides for a in ("--set", o)]
+    with flight_sim(tmp_path, "--vehicles", "1", "--lockstep", "--zenoh-port", str(LOCKSTEP_ZENOH), *sets,
+                    base_port=LOCKSTEP_BASE, listen_port=LOCKSTEP_LISTEN, speed=1.0):
+        runner = LinkRunner()
+        link = open_link("px4", f"udpin://127.0.0.1:{LOCKSTEP_BASE}", system_id=1)
+        runner.call(link.connect(), 30)
+        rc_session, agent_session = open_client(LOCKSTEP_ZENOH), open_client(LOCKSTEP_ZENOH)
+        rc = LockstepClock(rc_session, keys, "rc")
+        rc_token = rc_session.liveliness().declare_token(keys.presence("rc"))
+        reports, offloads = [], []
+
+        def rc_script():
+            while True:
+                d = rc.wait_for(None, 120.0)
+                if d is None:
+                    return
+                m = d.msg
+                if isinstance(m, OffloadBatch):
+                    offloads.append((m, rc.now()))
+                    rc.send("uav/0", "detection",
+                            DetectionResult(0, m.timestep, "rc", "full", (0.1,) * len(m.frames), 0.1))
+                elif isinstance(m, ReadinessReport):
+                    reports.append((m, rc.now()))
+                    x, y, z = m.position_m
+                    if m.timestep < 2:
+                        rc.send("uav/0", "cmd", MotionCommand(0, m.timestep + 1, (x + 3.0, y - 2.0, z), False,
+                                                              45.0 * (m.timestep + 1), False, 20.0))
+                    else:
+                        rc.send("*", "control", MissionControl("terminate", "agentlock", "scripted end", rc.now(), True))
+                        rc.sleep(1.0)
+                        return
+
+        rc_thread = threading.Thread(target=rc_script, daemon=True)
+        rc_thread.start()
+        clock = LockstepClock(agent_session, keys, "uav/0")
+        try:
+            agent = Agent(config, 0, Vehicle(runner, link, clock), clock, agent_session,
+                          ZenohCamera(agent_session, keys, 0), rc_position_m=base_station,
+                          detectors=ScriptedDetectors(), lockstep=True)
+            agent.policy = ScriptedPolicy()
+            agent.start(same_clock=True)
+            reason = agent.run()
+            agent.close()
+        finally:
+            clock.close()
+            rc_thread.join(10)
+            rc_token.undeclare()
+            rc.close()
+            runner.call(link.close(), 10)
+            runner.close()
+            for s in (rc_session, agent_session):
+                s.close()
+
+    assert reason.startswith("terminate")
+    (ready, t_ready), (first, t_first), (second, _) = reports[:3]
+    assert ready.timestep == 0 and first.timestep == 1 and second.timestep == 2
+    # The report reached the RC at the time the robot stamped it ready, plus the shaped uplink's delay.
+    assert t_first >= first.ready_at_s
+    assert first.decision == "offload" and first.scs == pytest.approx(0.1)
+    batch, t_batch = offloads[0]
+    assert len(batch.frames) == 11 and all(len(f.jpeg) > 1000 for f in batch.frames)
+    # The window's frames were taken one camera period apart from the start of sensing.
+    times = [f.sim_time_s for f in batch.frames]
+    assert times[1] - times[0] == pytest.approx(1.0 / 11.0, abs=1e-6)
+    # The shaper charged the window at the link rate the robot itself computed for its state.
+    expected = window_transmission_time_s(config, first.rate_bps)
+    assert first.transmission_s == pytest.approx(expected, rel=0.02, abs=0.005)
+    assert second.decision == "quantized" and second.computation_s == pytest.approx(
+        11 * config.cv.quantized_gflops * 1e9 / (8 * 6 * second.cpu_freq_ratio * config.compute.cpu_freq_max_hz),
+        rel=1e-6)
+    # Sensing took exactly s of mission time between the move and the detection.
+    assert first.sensing_s == pytest.approx(1.0)

@@ -18,7 +18,7 @@ import asyncio
 import math
 import time
 
-from .link import (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_LOCAL_NED,
+from .link import (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_LOCAL_NED, POLL_S,
                    MAV_RESULT, AutopilotLink, log, yaw_error_deg)
 from .types import AutopilotError, AutopilotTimeout, Telemetry
 
@@ -107,7 +107,7 @@ class ArduPilotLink(AutopilotLink):
             if time.monotonic() > deadline:
                 raise AutopilotTimeout(f"autopilot {self.sysid}: no position estimate within {timeout_s:.0f} s "
                                        f"(gps fix {self._gps_fix})" + self._recent_status())
-            await asyncio.sleep(0.1)
+            await asyncio.sleep(POLL_S)
 
     async def _try_arm(self) -> str | None:
         # GUIDED first: ArduPilot checks the position estimate for GUIDED at arming, which is the

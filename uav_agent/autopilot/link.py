@@ -50,6 +50,9 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 GIMBAL_MANAGER_FLAGS_ROLL_LOCK = 4
 GIMBAL_MANAGER_FLAGS_PITCH_LOCK = 8
 
+# Wall seconds between looks at a state the link waits for (a mode, armed, health). Short, so that an
+# agent stepping a simulation in lockstep sees the change within the same step (see motion.Vehicle.call).
+POLL_S = 0.005
 _HISTORY = 4096  # telemetry samples kept: at 50 Hz that is over a minute of simulated time
 
 _mavsdk_logging_routed = False
@@ -431,7 +434,7 @@ class AutopilotLink(abc.ABC):
             if time.monotonic() > deadline:
                 raise AutopilotTimeout(f"autopilot {self._sysid}: mode {custom_mode} accepted but the heartbeat "
                                        f"still shows {self._custom_mode}" + self._recent_status())
-            await asyncio.sleep(0.02)
+            await asyncio.sleep(POLL_S)
 
     # The parameters that cap the speed in the position-following mode, per flavour (see set_speed_factor).
     SPEED_PARAMS: tuple[str, ...] = ()
@@ -488,7 +491,7 @@ class AutopilotLink(abc.ABC):
         while not self._armed:
             if time.monotonic() > deadline:
                 raise AutopilotTimeout(f"autopilot {self._sysid}: arm accepted but the heartbeat shows disarmed")
-            await asyncio.sleep(0.02)
+            await asyncio.sleep(POLL_S)
 
     @abc.abstractmethod
     async def _try_arm(self) -> str | None:

@@ -17,7 +17,7 @@ import time
 
 from mavsdk.asyncio.plugins.action import ActionError
 
-from .link import MAV_FRAME_LOCAL_NED, AutopilotLink, log
+from .link import MAV_FRAME_LOCAL_NED, POLL_S, AutopilotLink, log
 from .types import AutopilotError, AutopilotTimeout, Telemetry
 
 MAV_AUTOPILOT_PX4 = 12
@@ -63,7 +63,7 @@ class Px4Link(AutopilotLink):
             if (health.is_global_position_ok and health.is_local_position_ok and health.is_home_position_ok
                     and health.is_armable and self.latest() is not None):
                 return
-            await asyncio.sleep(0.1)
+            await asyncio.sleep(POLL_S)
         raise AutopilotTimeout(f"autopilot {self.sysid}: not healthy within {timeout_s:.0f} s "
                                f"(health: {vars(health) if health else None})" + self._recent_status())
 
