@@ -7,7 +7,9 @@ simulated second. Link-side timeouts (mission transfer retries) run on the wall 
 
 from __future__ import annotations
 
+import logging
 import math
+import struct
 import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -18,6 +20,8 @@ from . import flavour as F
 from . import mission as M
 from .commander import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED
 from .links import Tlog, UdpLink
+
+log = logging.getLogger("flight_sim")
 
 NAN = math.nan
 AUTOPILOT_COMPID = 1
@@ -127,6 +131,9 @@ class MavlinkEndpoint:
         }
         self.rx_messages = 0
         self.rx_errors = 0
+        self.tx_errors = 0
+        self.applied_seq = 0     # packets applied from the companion, as the sender counts them
+        self._seq_unwrapped: dict[tuple[int, int], int] = {}
         self.gcs_heartbeat_wall = 0.0
         self._last_flush = time.monotonic()
 
@@ -173,11 +180,29 @@ class MavlinkEndpoint:
                     parser.have_prefix_error = False
                 for m in msgs or ():
                     self._handle(m)
+                    if link is self.links[0]:
+                        self._count_applied(m)
         self.check_upload_timeout()
         if self._param_queue:
             batch, self._param_queue = self._param_queue[:25], self._param_queue[25:]
             for i in batch:
                 self.send_param(i)
+
+    def _count_applied(self, m) -> None:
+        """Unwrap the 8-bit MAVLink sequence of each companion source on the API link, so a lockstep
+        gate can ask "has the packet the agent sent as its k-th been applied?" (k = the sender's
+        ``total_packets_sent`` with pymavlink; senders start at seq 0). Lost packets do not stall it."""
+        if m.get_type() == "BAD_DATA":
+            return
+        key = (m.get_srcSystem(), m.get_srcComponent())
+        if key == (self.sysid, AUTOPILOT_COMPID):
+            return
+        seq = m.get_seq()
+        last = self._seq_unwrapped.get(key)
+        n = seq if last is None else last + ((seq - last) & 0xFF)
+        self._seq_unwrapped[key] = n
+        if n + 1 > self.applied_seq:
+            self.applied_seq = n + 1
 
     def stream(self, t: float) -> None:
         for mid, st in self.streams.items():
@@ -186,7 +211,13 @@ class MavlinkEndpoint:
                 st[1] = st[1] + interval if t - st[1] < interval else t + interval
                 fn = self._senders.get(mid)
                 if fn is not None:
-                    fn()
+                    try:
+                        fn()
+                    except (struct.error, OverflowError, ValueError, TypeError) as e:
+                        # A value that does not fit its field must cost one message, not the simulator.
+                        self.tx_errors += 1
+                        if self.tx_errors < 5:
+                            log.warning("vehicle %d: could not send message %d: %s", self.sysid, mid, e)
         w = time.monotonic()
         if w - self._last_flush > 1.0:
             self._last_flush = w
@@ -957,44 +988,52 @@ class MavlinkEndpoint:
             flight_custom_version=list(b"d3arcsim"), middleware_custom_version=[0] * 8,
             os_custom_version=[0] * 8, vendor_id=0x26AC, product_id=0x0011, uid=self.uid, uid2=[0] * 18)
 
+    def _sensor_layout(self, n: int):
+        """Per-sensor body quaternions and the OBSTACLE_DISTANCE bin -> sensor map: fixed in the body
+        frame, so computed once per sensor count."""
+        lay = getattr(self, "_layout", None)
+        if lay is not None and lay[0] == n:
+            return lay
+        quats = [list(quat_from_euler(0.0, 0.0, math.radians(i * 360.0 / n))) for i in range(n)]
+        sector, bins = 360.0 / n, []
+        for j in range(72):
+            ang = j * 5.0
+            i = int(round(ang / sector)) % n
+            # Only bins a sensor's beam covers carry its reading; the rest stay unknown (UINT16_MAX).
+            off = abs((ang - i * sector + 180.0) % 360.0 - 180.0)
+            bins.append(i if off <= 2.5 + 1e-9 else -1)
+        self._layout = (n, quats, bins, min(math.radians(sector), 0.05))
+        return self._layout
+
     def send_distance_sensors(self) -> None:
         v = self.v
         n = len(v.lidar_ranges)
+        if n == 0:
+            return
+        _, quats, _, hfov = self._sensor_layout(n)
         max_cm = int(v.lidar_max * 100)
-        width = math.radians(360.0 / n) if n else 0.0
         ms = self.boot_ms()
+        send = self.mav.distance_sensor_send
         for i, r in enumerate(v.lidar_ranges):
-            cm = int(r * 100) if r < v.lidar_max else max_cm + 1
-            yaw = math.radians(i * 360.0 / n)
-            q = quat_from_euler(0.0, 0.0, yaw)
-            self.mav.distance_sensor_send(
-                time_boot_ms=ms, min_distance=10, max_distance=max_cm, current_distance=min(cm, UINT16_MAX - 1),
-                type=mavlink.MAV_DISTANCE_SENSOR_LASER, id=i, orientation=mavlink.MAV_SENSOR_ROTATION_CUSTOM,
-                covariance=255, horizontal_fov=min(width, 0.05), vertical_fov=0.05, quaternion=list(q),
-                signal_quality=100 if r < v.lidar_max else 0)
+            hit = r < v.lidar_max
+            send(time_boot_ms=ms, min_distance=10, max_distance=max_cm,
+                 current_distance=min(int(r * 100), UINT16_MAX - 1) if hit else max_cm + 1,
+                 type=mavlink.MAV_DISTANCE_SENSOR_LASER, id=i, orientation=mavlink.MAV_SENSOR_ROTATION_CUSTOM,
+                 covariance=255, horizontal_fov=hfov, vertical_fov=0.05, quaternion=quats[i],
+                 signal_quality=100 if hit else 0)
 
     def send_obstacle_distance(self) -> None:
         v = self.v
         n = len(v.lidar_ranges)
         if n == 0:
             return
+        _, _, bins, _ = self._sensor_layout(n)
         max_cm = int(v.lidar_max * 100)
-        inc = 5.0
-        sector = 360.0 / n
-        dist = []
-        for j in range(72):
-            ang = j * inc
-            i = int(round(ang / sector)) % n
-            # Only bins that a sensor's beam covers carry a reading; the rest are unknown (UINT16_MAX).
-            off = abs((ang - i * sector + 180.0) % 360.0 - 180.0)
-            if off <= inc / 2 + 1e-9:
-                r = v.lidar_ranges[i]
-                dist.append(int(r * 100) if r < v.lidar_max else max_cm + 1)
-            else:
-                dist.append(UINT16_MAX)
+        cm = [min(int(r * 100), UINT16_MAX - 1) if r < v.lidar_max else max_cm + 1 for r in v.lidar_ranges]
+        dist = [cm[i] if i >= 0 else UINT16_MAX for i in bins]
         self.mav.obstacle_distance_send(time_usec=int(v.t * 1e6), sensor_type=mavlink.MAV_DISTANCE_SENSOR_LASER,
                                         distances=dist, increment=5, min_distance=10, max_distance=max_cm,
-                                        increment_f=inc, angle_offset=0.0, frame=mavlink.MAV_FRAME_BODY_FRD)
+                                        increment_f=5.0, angle_offset=0.0, frame=mavlink.MAV_FRAME_BODY_FRD)
 
     def send_gimbal_manager_info(self) -> None:
         g = self.v.gimbal

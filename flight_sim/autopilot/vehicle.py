@@ -66,6 +66,7 @@ class Vehicle:
         self.lidar_max = lidar.max_range if lidar is not None else config.sensing.lidar_range_m
         self.lidar_ranges = [self.lidar_max] * n_lidar
         self._lidar_key = None
+        self._lidar_fresh = False
         b = world.bounds
         self.fence_lo = tuple(float(v) for v in b.lo)
         self.fence_hi = tuple(float(v) for v in b.hi)
@@ -122,6 +123,12 @@ class Vehicle:
         y = min(max(y, lo[1] + margin), hi[1] - margin)
         z = min(z, hi[2] - margin)
         return x, y, z
+
+    @property
+    def applied_seq(self) -> int:
+        """How many MAVLink packets of its companion (the API link's sender) this vehicle has applied,
+        counted as the sender counts them (see MavlinkEndpoint._count_applied); the lockstep gate."""
+        return self.endpoint.applied_seq if self.endpoint is not None else 0
 
     def position(self):
         s = self.body.state
@@ -302,6 +309,9 @@ class Vehicle:
     def _check_crash(self) -> None:
         s = self.body.state
         b = self.body
+        if b.collided or b.diverged:
+            self.commander.crash(self.t, "terrain collision" if b.collided else "physics diverged")
+            return
         if s.on_ground or b.height_above_ground < 0.0:
             speed = math.sqrt(s.vx * s.vx + s.vy * s.vy + s.vz * s.vz)
             tilt = math.acos(max(-1.0, min(1.0, math.cos(s.roll) * math.cos(s.pitch))))
@@ -312,8 +322,10 @@ class Vehicle:
             elif b.height_above_ground < -0.25:
                 # The CG sank into terrain that rose under it faster than the gear can take: a slope hit.
                 self.commander.crash(self.t, "terrain collision")
-        if not self.commander.landed and min(self.lidar_ranges, default=math.inf) < BODY_RADIUS:
-            self.commander.crash(self.t, "collision with an obstacle")
+        if self._lidar_fresh and not self.commander.landed:
+            self._lidar_fresh = False
+            if min(self.lidar_ranges, default=math.inf) < BODY_RADIUS:
+                self.commander.crash(self.t, "collision with an obstacle")
 
     def lidar_rays(self):
         """(origin, unit directions) of this vehicle's LiDAR beams now, or None without a LiDAR.
@@ -338,6 +350,7 @@ class Vehicle:
 
     def set_lidar_ranges(self, ranges) -> None:
         self.lidar_ranges = [float(v) if math.isfinite(v) else self.lidar_max for v in ranges]
+        self._lidar_fresh = True
 
     # -- setpoints from the link -----------------------------------------------------------------
     def local_to_world(self, n: float, e: float, d: float):

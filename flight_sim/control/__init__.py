@@ -22,8 +22,15 @@ __all__ = ["ControlLimits", "FlightController", "Setpoint"]
 
 
 class FlightController:
-    def __init__(self, params: QuadParams, limits: ControlLimits | None = None):
+    def __init__(self, params: QuadParams, limits: ControlLimits | None = None, position_every: int = 4):
         self.params = params
+        # PX4 runs position control at the estimator's ~50 Hz and attitude/rate control faster; with
+        # 200 Hz physics the position loop runs every 4th frame and its thrust vector is held between.
+        self.position_every = max(1, int(position_every))
+        self._frame = 0
+        self._thrust_vec = (0.0, 0.0, 0.0)
+        self._q_sp = (1.0, 0.0, 0.0, 0.0)
+        self._yaw_ff = 0.0
         self.limits = limits or ControlLimits()
         n = len(params.rotors)
         self.pos = PositionControl(params.mass_kg, params.max_thrust_n * n, self.limits)
@@ -39,6 +46,7 @@ class FlightController:
         self.pos.reset()
         self.rate.reset()
         self.yaw_sp = yaw
+        self._thrust_vec = (0.0, 0.0, 0.0)
 
     def update(self, dt: float, s: BodyState, sp: Setpoint, flying: bool) -> list[float]:
         """One control step. ``flying`` False gives armed idle (on the ground, loops reset)."""
@@ -47,28 +55,34 @@ class FlightController:
             self.rate.reset()
             self.yaw_sp = s.yaw
             self.thrust_n = 0.0
+            self._thrust_vec = (0.0, 0.0, 0.0)
             return self.idle
-        if sp.yaw == sp.yaw:
-            # Ramp the heading at the yaw-rate limit (PX4 does this in its trajectory setpoint) so the
-            # attitude error stays mostly tilt and yawing never borrows the tilt budget.
-            err = wrap_pi(sp.yaw - self.yaw_sp)
-            step = self.limits.yaw_rate_max * dt
-            if abs(err) > step:
-                err = step if err > 0.0 else -step
-                yaw_ff = err / dt
+        if self._frame % self.position_every == 0 or self._thrust_vec == (0.0, 0.0, 0.0):
+            pdt = dt * self.position_every
+            if sp.yaw == sp.yaw:
+                # Ramp the heading at the yaw-rate limit (PX4 does this in its trajectory setpoint) so
+                # the attitude error stays mostly tilt and yawing never borrows the tilt budget.
+                err = wrap_pi(sp.yaw - self.yaw_sp)
+                step = self.limits.yaw_rate_max * pdt
+                if abs(err) > step:
+                    err = step if err > 0.0 else -step
+                    yaw_ff = err / pdt
+                else:
+                    yaw_ff = 0.0
+                self.yaw_sp = wrap_pi(self.yaw_sp + err)
+            elif sp.yaw_rate == sp.yaw_rate:
+                yr = max(-self.limits.yaw_rate_max, min(self.limits.yaw_rate_max, sp.yaw_rate))
+                self.yaw_sp = wrap_pi(self.yaw_sp + yr * pdt)
+                yaw_ff = yr
             else:
                 yaw_ff = 0.0
-            self.yaw_sp = wrap_pi(self.yaw_sp + err)
-        elif sp.yaw_rate == sp.yaw_rate:
-            yr = max(-self.limits.yaw_rate_max, min(self.limits.yaw_rate_max, sp.yaw_rate))
-            self.yaw_sp = wrap_pi(self.yaw_sp + yr * dt)
-            yaw_ff = yr
-        else:
-            yaw_ff = 0.0
-        fn, fe, fd = self.pos.update(dt, s.y, s.x, -s.z, s.vy, s.vx, -s.vz, sp)
-        q_sp = attitude_from_thrust(fn, fe, fd, self.yaw_sp)
+            self._thrust_vec = self.pos.update(pdt, s.y, s.x, -s.z, s.vy, s.vx, -s.vz, sp)
+            self._q_sp = attitude_from_thrust(*self._thrust_vec, self.yaw_sp)
+            self._yaw_ff = yaw_ff
+        self._frame += 1
+        fn, fe, fd = self._thrust_vec
         q = quat_from_euler(s.roll, s.pitch, s.yaw)
-        rate_sp = self.att.update(q, q_sp, yaw_ff)
+        rate_sp = self.att.update(q, self._q_sp, self._yaw_ff)
         torque = self.rate.update(dt, (s.p, s.q, s.r), rate_sp)
         # Thrust along the current body z axis, as PX4 does, so a vehicle still rotating towards its
         # setpoint does not gain or lose height meanwhile.

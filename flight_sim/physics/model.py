@@ -68,6 +68,8 @@ class Motors:
         self._tmax = p.max_thrust_n
         self._up = self._down = 0.0
         self._dt = -1.0
+        self._spins = [p.torque_per_thrust_m * r[2] for r in p.rotors]
+        self.yaw_torque_nm = 0.0   # summed reaction torque of the rotors about +z body (FRD), N m
 
     def step(self, dt: float, command: list[float]) -> None:
         """Advance the rotors by dt towards ``command`` (normalised rotor speeds, clipped to 0..1)."""
@@ -75,22 +77,23 @@ class Motors:
             self._dt = dt
             self._up = 1.0 - math.exp(-dt / self.p.motor_tau_up_s)
             self._down = 1.0 - math.exp(-dt / self.p.motor_tau_down_s)
-        speed, thrust, tmax = self.speed, self.thrust, self._tmax
+        speed, thrust, tmax, spins = self.speed, self.thrust, self._tmax, self._spins
+        yaw = 0.0
         for i, c in enumerate(command):
             c = 0.0 if not c > 0.0 else (1.0 if c > 1.0 else c)
             s = speed[i]
             s += (c - s) * (self._up if c > s else self._down)
             speed[i] = s
-            thrust[i] = tmax * s * s
+            t = tmax * s * s
+            thrust[i] = t
+            yaw += spins[i] * t
+        self.yaw_torque_nm = yaw
 
     def stop(self) -> None:
         for i in range(len(self.speed)):
             self.speed[i] = 0.0
             self.thrust[i] = 0.0
-
-    def yaw_torque(self) -> float:
-        k = self.p.torque_per_thrust_m
-        return sum(k * spin * t for (_, _, spin), t in zip(self.p.rotors, self.thrust))
+        self.yaw_torque_nm = 0.0
 
 
 @dataclass

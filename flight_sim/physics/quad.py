@@ -17,6 +17,7 @@ from ..geo import JsbsimGrid
 from .model import NM_TO_LBFFT, N_TO_LBF, Motors, QuadParams
 
 FT = 0.3048
+PENETRATION_M = 0.3   # terrain this far above the feet in one step is a collision, not a landing
 AIRCRAFT_ROOT = Path(__file__).resolve().parent   # holds aircraft/d3arc_quad/d3arc_quad.xml
 AIRCRAFT_NAME = "d3arc_quad"
 
@@ -54,7 +55,10 @@ class QuadBody:
         self.terrain = terrain
         self.motors = Motors(params)
         self.state = BodyState()
+        self._last_good = (x, y, 0.0)
         self.frozen = False   # a crashed vehicle that has come to rest stops integrating
+        self.collided = False  # flew into terrain (see PENETRATION_M)
+        self.diverged = False  # the integration blew up: never expected, handled as a crash
         fdm = jsbsim.FGFDMExec(str(AIRCRAFT_ROOT), None)
         fdm.set_debug_level(0)
         fdm.set_aircraft_path("aircraft")
@@ -73,6 +77,7 @@ class QuadBody:
                  "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec"]
         self._state_nodes = [node(n) for n in names]
         self._wow_nodes = [node(f"gear/unit[{i}]/WOW") for i in range(4)]
+        self._terrain_set = math.nan
         self.reset(x, y, yaw_deg)
 
     def reset(self, x: float, y: float, yaw_deg: float) -> None:
@@ -90,8 +95,9 @@ class QuadBody:
                   "ic/phi-deg", "ic/theta-deg"):
             fdm[k] = 0.0
         fdm.run_ic()
+        self._terrain_set = gz
         self.motors.stop()
-        self.frozen = False
+        self.frozen = self.collided = self.diverged = False
         self._read(gz)
 
     def _terrain_at(self, x: float, y: float) -> float:
@@ -106,17 +112,34 @@ class QuadBody:
         if self.frozen:
             return s
         gz = self._terrain_at(s.x, s.y)
-        self._terrain_node.set_double_value((self.grid.alt0_m + gz) / FT)
+        if gz + self.params.gear_height_m - s.z > PENETRATION_M:
+            # Terrain stands above the feet by more than a landing ever compresses the gear: the body
+            # has flown into a slope or a cliff. JSBSim's gear springs would answer that with an
+            # enormous force in one step; report the collision and stop on the surface instead.
+            s.ground_z = gz
+            self.collided = True
+            self.freeze()
+            return s
+        if gz != self._terrain_set:
+            self._terrain_set = gz
+            self._terrain_node.set_double_value((self.grid.alt0_m + gz) / FT)
         m = self.motors
         m.step(self.dt, commands)
         for n, t in zip(self._rotor_nodes, m.thrust):
             n.set_double_value(t * N_TO_LBF)
-        self._yaw_node.set_double_value(m.yaw_torque() * NM_TO_LBFFT)
+        self._yaw_node.set_double_value(m.yaw_torque_nm * NM_TO_LBFFT)
         self.fdm.run()
         self._read(gz)
+        if not (abs(s.vx) + abs(s.vy) + abs(s.vz) < 300.0 and abs(s.p) + abs(s.q) + abs(s.r) < 300.0
+                and math.isfinite(s.x + s.y + s.z + s.roll + s.pitch + s.yaw)):
+            self.diverged = True
+            self.freeze()
         return s
 
     def _read(self, gz: float) -> None:
+        s0 = self.state
+        if math.isfinite(s0.x + s0.y + s0.z):
+            self._last_good = (s0.x, s0.y, s0.z)
         (lat, lon, alt, vn, ve, vd, phi, theta, psi, p, q, r) = [n.get_double_value() for n in self._state_nodes]
         s = self.state
         s.x, s.y, s.z = self.grid.to_local(lat, lon, alt)
@@ -134,6 +157,11 @@ class QuadBody:
         self.frozen = True
         s = self.state
         s.vx = s.vy = s.vz = s.p = s.q = s.r = 0.0
+        if not all(map(math.isfinite, (s.x, s.y, s.z))):
+            s.x, s.y, s.z = self._last_good
+        if not all(map(math.isfinite, (s.roll, s.pitch, s.yaw))):
+            s.roll = s.pitch = 0.0
+            s.yaw = 0.0
         if self.height_above_ground < 0.0:
             s.z = s.ground_z + self.params.gear_height_m
 

@@ -312,3 +312,12 @@ def test_flight_termination_falls_and_crashes(px4):
     assert c.command(185, 1) == 0
     wait_until(lambda: v.commander.crashed, 15, "impact")
     assert any("impact" in t for _, t in v.statustexts)
+
+
+def test_applied_seq_counts_the_companions_packets(px4):
+    sim, c = px4
+    v = sim.vehicles[0]
+    for _ in range(300):           # wraps the 8-bit sequence
+        c.mav.ping_send(1, 1, 0, 0)
+    wait_until(lambda: v.applied_seq >= c.mav.total_packets_sent, 5, "applied")
+    assert v.applied_seq == c.mav.total_packets_sent
