@@ -59,28 +59,39 @@ def main(argv=None):
     print(f"scene build (once per world): {1e3 * (time.perf_counter() - t0):.0f} ms")
     cnn = Camera.from_config(world, config)
     hd = Camera.from_config(world, config, nominal=True)
-    ps = poses(world, args.repeats)
-    cnn.render_window(ps[0], 0.0)
-    hd.render(ps[0], 0.0)  # warm-up: first-use allocations
-    win, bgs, frames = [], [], []
+    ps = poses(world, args.repeats + 1)
+    warm, ps = ps[0], ps[1:]
+    cnn.render_window(warm, 0.0)
+    hd.render(warm, 0.0)  # warm-up (first-use allocations), on a pose not measured
+    # Wall clock and this process's CPU time: on a shared machine the CPU time is the per-core cost.
+    runs = {"window": [], "frame": [], "next": []}
+
+    def timed(key, fn):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        runs[key].append((time.perf_counter() - w, time.process_time() - c))
+
     for i, p in enumerate(ps):
-        t = time.perf_counter()
-        cnn.render_window(p, 3.0 * i)
-        win.append(time.perf_counter() - t)
+        timed("window", lambda: cnn.render_window(p, 3.0 * i))
     for i, p in enumerate(ps):
-        t = time.perf_counter()
-        hd.render(p, 3.0 * i)
-        frames.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        hd.render(p, 3.0 * i + 1 / 11)
-        bgs.append(time.perf_counter() - t)
-    w_ms, f_ms, n_ms = (1e3 * statistics.median(v) for v in (win, frames, bgs))
-    print(f"window of 33 frames at {cnn.width}x{cnn.height}: {w_ms:.0f} ms "
-          f"({33 / (w_ms / 1e3):.0f} FPS)  target <= 150 ms")
-    print(f"one {hd.width}x{hd.height} frame from a new pose: {f_ms:.0f} ms ({1e3 / f_ms:.1f} FPS)  "
-          f"target <= 250 ms")
-    print(f"next {hd.width}x{hd.height} frame of the same pose (cached background): {n_ms:.0f} ms "
-          f"({1e3 / n_ms:.1f} FPS)")
+        timed("frame", lambda: hd.render(p, 3.0 * i))
+        timed("next", lambda: hd.render(p, 3.0 * i + 1 / 11))
+
+    def ms(key):
+        wall = 1e3 * statistics.median(r[0] for r in runs[key])
+        cpu = 1e3 * statistics.median(r[1] for r in runs[key])
+        best = 1e3 * min(r[1] for r in runs[key])
+        return wall, cpu, best
+
+    w, c, b = ms("window")
+    print(f"window of 33 frames at {cnn.width}x{cnn.height}: {w:.0f} ms wall, {c:.0f} ms CPU (best {b:.0f}) "
+          f"= {33e3 / c:.0f} FPS; target <= 150 ms")
+    w, c, b = ms("frame")
+    print(f"one {hd.width}x{hd.height} frame from a new pose: {w:.0f} ms wall, {c:.0f} ms CPU (best {b:.0f}) "
+          f"= {1e3 / c:.1f} FPS; target <= 250 ms")
+    w, c, b = ms("next")
+    print(f"next {hd.width}x{hd.height} frame of the same pose (cached background): {w:.0f} ms wall, "
+          f"{c:.0f} ms CPU (best {b:.0f}) = {1e3 / c:.1f} FPS")
     return 0
 
 

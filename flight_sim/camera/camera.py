@@ -90,7 +90,9 @@ class Background:
     depth: np.ndarray    # Hi x Wi float32 distance (m) to the nearest surface, FAR_M for sky
     pose: CameraPose
     trees_drawn: int
-    sigma: np.ndarray | None = None  # per-pixel sensor noise level, made on first full-size frame
+    sigma: np.ndarray | None = None       # per-pixel sensor noise level (output resolution)
+    out_colour: np.ndarray | None = None  # the background at the output resolution
+    out_depth: np.ndarray | None = None
 
 
 class Camera:
@@ -187,12 +189,15 @@ class Camera:
         tf = np.where(sky, FAR_M, t)
         if s > 1:
             # Scaling up across a silhouette would blend near and far depths into a bright seam of
-            # haze; pull the far side of each depth edge to the near depth instead (the near surface
-            # grows by at most one cast cell, which the scaling-up then softens).
+            # haze; pull the far side of each depth edge between surfaces to the near depth instead (the
+            # near surface grows by at most one cast cell, which the scaling-up then softens). Edges
+            # against the sky are left to the sky's own soft alpha.
             tmin = cv2.erode(tf.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.float64)
-            edge = tf > 1.25 * tmin
+            edge = ~sky & (tf > 1.25 * tmin)
             tf = np.where(edge, tmin, tf)
-            sky &= ~edge
+        a = sky.astype(np.float64)
+        if s > 1:
+            a, tf = self._antialias_sky(pose, sky, tf, a)
         hit = o[None, None, :] + tf[..., None] * dirs
         # Per-pixel terms that vary smoothly are computed here on the cast grid, then scaled up:
         # final ground colour = texture x K + B (haze, sky, vignette folded in), with a detail pattern
@@ -202,48 +207,82 @@ class Camera:
         glow = np.clip(dirs.reshape(-1, 3) @ sun_vector(), 0, 1).reshape(hc, wc, 1) ** 24
         skyc = skyc + glow * np.array([0.25, 0.22, 0.15])
         haze = 1.0 - np.exp(-tf / HAZE_DISTANCE_M)
-        a = sky.astype(np.float64)
         vig = self._vignette_cast(hc, wc)
         K = (1.0 - haze) * (1.0 - a) * vig
         B = (HAZE[None, None, :] * (haze * (1.0 - a))[..., None] + skyc * a[..., None]) * vig[..., None]
         KD = K * np.clip(1.0 - tf * (4.0 / self.fi), 0.0, 1.0)
-        # The ground texture is uint8: fold its 1/255 into the gains.
-        g1 = np.dstack([(hit[..., 0] - sc.x0) / TEXEL_M, (hit[..., 1] - sc.y0) / TEXEL_M, tf, K / 255.0])
-        g2 = np.dstack([B, KD / 255.0])
-        g1, g2 = g1.astype(np.float32), g2.astype(np.float32)
+        # The ground texture is uint8: fold its 1/255 into the gains. (Four-channel images: OpenCV's
+        # resize is fastest there, and same-shape arithmetic beats numpy broadcasting several-fold.)
+        g1 = np.dstack([(hit[..., 0] - sc.x0) / TEXEL_M, (hit[..., 1] - sc.y0) / TEXEL_M, tf, KD / 255.0])
+        g2 = np.dstack([K / 255.0] * 3)
+        g1, g2, g3 = g1.astype(np.float32), g2.astype(np.float32), B.astype(np.float32)
         if s > 1:
-            g1 = cv2.resize(g1, (wc * s, hc * s), interpolation=cv2.INTER_LINEAR)[:hi, :wi]
-            g2 = cv2.resize(g2, (wc * s, hc * s), interpolation=cv2.INTER_LINEAR)[:hi, :wi]
-        MX, MY, T, K = (np.ascontiguousarray(g1[..., i]) for i in range(4))
-        B, KD = g2[..., :3], g2[..., 3]
+            size = (wc * s, hc * s)
+            g1, g2, g3 = (cv2.resize(g, size, interpolation=cv2.INTER_LINEAR)[:hi, :wi] for g in (g1, g2, g3))
+        MX, MY, T, KD = cv2.split(np.ascontiguousarray(g1))
+        K3, B = np.ascontiguousarray(g2), np.ascontiguousarray(g3)
 
-        ground = self._sample_ground(sc, MX, MY, T / self.fi)
+        ground = self._sample_ground(sc, MX, MY, T)
         # Detail pattern close up (grain of the ground, needles of the crowns). It is fixed to the
         # image, not the world: the camera hovers while it senses, and a world-space lookup would cost
         # as much as the ground texture itself.
-        detail = self._detail_screen(sc)
-        Kf = K + KD * (detail - np.float32(1.0))
-        colour = np.multiply(ground, Kf[..., None], dtype=np.float32)
+        detail, detail3 = self._detail_screen(sc)
+        KD *= detail - np.float32(1.0)
+        colour = ground.astype(np.float32)
+        colour *= K3 + cv2.merge([KD, KD, KD])
         colour += B
         depth = T
-        ids, lut_rgb, lut_depth, n_drawn = self._draw_trees(pose, sc, T)
+        ids, lut, n_drawn = self._draw_trees(pose, sc, T)
         if n_drawn:
-            # lut index 0 is "no tree"; a tree pixel wins where it is nearer than the terrain. Tree
-            # colours carry their own haze.
-            idx = ids + 1
-            td = lut_depth[idx]
+            # lut row 0 is "no tree"; rows are (r, g, b, depth), tree colours carry their own haze. A
+            # tree pixel wins where it is nearer than the terrain. (np.take on 16-byte rows is several
+            # times faster than fancy indexing.)
+            tc = np.take(lut, ids + 1, axis=0)
+            td = cv2.extractChannel(tc, 3)
             front = td < T
-            tc = lut_rgb[idx]
-            tc *= (detail * self._vignette_i[..., 0])[..., None]
-            cv2.copyTo(tc, front.view(np.uint8), colour)
+            rgb = cv2.cvtColor(tc, cv2.COLOR_RGBA2RGB)
+            rgb *= detail3
+            cv2.copyTo(rgb, front.view(np.uint8), colour)
             depth = np.minimum(T, td)
         return Background(colour, depth, pose, n_drawn)
 
-    def _detail_screen(self, sc) -> np.ndarray:
+    def _detail_screen(self, sc):
+        """The detail pattern over the internal image, and a 3-channel copy with the vignette in it."""
         if getattr(self, "_detail", None) is None:
             reps = (-(-self.hi // 256), -(-self.wi // 256))
-            self._detail = np.ascontiguousarray(np.tile(sc.detail, reps)[:self.hi, :self.wi])
+            d = np.ascontiguousarray(np.tile(sc.detail, reps)[:self.hi, :self.wi])
+            dv = d * self._vignette_i[..., 0]
+            self._detail = (d, cv2.merge([dv, dv, dv]))
         return self._detail
+
+    def _antialias_sky(self, pose, sky, tf, a, n: int = 3):
+        """Sky coverage of the cast cells on the skyline from n x n rays per cell, so that a skyline
+        scaled up from the coarse grid is smooth instead of a staircase of cells."""
+        hc, wc = sky.shape
+        skyu = sky.astype(np.uint8)
+        mixed = (cv2.dilate(skyu, np.ones((3, 3), np.uint8)) != cv2.erode(skyu, np.ones((3, 3), np.uint8)))
+        cj, ci = np.nonzero(mixed)
+        if cj.size == 0:
+            return a, tf
+        s = self.cast_step
+        off = (np.arange(n) + 0.5) * (s / n)
+        ou, ov = np.meshgrid(off, off)
+        u = (ci[:, None] * s + ou.ravel()[None, :]) - self.wi / 2
+        v = (cj[:, None] * s + ov.ravel()[None, :]) - self.hi / 2
+        b = pose.basis()
+        d = (u[..., None] * b[0] + v[..., None] * b[1]) / self.fi + b[2]
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        t = self.world.terrain.raycast(np.broadcast_to(pose.position, (d.size // 3, 3)), d.reshape(-1, 3), FAR_M,
+                                       rel_step=0.6 / self.fi, abs_step=0.05).reshape(cj.size, n * n)
+        hit = np.isfinite(t)
+        cover = hit.mean(axis=1)
+        a = a.copy()
+        tf = tf.copy()
+        a[cj, ci] = 1.0 - cover
+        some = cover > 0
+        tsum = np.where(hit, t, 0.0).sum(axis=1)
+        tf[cj[some], ci[some]] = tsum[some] / hit.sum(axis=1)[some]
+        return a, tf
 
     def _vignette_cast(self, hc, wc) -> np.ndarray:
         s = self.cast_step
@@ -252,20 +291,24 @@ class Camera:
         r2 = (u[None, :] ** 2 + v[:, None] ** 2) / (self.wi / 2) ** 2
         return 1.0 - 0.12 * r2
 
-    def _sample_ground(self, sc, MX, MY, footprint) -> np.ndarray:
-        """Ground colour (0..255, uint8 or float) at texel coordinates; mip level by pixel footprint, blended
-        between the two nearest levels (per pixel on small images, two fixed levels on large ones)."""
+    def _sample_ground(self, sc, MX, MY, T) -> np.ndarray:
+        """Ground colour (0..255, uint8 or float) at texel coordinates; mip level by pixel footprint
+        (distance / focal length), blended between the two nearest levels per pixel on small images,
+        one level for the whole view on large ones."""
         n_lv = len(sc.levels)
-        lv = np.clip(np.log2(np.maximum(footprint, 1e-6) * (1.0 / TEXEL_M)), 0, n_lv - 1.001)
+
+        def level_of(t):
+            return np.clip(np.log2(np.maximum(t / self.fi, 1e-6) * (1.0 / TEXEL_M)), 0, n_lv - 1.001)
         if MX.size > 400_000:
-            # Large images: one level for the whole view (the footprint of its nearer part); the far
-            # part is hazed and the texture's noise there reads as forest.
-            level = int(np.clip(np.floor(np.percentile(lv[::8, ::8], 30) + 0.5), 0, n_lv - 1))
+            # Large images: the footprint of the view's nearer part; the far part is hazed and the
+            # texture's noise there reads as forest.
+            level = int(np.clip(np.floor(np.percentile(level_of(T[::8, ::8]), 30) + 0.5), 0, n_lv - 1))
             if level:
                 scale = np.float32(1.0 / (2 ** level))
                 MX = MX * scale + (0.5 * scale - 0.5)
                 MY = MY * scale + (0.5 * scale - 0.5)
             return cv2.remap(sc.levels[level], MX, MY, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        lv = level_of(T)
         lo = lv.astype(np.int32)
         frac = (lv - lo)[..., None]
         out = np.empty(MX.shape + (3,), np.float32)
@@ -293,7 +336,7 @@ class Camera:
         f = self.world.forest
         hi, wi = T.shape
         ids = np.full((hi, wi), -1, np.int32)
-        none = (ids, None, None, 0)
+        none = (ids, None, 0)
         if len(f) == 0:
             return none
         b = pose.basis()
@@ -405,15 +448,15 @@ class Camera:
                     cv2.fillPoly(ids, [lit_poly[j]], tid + 1, cv2.LINE_8, 2)
         haze = (1.0 - np.exp(-(dist[k] - 0.5 * R) / HAZE_DISTANCE_M))[:, None]
         rgb = sc.tree_rgb[k]
-        lut = np.zeros((3 * n + 1, 3), np.float32)
-        lut[1::3] = rgb * 0.75
-        lut[2::3] = rgb * 1.6
-        lut[3::3] = np.array([0.19, 0.13, 0.08], np.float32)
+        lut = np.zeros((3 * n + 1, 4), np.float32)
+        lut[0, 3] = np.inf
+        lut[1::3, :3] = rgb * 0.75
+        lut[2::3, :3] = rgb * 1.6
+        lut[3::3, :3] = np.array([0.19, 0.13, 0.08], np.float32)
         for i in (1, 2, 3):
-            lut[i::3] = lut[i::3] * (1.0 - haze) + HAZE * haze
-        depth = np.full(3 * n + 1, np.inf, np.float32)
-        depth[1:] = np.repeat(dist[k] - 0.5 * R, 3)
-        return ids, lut, depth, int(keep.sum())
+            lut[i::3, :3] = lut[i::3, :3] * (1.0 - haze) + HAZE * haze
+        lut[1:, 3] = np.repeat(dist[k] - 0.5 * R, 3)
+        return ids, lut, int(keep.sum())
 
     # -- per frame -----------------------------------------------------------------------------------
     def fire_truth(self, pose: CameraPose):
@@ -431,21 +474,17 @@ class Camera:
         sensor noise, so the same (pose, t, seed) gives the same image."""
         bg = self.background(pose)
         seed = self.seed if seed is None else seed
+        if bg.out_colour is None:
+            self._make_output_layer(bg)
         fire = self._draw_fire(bg, t) if self.world.fire is not None else None
-        if self.ss > 1 or not self.degradation.none:
-            img = bg.colour
-            flame = None
+        if not self.degradation.none:
+            img = bg.out_colour
+            mask = np.zeros((self.height, self.width), bool)
             if fire is not None:
                 (v0, v1, u0, u1), region, fl = fire
                 img = img.copy()
                 img[v0:v1, u0:u1] = region
-                flame = np.zeros(img.shape[:2], np.float32)
-                flame[v0:v1, u0:u1] = fl
-            if self.ss > 1:
-                img = cv2.resize(img, (self.width, self.height), interpolation=cv2.INTER_AREA)
-                if flame is not None:
-                    flame = cv2.resize(flame, (self.width, self.height), interpolation=cv2.INTER_AREA)
-            mask = flame >= FLAME_PIXEL if flame is not None else np.zeros((self.height, self.width), bool)
+                mask[v0:v1, u0:u1] = fl >= FLAME_PIXEL
             share = float(mask.mean())
             img = self._effects(img, t, share, seed)
         else:
@@ -467,6 +506,16 @@ class Camera:
         return Frame(img, float(t), index, jp, float(pose.tilt_deg), float(pose.yaw_deg), share, gt.in_view,
                      gt.occluded, mask)
 
+    def _make_output_layer(self, bg: Background) -> None:
+        """The background at the output resolution, where each frame's fire and effects are drawn:
+        colours averaged, depth min-pooled (a tree in front hides what is behind in the whole pixel)."""
+        if self.ss == 1:
+            bg.out_colour, bg.out_depth = bg.colour, bg.depth
+            return
+        s = self.ss
+        bg.out_colour = cv2.resize(bg.colour, (self.width, self.height), interpolation=cv2.INTER_AREA)
+        bg.out_depth = np.ascontiguousarray(bg.depth.reshape(self.height, s, self.width, s).min(axis=(1, 3)))
+
     def _fast_frame(self, bg: Background, fire, t: float, seed: int):
         """Full-resolution frames without degradation: noise and fire written straight into the
         output, no full-size copies of the background."""
@@ -480,11 +529,14 @@ class Camera:
         gain = self._gain(t, share)
         noise = self._noise(rng)
         if bg.sigma is None:
-            bg.sigma = self._sigma(bg.colour) * np.float32(self.degradation.noise)
+            bg.sigma = self._sigma(bg.out_colour) * np.float32(self.degradation.noise)
         out = noise * bg.sigma
-        out += bg.colour
+        out += bg.out_colour
         if fire is not None:
-            out[v0:v1, u0:u1] = region + noise[v0:v1, u0:u1] * self._sigma(region)
+            # The fire's pixels get the background's noise level: cheaper than a second noise model,
+            # and shot noise is small against flames this bright.
+            region -= bg.out_colour[v0:v1, u0:u1]
+            out[v0:v1, u0:u1] += region
         return cv2.convertScaleAbs(out, alpha=255.0 * gain), mask, share
 
     def render_window(self, pose: CameraPose, t0: float, n: int = 33, seed: int | None = None) -> list[Frame]:
@@ -505,9 +557,9 @@ class Camera:
         z = cam[:, 2]
         ok = z > 0.5
         zs = np.where(ok, z, 1.0)
-        u = self.wi / 2 + self.fi * cam[:, 0] / zs
-        v = self.hi / 2 + self.fi * cam[:, 1] / zs
-        return (u[ok], v[ok], self.fi * parts.sigma_h[ok] / zs[ok], self.fi * parts.sigma_v[ok] / zs[ok],
+        u = self.width / 2 + self.f * cam[:, 0] / zs
+        v = self.height / 2 + self.f * cam[:, 1] / zs
+        return (u[ok], v[ok], self.f * parts.sigma_h[ok] / zs[ok], self.f * parts.sigma_v[ok] / zs[ok],
                 np.linalg.norm(rel, axis=1)[ok], parts.rgb[ok], parts.strength[ok])
 
     def _draw_fire(self, bg: Background, t: float):
@@ -523,7 +575,7 @@ class Camera:
         front hides the fire behind it), then scaled up to the box as (transmittance, added colour).
         """
         fire = self.world.fire
-        hi, wi = bg.depth.shape
+        hi, wi = bg.out_depth.shape
         layers = []
         for parts, is_flame in ((fire.flames(t), True), (fire.smoke(t), False)):
             p = self._project_particles(parts, bg.pose)
@@ -536,26 +588,37 @@ class Camera:
             boxes.append((max(0, int(np.min(p[0] - 3 * p[2]))), min(wi, int(np.max(p[0] + 3 * p[2])) + 1),
                           max(0, int(np.min(p[1] - 3 * p[3]))), min(hi, int(np.max(p[1] + 3 * p[3])) + 1)))
         boxes = [bx if bx[0] < bx[1] and bx[2] < bx[3] else None for bx in boxes]
+        # The smoke grid's cell is a power of two aligned to the image, so that its depth test can use
+        # a min-pooled depth buffer made once per pose and cell size.
+        qs = [None] * len(boxes)
+        for i, ((_, is_flame), bx) in enumerate(zip(layers, boxes)):
+            if bx is None:
+                continue
+            q = max(1, int(math.ceil(max(bx[1] - bx[0], bx[3] - bx[2]) / 128)))
+            if not is_flame:
+                q = 1 << (q - 1).bit_length()
+                bx = ((bx[0] // q) * q, bx[1], (bx[2] // q) * q, bx[3])
+                boxes[i] = bx
+            qs[i] = q
         live = [bx for bx in boxes if bx is not None]
         if not live:
             return None
         u0, u1 = min(bx[0] for bx in live), max(bx[1] for bx in live)
         v0, v1 = min(bx[2] for bx in live), max(bx[3] for bx in live)
-        region = bg.colour[v0:v1, u0:u1].copy()
+        region = bg.out_colour[v0:v1, u0:u1].copy()
         flame = np.zeros((v1 - v0, u1 - u0), np.float32)
-        for ((u, v, su, sv, dist, rgb, strength), is_flame), box in zip(layers, boxes):
+        for ((u, v, su, sv, dist, rgb, strength), is_flame), box, q in zip(layers, boxes, qs):
             if box is None:
                 continue
             lu0, lu1, lv0, lv1 = box
             bw, bh = lu1 - lu0, lv1 - lv0
             # Each layer on its own grid of at most ~128 cells over its box (flames stay sharp when
             # the plume is large), never finer than an output pixel.
-            q = max(self.ss, int(math.ceil(max(bw, bh) / 128)))
             lw, lh = -(-bw // q), -(-bh // q)
             xs = lu0 + (np.arange(lw) + 0.5) * q
             ys = lv0 + (np.arange(lh) + 0.5) * q
             sub = (slice(lv0 - v0, lv1 - v0), slice(lu0 - u0, lu1 - u0))
-            vig = cv2.resize(np.ascontiguousarray(self._vignette_i[lv0:lv1:q, lu0:lu1:q, 0]), (lw, lh))
+            vig = cv2.resize(np.ascontiguousarray(self._vignette[lv0:lv1:q, lu0:lu1:q, 0]), (lw, lh))
             # Widen sub-cell blobs to the cell so that they are sampled, not missed.
             su = np.sqrt(su ** 2 + 0.25 * q * q)
             sv = np.sqrt(sv ** 2 + 0.25 * q * q)
@@ -578,30 +641,40 @@ class Camera:
                 if q > 1:
                     grid = cv2.resize(grid, (lw * q, lh * q), interpolation=cv2.INTER_LINEAR)
                 grid = grid[:bh, :bw]
-                occ = bg.depth[lv0:lv1, lu0:lu1] - grid[..., 4]
+                occ = bg.out_depth[lv0:lv1, lu0:lu1] - grid[..., 4]
                 occ *= 1.0 / 3.0
                 occ += 1.0
                 np.clip(occ, 0.0, 1.0, out=occ)
                 a = grid[..., 3] * occ
                 r = region[sub]
-                r *= (1.0 - a)[..., None]
-                r += grid[..., :3] * occ[..., None]
+                ta = 1.0 - a
+                r *= cv2.merge([ta, ta, ta])
+                r += grid[..., :3] * cv2.merge([occ, occ, occ])
                 flame[sub] = a
             else:
                 # Smoke: soft, occluded per grid cell against the min-pooled depth buffer.
-                dpad = np.full((lh * q, lw * q), FAR_M, np.float32)
-                dpad[:bh, :bw] = bg.depth[lv0:lv1, lu0:lu1]
-                depth = dpad.reshape(lh, q, lw, q).min(axis=(1, 3))
+                depth = self._pooled_depth(bg, q)[lv0 // q:lv0 // q + lh, lu0 // q:lu0 // q + lw]
                 occ = np.clip((depth - d) * (1.0 / 6.0) + 1.0, 0.0, 1.0)
                 grid = np.dstack([col * occ[..., None], 1.0 - alpha * occ])
                 if q > 1:
                     grid = cv2.resize(grid, (lw * q, lh * q), interpolation=cv2.INTER_LINEAR)
                 grid = grid[:bh, :bw]
                 r = region[sub]
-                r *= grid[..., 3:4]
+                tr = np.ascontiguousarray(grid[..., 3])
+                r *= cv2.merge([tr, tr, tr])
                 r += grid[..., :3]
-                flame[sub] *= grid[..., 3]
+                flame[sub] *= tr
         return (v0, v1, u0, u1), region, flame
+
+    def _pooled_depth(self, bg: Background, q: int) -> np.ndarray:
+        pooled = bg.__dict__.setdefault("pooled", {})
+        if q not in pooled:
+            h, w = bg.out_depth.shape
+            ph, pw = -(-h // q), -(-w // q)
+            pad = np.full((ph * q, pw * q), FAR_M, np.float32)
+            pad[:h, :w] = bg.out_depth
+            pooled[q] = pad.reshape(ph, q, pw, q).min(axis=(1, 3))
+        return pooled[q]
 
     def _frame_rng(self, seed: int, t: float) -> np.random.Generator:
         return np.random.default_rng([seed, int(round(t * 1e6)) & 0x7FFFFFFF, 17])
@@ -637,14 +710,15 @@ class Camera:
         return cv2.convertScaleAbs(noisy, alpha=255.0 * gain)
 
     def _sigma(self, img: np.ndarray) -> np.ndarray:
-        return (np.float32(0.006) + np.float32(0.018) * np.sqrt(np.maximum(img, 0.0))).astype(np.float32)
+        """Sensor noise level per pixel and channel: read noise plus shot noise ~ sqrt(signal)."""
+        sq = cv2.sqrt(np.maximum(img, np.float32(0.0)).astype(np.float32, copy=False))
+        sq *= np.float32(0.018)
+        sq += np.float32(0.006)
+        return sq
 
     def _noise(self, rng) -> np.ndarray:
-        shape = (self.height, self.width, 3)
-        if self.width * self.height <= 400_000:
-            return rng.standard_normal(shape, dtype=np.float32)
-        # Large frames: crops of a fixed bank of noise at a random offset (drawing 6M normals per frame
-        # would cost more than the rest of the frame).
+        # Crops of a fixed bank of noise at a random offset and sign: drawing 6M normals per frame
+        # would cost more than the rest of a full-HD frame.
         if self._noise_bank is None:
             bank_rng = np.random.default_rng([self.seed, 19])
             self._noise_bank = bank_rng.standard_normal((self.height + 32, self.width + 32, 3), dtype=np.float32)

@@ -52,9 +52,9 @@ def mountain_heights(seed: int, n: int, spacing: float, low: float, high: float)
         h += amp * (1.0 - np.abs(2.0 * g - 1.0)) ** 1.6
     for metres, amp in ((70.0, 0.22), (32.0, 0.09), (14.0, 0.035), (6.0, 0.012), (3.0, 0.005)):
         h += amp * (_smooth_noise(rng, n, cells(metres)) - 0.5)
-    lo, hi = np.percentile(h, 0.5), np.percentile(h, 99.5)
+    # Valley floors are clipped flat (alluvial bottoms); the peaks are not (clipped peaks read as mesas).
+    lo, hi = np.percentile(h, 0.5), float(h.max())
     h = np.clip((h - lo) / (hi - lo), 0.0, 1.0)
-    # Flatten the valley floors a little (alluvial bottoms) and keep the peaks sharp.
     h = h ** 1.25
     return (low + (high - low) * h).astype(np.float32)
 
