@@ -1,0 +1,68 @@
+"""``--flavour ardupilot``: the same vehicle as ArduPilot Copter speaks it (autopilot 3, its mode
+numbers, GUIDED take-off with param7, its setpoint masks, cast parameter encoding, streams only on
+request, disarm on landing), flown the way pymavlink/MAVProxy users fly ArduPilot."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+from .conftest import FlatWorld
+from .harness import Client, running_sim, wait_until
+
+PORT = 26140
+GUIDED, LOITER, RTL, LAND = 4, 5, 6, 9
+
+
+def test_ardupilot_guided_flight():
+    with running_sim(FlatWorld(0.0), PORT, n=1, speed=5.0, flavour="ardupilot") as sim:
+        c = Client(PORT)
+        try:
+            v = sim.vehicles[0]
+            hb = c.wait("HEARTBEAT", 5)
+            assert hb.autopilot == 3 and hb.type == 2 and hb.custom_mode == LOITER
+            # nothing but heartbeats until streams are asked for
+            assert c.m.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=1.0) is None
+            c.mav.request_data_stream_send(1, 1, 0, 4, 1)
+            c.wait("GLOBAL_POSITION_INT", 5)
+            # parameters: cast, not bytewise
+            c.mav.param_request_read_send(1, 1, b"DISARM_DELAY", -1)
+            assert c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "DISARM_DELAY").param_value == 10.0
+            wait_until(lambda: v.commander.gps_ok, 5, "gps")
+            # takeoff outside GUIDED / disarmed: refused as ArduPilot does
+            assert c.command(22, 0, 0, 0, 0, 0, 0, 8.0) == 4
+            c.drain()
+            c.mav.set_mode_send(1, 1, GUIDED)
+            assert c.wait("COMMAND_ACK", 3, lambda a: a.command == 11).result == 0
+            assert c.command(400, 1) == 0
+            assert c.command(22, 0, 0, 0, 0, 0, 0, 8.0) == 0
+            wait_until(lambda: v.position()[2] - v.home[2] > 7.5, 20, "guided takeoff")
+            assert v.commander.mode == "GUIDED"
+            # position target, ArduPilot's position-only mask 3576, once (no stream rule in GUIDED)
+            n0, e0, _ = v.world_to_local(*v.home)
+            c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 3576, n0 + 10, e0 - 5, -8.0, 0, 0, 0, 0, 0, 0, 0, 0)
+            wait_until(lambda: math.dist(v.world_to_local(*v.position())[:2], (n0 + 10, e0 - 5)) < 0.5, 20, "goto")
+            # velocity mask 3527 for a second: moves east
+            x0 = v.position()[0]
+            stop = threading.Event()
+
+            def stream():
+                while not stop.is_set():
+                    c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 3527, 0, 0, 0, 0.0, 2.0, 0.0, 0, 0, 0, 0, 0)
+                    stop.wait(0.05)
+            th = threading.Thread(target=stream, daemon=True)
+            th.start()
+            try:
+                wait_until(lambda: v.position()[0] - x0 > 3.0, 10, "velocity")
+            finally:
+                stop.set()
+                th.join()
+            # LAND: lands and disarms on touchdown
+            c.drain()
+            c.mav.command_long_send(1, 1, 176, 0, 1, LAND, 0, 0, 0, 0, 0)
+            assert c.wait("COMMAND_ACK", 3, lambda a: a.command == 176).result == 0
+            wait_until(lambda: not v.commander.armed, 40, "land and disarm")
+            hb = c.wait("HEARTBEAT", 3, fresh=True)
+            assert hb.custom_mode == LAND and not hb.base_mode & 128
+        finally:
+            c.close()
