@@ -6,10 +6,14 @@ current time. The movement time is measured, on the mission clock, from the comm
 sample that shows the vehicle settled at its goal (position within ``arrive_m``, heading within
 ``arrive_yaw_deg``, speed under ``settle_speed_m_s``).
 
-The obstacle check runs on the whole displacement before the vehicle moves, and again on what is
-left of it at every tick with the newest ranges, so that an obstacle that comes within sd_min while
-the vehicle flies halts the motion toward it too (the goal is then cut back to where the check
-allows from the current position).
+The obstacle check runs on the whole displacement before the vehicle moves (with sd_min, as the
+paper), and again on what is left of it at every tick with the newest ranges. In flight, sd_min alone
+would be too late: at 5 m/s a multirotor braking at 3 m/s^2 (PX4's MPC_ACC_HOR) needs 4 m to stop, and
+it sees its LiDARs and acts only once per tick. So the in-flight check widens sd_min by the braking
+distance at the present speed and the distance flown in one tick and one LiDAR period, for the
+obstacles the rest of the move would bring within sd_min (a goal short of them needs no cut); the
+goal is then cut back to where the check allows from the current position, and the vehicle comes to
+rest before sd_min instead of in the obstacle (measured: 6.8 m short of a tree approached at 5 m/s).
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from dataclasses import dataclass, field
 
 from .autopilot import AutopilotLink, AutopilotTimeout, ObstacleRanges, Telemetry
 from .autopilot.link import yaw_error_deg
-from .obstacle import ObstacleCheck, check_motion
+from .obstacle import VERTICAL_ELEVATION_DEG, ObstacleCheck, check_motion
 from .runner import LinkRunner
 
 log = logging.getLogger("uav_agent.motion")
@@ -34,6 +38,7 @@ TELEMETRY_TRIES = 20
 STAMP_SLACK_MS = 3
 IMMEDIATE_WALL_S = 0.2  # wall seconds a link call may take before it is taken to wait for the vehicle
 SETTLE_WALL_S = 0.03    # wall seconds after each tick for the vehicle's answer to reach the link
+BRAKE_M_S2 = 3.0        # horizontal braking the in-flight guard counts on (PX4's MPC_ACC_HOR default)
 
 
 class Vehicle:
@@ -160,9 +165,29 @@ def widen(readings, half_fov_deg: float):
             for r in readings]
 
 
+def _ends_within(reading, remaining_ned, yaw_deg: float, safety_distance_m: float) -> bool:
+    """Whether flying ``remaining_ned`` would end closer than sd_min to what ``reading`` sees.
+
+    A goal that stops short of an obstacle by sd_min or more needs no cut, however fast the vehicle
+    approaches it: the position controller brakes for its goal anyway.
+    """
+    if abs(reading.elevation_deg) > VERTICAL_ELEVATION_DEG:
+        along = -remaining_ned[2] if reading.elevation_deg > 0 else remaining_ned[2]
+    else:
+        az = math.radians(yaw_deg + reading.bearing_deg)
+        along = remaining_ned[0] * math.cos(az) + remaining_ned[1] * math.sin(az)
+    return reading.distance_m - along < safety_distance_m
+
+
+def stopping_distance_m(speed_m_s: float, brake_m_s2: float, latency_s: float) -> float:
+    """How far the vehicle travels before it stands still: reaction at ``latency_s``, then braking."""
+    return speed_m_s * latency_s + speed_m_s * speed_m_s / (2.0 * brake_m_s2)
+
+
 def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float, tilt_deg: float, *,
         safety_distance_m: float, time_limit_s: float, sector_half_fov_deg: float = 0.0, arrive_m: float = 0.5,
-        arrive_yaw_deg: float = 5.0, settle_speed_m_s: float = 0.5) -> MoveOutcome:
+        arrive_yaw_deg: float = 5.0, settle_speed_m_s: float = 0.5, brake_m_s2: float = BRAKE_M_S2,
+        lidar_period_s: float = 0.1) -> MoveOutcome:
     """Fly to ``target_ned`` (local NED m) with heading ``yaw_deg`` and gimbal ``tilt_deg``.
 
     ``time_limit_s`` (mission clock) bounds the move: past it the vehicle holds where it is and the
@@ -198,13 +223,17 @@ def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float
             break
         remaining = _sub(goal, sample.position)
         yaw_now = sample.yaw_deg if math.isfinite(sample.yaw_deg) else yaw_deg
-        check = check_motion(remaining, yaw_now, widen(vehicle.ranges().readings, sector_half_fov_deg),
-                             safety_distance_m)
+        guard = safety_distance_m + stopping_distance_m(math.hypot(sample.v_north_m_s, sample.v_east_m_s),
+                                                        brake_m_s2, vehicle.tick_s + lidar_period_s)
+        readings = [r for r in widen(vehicle.ranges().readings, sector_half_fov_deg)
+                    if _ends_within(r, remaining, yaw_now, safety_distance_m)]
+        check = check_motion(remaining, yaw_now, readings, guard)
         if check.suppressed and check.suppressed_m > arrive_m:
             goal = _add(sample.position, check.allowed)
             suppressions.append(check)
-            log.info("obstacle within %.1f m in flight: %.1f m of the remaining move suppressed (sensors %s)",
-                     safety_distance_m, check.suppressed_m, [r.sensor_id for r in check.blocking])
+            log.info("obstacle within %.1f m in flight (sd_min + stopping distance): %.1f m of the remaining "
+                     "move suppressed (sensors %s)", guard, check.suppressed_m,
+                     [r.sensor_id for r in check.blocking])
             vehicle.call(vehicle.link.set_position_ned(*goal, yaw_deg))
     allowed = _sub(goal, s0.position)
     return MoveOutcome(start_s, clock.now(), commanded, allowed, reached, sample, suppressions)

@@ -102,3 +102,18 @@ def test_nearest_allowed_motion_is_the_cone_projection():
     # A single point-like sensor (no width) ahead: motion north-east keeps exactly its east part.
     readings = [RangeReading(0, 0.0, 0.0, 0.0, 1.0)]
     assert check_motion((3.0, 4.0, 0.0), 0.0, readings, SD_MIN).allowed == pytest.approx((0.0, 4.0, 0.0))
+
+
+def test_in_flight_guard_counts_the_stopping_distance():
+    from uav_agent.motion import _ends_within, stopping_distance_m
+
+    # 5 m/s, braking at 3 m/s^2, acting 0.2 s late: 1 m of reaction and 4.17 m of braking.
+    assert stopping_distance_m(5.0, 3.0, 0.2) == pytest.approx(1.0 + 25.0 / 6.0)
+    ahead = RangeReading(0, 0.0, 0.0, 30.0, 6.0)
+    # A goal 3 m short of the obstacle leaves 3 m >= sd_min: no cut needed, whatever the speed.
+    assert not _ends_within(ahead, (3.0, 0.0, 0.0), 0.0, SD_MIN)
+    assert _ends_within(ahead, (5.0, 0.0, 0.0), 0.0, SD_MIN)
+    # With the nose east the same reading looks east: a move north does not close on it.
+    assert not _ends_within(ahead, (20.0, 0.0, 0.0), 90.0, SD_MIN)
+    below = RangeReading(9, 0.0, -90.0, 10.0, 5.0)
+    assert _ends_within(below, (0.0, 0.0, 4.0), 0.0, SD_MIN) and not _ends_within(below, (0.0, 0.0, -4.0), 0.0, SD_MIN)

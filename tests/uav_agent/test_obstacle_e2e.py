@@ -1,0 +1,84 @@
+"""A tree in the way: the obstacle check stops a real flight-sim vehicle short of it.
+
+The vehicle spawns 20 m west of a 20.6 m conifer (world seed 7, tree 10249; nothing else within its
+crown radius + 2 m of the path), climbs into the height of its crown, turns its nose (LiDAR 0) east and
+is commanded 35 m east, through the tree. The in-flight check (sd_min + stopping distance) must cut the
+move, and the vehicle must come to rest in the air, uncrashed, about sd_min from the crown.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from agent_simproc import flight_sim
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(150)]
+
+BASE, LISTEN = 34575, 34615
+SPEED = 4.0
+TREE_XY, SPAWN_XY, CROWN_RADIUS_M = (331.9, 446.1), (311.9, 446.1), 4.7
+ALTITUDE_M = 9.0   # above home: 2.5 m above the crown base, where the crown is widest
+
+
+class ScaledClock:
+    """The wall clock run ``speed`` times faster, as flight-sim --speed runs its vehicles."""
+
+    def __init__(self, speed: float):
+        self.speed, self.t0 = speed, time.monotonic()
+
+    def now(self) -> float:
+        return (time.monotonic() - self.t0) * self.speed
+
+    def sleep(self, dt: float) -> None:
+        time.sleep(max(0.0, dt) / self.speed)
+
+
+def test_in_flight_obstacle_check_stops_short_of_a_tree(tmp_path):
+    from d3arc.config import load
+    from uav_agent.autopilot import open_link
+    from uav_agent.motion import Vehicle, fly
+    from uav_agent.runner import LinkRunner
+
+    config = load(None, [])
+    assert config.world.seed == 7, "the tree was picked from world seed 7"
+    spawn = f"{SPAWN_XY[0]},{SPAWN_XY[1]}"
+    with flight_sim(tmp_path, "--vehicles", "1", "--spawn", spawn, base_port=BASE, listen_port=LISTEN, speed=SPEED):
+        runner = LinkRunner()
+        link = open_link("px4", f"udpin://127.0.0.1:{BASE}", system_id=1)
+        try:
+            runner.call(link.connect(), 30)
+            runner.call(link.wait_healthy(30), 40)
+            runner.call(link.arm(), 40)
+            runner.call(link.takeoff(ALTITUDE_M, timeout_s=60), 70)
+            vehicle = Vehicle(runner, link, ScaledClock(SPEED))
+            vehicle.calibrate(same_clock=False)
+            here = vehicle.sample()
+            sd_min = config.sensing.safety_distance_m
+            half = 180.0 / config.sensing.lidar_count
+            turn = fly(vehicle, here.position, 90.0, 0.0, safety_distance_m=sd_min, time_limit_s=30.0,
+                       sector_half_fov_deg=half)
+            assert turn.reached
+            start = turn.final
+            target = (start.north_m, start.east_m + 35.0, start.down_m)
+            move = fly(vehicle, target, 90.0, 0.0, safety_distance_m=sd_min, time_limit_s=40.0,
+                       sector_half_fov_deg=half)
+            settled = vehicle.sample()
+            ranges = vehicle.ranges()
+        finally:
+            runner.call(link.close(), 10)
+            runner.close()
+
+    assert move.suppressions, "the tree did not stop the move"
+    assert 0 in {r.sensor_id for c in move.suppressions for r in c.blocking}, "LiDAR 0 (the nose) saw it"
+    flown_east = settled.east_m - start.east_m
+    to_crown = 20.0 - CROWN_RADIUS_M
+    # Stopped before the crown, not at the 35 m target: sd_min from the crown, give or take the braking.
+    assert 5.0 < flown_east < to_crown - 0.5, flown_east
+    assert settled.armed and settled.altitude_m == pytest.approx(ALTITUDE_M, abs=1.5)
+    nose = min(r.distance_m for r in ranges.readings if r.sensor_id == 0)
+    assert nose > 1.0, nose
+    print(f"stopped {flown_east:.1f} m east of the start, LiDAR 0 at {nose:.1f} m; suppressed "
+          f"{move.suppressed_m:.1f} m of 35 m ({len(move.suppressions)} cut(s))")
