@@ -237,21 +237,26 @@ class Camera:
             # lut row 0 is "no tree"; rows are (r, g, b, depth), tree colours carry their own haze. A
             # tree pixel wins where it is nearer than the terrain. (np.take on 16-byte rows is several
             # times faster than fancy indexing.)
-            tc = np.take(lut, ids + 1, axis=0)
-            td = cv2.extractChannel(tc, 3)
+            idx = ids + 1
+            td = np.take(lut[:, 3].copy(), idx)
             front = td < T
-            rgb = cv2.cvtColor(tc, cv2.COLOR_RGBA2RGB)
+            # Colours gathered as packed 8-bit RGBA words: a quarter of the memory traffic of floats.
+            rgba = np.clip(lut[:, :3] * 255.0 + 0.5, 0, 255).astype(np.uint8)
+            rgba = np.concatenate([rgba, np.zeros((len(rgba), 1), np.uint8)], 1).view(np.uint32).ravel()
+            c8 = np.take(rgba, idx).view(np.uint8).reshape(idx.shape + (4,))
+            rgb = cv2.cvtColor(c8, cv2.COLOR_RGBA2RGB).astype(np.float32)
             rgb *= detail3
             cv2.copyTo(rgb, front.view(np.uint8), colour)
             depth = np.minimum(T, td)
         return Background(colour, depth, pose, n_drawn)
 
     def _detail_screen(self, sc):
-        """The detail pattern over the internal image, and a 3-channel copy with the vignette in it."""
+        """The detail pattern over the internal image, and a 3-channel copy with the vignette (and the
+        1/255 of 8-bit tree colours) in it."""
         if getattr(self, "_detail", None) is None:
             reps = (-(-self.hi // 256), -(-self.wi // 256))
             d = np.ascontiguousarray(np.tile(sc.detail, reps)[:self.hi, :self.wi])
-            dv = d * self._vignette_i[..., 0]
+            dv = d * self._vignette_i[..., 0] * np.float32(1.0 / 255.0)
             self._detail = (d, cv2.merge([dv, dv, dv]))
         return self._detail
 
