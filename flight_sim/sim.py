@@ -191,6 +191,13 @@ class Simulation:
             if on_tick is not None:
                 on_tick(self)
 
+    def keepalive(self) -> None:
+        """Take in pending MAVLink at the present simulated time and keep every link's heartbeat going
+        on the wall clock; for a loop that is holding simulated time (lockstep). Moves nothing."""
+        for ep in self.endpoints:
+            ep.poll(self.t)
+            ep.keepalive()
+
     def close(self) -> None:
         for ep in self.endpoints:
             ep.close()

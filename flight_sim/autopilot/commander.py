@@ -42,19 +42,24 @@ class Commander:
         self.failsafe_hold_since = math.nan
         self.gps_ok = False
         self._setpoint_walls: collections.deque[float] = collections.deque(maxlen=8)
+        self._setpoint_sim = -math.inf
 
     # -- link-side facts (wall clock) -------------------------------------------------------------
     def note_offboard_setpoint(self) -> None:
         self._setpoint_walls.append(self.wall())
+        self._setpoint_sim = self.v.t
 
     def offboard_stream_ok(self) -> bool:
-        """PX4's "offboard signal available": a setpoint arrived within COM_OF_LOSS_T (wall clock).
-        A single fresh setpoint is enough to switch (as MAVSDK's set-then-start relies on); the
-        stream must then keep coming faster than the timeout, i.e. above ~2 Hz with the 0.5 s default."""
+        """PX4's "offboard signal available": a setpoint arrived within COM_OF_LOSS_T. A single fresh
+        setpoint is enough to switch (MAVSDK's set-then-start relies on it); the stream must then keep
+        coming faster than the timeout. The signal counts as lost only when the timeout has passed on
+        both clocks: on the wall clock alone, a lockstep pause (the master waiting for a slow agent)
+        would fail a vehicle that has not moved in simulated time; on the simulated clock alone, a
+        20 Hz wall-clock stream at 50x speed would look like 0.4 Hz."""
         if not self._setpoint_walls:
             return False
-        loss = self.v.params.get("COM_OF_LOSS_T", 1.0)
-        return self.wall() - self._setpoint_walls[-1] <= max(loss, 0.1)
+        loss = max(self.v.params.get("COM_OF_LOSS_T", 1.0), 0.1)
+        return self.wall() - self._setpoint_walls[-1] <= loss or self.v.t - self._setpoint_sim <= loss
 
     # -- checks ----------------------------------------------------------------------------------
     def prearm_failure(self) -> str:

@@ -132,6 +132,7 @@ class MavlinkEndpoint:
         self.rx_messages = 0
         self.rx_errors = 0
         self.tx_errors = 0
+        self._last_hb_wall = 0.0
         self.applied_seq = 0     # packets applied from the companion, as the sender counts them
         self._seq_unwrapped: dict[tuple[int, int], int] = {}
         self.gcs_heartbeat_wall = 0.0
@@ -822,7 +823,15 @@ class MavlinkEndpoint:
             g.command_rates(math.degrees(m.pitch_rate), math.degrees(m.yaw_rate))
 
     # -- outgoing messages -----------------------------------------------------------------------
+    def keepalive(self) -> None:
+        """A HEARTBEAT if none went out for a wall second: clients watch the link on the wall clock
+        (MAVSDK drops a system after 3 s), so while a lockstep master holds simulated time the owner
+        of the loop calls this to keep the link alive. It moves nothing."""
+        if time.monotonic() - self._last_hb_wall >= 1.0:
+            self.send_heartbeat()
+
     def send_heartbeat(self) -> None:
+        self._last_hb_wall = time.monotonic()
         v = self.v
         c = v.commander
         if c.crashed:

@@ -321,3 +321,38 @@ def test_applied_seq_counts_the_companions_packets(px4):
         c.mav.ping_send(1, 1, 0, 0)
     wait_until(lambda: v.applied_seq >= c.mav.total_packets_sent, 5, "applied")
     assert v.applied_seq == c.mav.total_packets_sent
+
+
+def test_paused_clock_keeps_link_and_offboard(tmp_path):
+    """While simulated time is held (a lockstep master waiting), the link stays alive on the wall clock
+    and an offboard vehicle does not fail safe: no simulated time has passed without setpoints."""
+    from d3arc.config import Config
+    from flight_sim.sim import Ports, Simulation
+    sim = Simulation(Config(), 1, world=FlatWorld(0.0), ports=Ports(PORT + 300, PORT + 340, 0, 0))
+    c = Client(PORT + 300)
+    try:
+        v = sim.vehicles[0]
+        sim.step_until(1.5)
+        v.params.set("MIS_TAKEOFF_ALT", 5.0)
+        v.commander.arm(sim.t, False)
+        v.commander.set_mode("TAKEOFF", sim.t)
+        sim.step_until(10.0)
+        c.wait("HEARTBEAT", 2)                # the client learns where the vehicle is
+        c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, 0.0, 0.0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        import time
+        time.sleep(0.05)
+        sim.step_until(sim.t + 0.05)
+        assert v.commander.set_mode("OFFBOARD", sim.t) == 0
+        c.drain()
+        end = time.monotonic() + 2.5          # 2.5 wall seconds, no simulated time, no setpoints
+        while time.monotonic() < end:
+            sim.keepalive()
+            time.sleep(0.05)
+        assert c.wait("HEARTBEAT", 1).custom_mode == 6 << 16
+        sim.step_until(sim.t + 0.2)
+        assert v.commander.mode == "OFFBOARD"
+        sim.step_until(sim.t + 2.0)           # now simulated time passes without setpoints: fail safe
+        assert v.commander.mode == "HOLD"
+    finally:
+        c.close()
+        sim.close()
