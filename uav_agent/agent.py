@@ -90,7 +90,7 @@ class Agent:
         self.mech = mechanisms(config.mission.strategy)
         self.policy = robot_policy(config.mission.strategy, config, models_dir)
         self.limited = robot in limited_detection_robots(config)
-        self.detectors = detectors or OnboardDetectors(config.mission.limited_detection_cap if self.limited else None)
+        self.detectors = detectors or onboard_detectors(config, robot)
         self.bounds = Bounds.world(config)  # replaced at take-off, once home is known
         self.cfa_tracker = CfaTracker(config)
         self.cfa_call: CfaCall | None = None
@@ -150,10 +150,6 @@ class Agent:
     def start(self, same_clock: bool) -> None:
         """Connect, wait for health, arm, take off to the mission altitude (the link is connected already)."""
         v, link = self.vehicle, self.vehicle.link
-        # Both onboard CNNs before the robot flies: missing weights are a start-up error, not a
-        # surprise at the first window.
-        for kind in ("full", "quantized"):
-            self.detectors.model(kind)
         v.call(link.wait_healthy(), None)
         v.call(link.arm(), None)
         v.calibrate(same_clock)
@@ -392,3 +388,12 @@ class Agent:
         self.clock.send(RC, "state", report, timestep=report.timestep)
         self._last_report = report
 
+
+def onboard_detectors(config: Config, robot: int) -> OnboardDetectors:
+    """Both onboard CNNs, loaded now, with this robot's limited-detection cap: missing weights are a
+    start-up error (FileNotFoundError naming the file), not a surprise at the first window."""
+    limited = robot in limited_detection_robots(config)
+    detectors = OnboardDetectors(config.mission.limited_detection_cap if limited else None)
+    for kind in ("full", "quantized"):
+        detectors.model(kind)
+    return detectors

@@ -83,12 +83,21 @@ def run(args, config) -> int:
     from comms.clock import ClockStopped, LockstepClock, WallClock
     from comms.keys import Keys, uav_node
     from comms.session import DEFAULT_PORT, open_client
+    from d3arc.decision import needs_networks, robot_policy
 
-    from .agent import Agent
+    from .agent import Agent, onboard_detectors
     from .motion import Vehicle
     from .runner import LinkRunner
     from .sensing import CameraUnavailable, ZenohCamera
 
+    try:
+        # Before anything connects: a robot without its CNNs or networks must not take off.
+        detectors = onboard_detectors(config, args.id)
+        if needs_networks(config.mission.strategy):
+            robot_policy(config.mission.strategy, config, args.models)
+    except FileNotFoundError as exc:
+        log.error("cannot start: %s", exc)
+        return 3
     url = args.autopilot or default_url(args.id)
     sysid = args.sysid if args.sysid is not None else (args.id + 1 if args.autopilot is None else None)
     runner = LinkRunner()
@@ -108,7 +117,8 @@ def run(args, config) -> int:
         clock = LockstepClock(session, keys, node) if lockstep else WallClock(session, keys, node)
         vehicle = Vehicle(runner, link, clock)
         agent = Agent(config, args.id, vehicle, clock, session, ZenohCamera(session, keys, args.id),
-                      rc_position_m=args.rc_position, models_dir=args.models, lockstep=lockstep)
+                      rc_position_m=args.rc_position, models_dir=args.models, detectors=detectors,
+                      lockstep=lockstep)
         try:
             agent.start(same_clock=lockstep)
         except AutopilotError as exc:
