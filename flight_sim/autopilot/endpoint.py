@@ -312,7 +312,7 @@ class MavlinkEndpoint:
             # PX4 reads param7 as an AMSL altitude; keep the takeoff above 1 m and inside the box.
             rel = p[6] - (v.geo.alt0_m + v.home[2])
             if rel > 1.0:
-                v.params.values["MIS_TAKEOFF_ALT"] = min(rel, v.fence_hi[2] - v.home[2] - 1.0)
+                v.takeoff_override_m = min(rel, v.fence_hi[2] - v.home[2] - 1.0)
         return c.set_mode(F.TAKEOFF, t)
 
     def _cmd_21(self, m, p):      # NAV_LAND

@@ -72,6 +72,11 @@ class Navigator:
         self.finished = False
         if mode == F.TAKEOFF:
             alt = v.takeoff_alt_m
+            if v.takeoff_override_m == v.takeoff_override_m:
+                # A NAV_TAKEOFF altitude applies to that take-off only; MIS_TAKEOFF_ALT stays as set.
+                alt = v.takeoff_override_m
+                if v.commander.armed:
+                    v.takeoff_override_m = math.nan
             self._set_pos(s.x, s.y, max(v.home[2], s.ground_z) + alt, s.yaw)
         elif mode == F.LAND:
             x, y, _ = self._stop_point()

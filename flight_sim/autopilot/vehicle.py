@@ -75,6 +75,7 @@ class Vehicle:
         self.home = (s.x, s.y, vc.spawn[2])
         self.home_valid = False
         self.has_flown = False
+        self.takeoff_override_m = math.nan   # NAV_TAKEOFF's own altitude, for the next take-off only
         self.t = 0.0
         self._frame = 0
         self.endpoint = None                            # set by the MAVLink endpoint that owns it

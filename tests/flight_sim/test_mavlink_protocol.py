@@ -356,3 +356,37 @@ def test_paused_clock_keeps_link_and_offboard(tmp_path):
     finally:
         c.close()
         sim.close()
+
+
+def test_body_ned_velocity_and_takeoff_param7(px4):
+    sim, c = px4
+    v = sim.vehicles[0]
+    wait_until(lambda: v.commander.gps_ok, 5, "gps")
+    assert c.command(400, 1) == 0
+    # PX4 reads NAV_TAKEOFF param7 as AMSL; it applies to this take-off, MIS_TAKEOFF_ALT is unchanged
+    assert c.command(22, math.nan, 0, 0, math.nan, math.nan, math.nan, v.geo.alt0_m + v.home[2] + 7.0) == 0
+    wait_until(lambda: v.commander.mode == "HOLD" and v.position()[2] - v.home[2] > 6.3, 20, "takeoff")
+    assert v.params["MIS_TAKEOFF_ALT"] == 2.5
+    # yaw to east, then a BODY_NED velocity "forward" must move the vehicle east
+    n, e, d = v.world_to_local(*v.position())
+    for _ in range(5):
+        c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, n, e, d, 0, 0, 0, 0, 0, 0, math.pi / 2, 0)
+    assert c.command(176, 1, 6, 0) == 0
+    wait_until(lambda: abs(math.degrees(v.body.state.yaw) % 360 - 90) < 3, 10, "yaw east")
+    x0, y0, _ = v.position()
+    import threading
+    stop = threading.Event()
+
+    def stream():
+        while not stop.is_set():
+            c.mav.set_position_target_local_ned_send(0, 1, 1, 8, 0b110111000111, 0, 0, 0, 2.0, 0, 0,
+                                                     0, 0, 0, 0, 0)
+            stop.wait(0.05)
+    th = threading.Thread(target=stream, daemon=True)
+    th.start()
+    try:
+        wait_until(lambda: v.position()[0] - x0 > 4.0, 10, "forward = east")
+    finally:
+        stop.set()
+        th.join()
+    assert abs(v.position()[1] - y0) < 1.0
