@@ -226,10 +226,13 @@ class Camera:
         # Detail pattern close up (grain of the ground, needles of the crowns). It is fixed to the
         # image, not the world: the camera hovers while it senses, and a world-space lookup would cost
         # as much as the ground texture itself.
+        # Large images leave the ground without it: two full-size passes for detail their 0.5 m
+        # texture already has at the distances a full-HD view mostly shows.
         detail, detail3 = self._detail_screen(sc)
-        KD *= detail - np.float32(1.0)
-        colour = ground.astype(np.float32)
-        colour *= K3 + cv2.merge([KD, KD, KD])
+        if MX.size <= 400_000:
+            KD *= detail - np.float32(1.0)
+            K3 += cv2.merge([KD, KD, KD])
+        colour = cv2.multiply(ground, K3, dtype=cv2.CV_32F)
         colour += B
         depth = T
         ids, lut, n_drawn = self._draw_trees(pose, sc, T)

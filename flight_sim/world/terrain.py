@@ -32,9 +32,10 @@ def remap_points(img: np.ndarray, mx: np.ndarray, my: np.ndarray, border=cv2.BOR
     cols = 16384  # remap limits each side of its maps to SHRT_MAX
     rows = max(1, -(-n // cols))
     if rows > 1:
-        pad = rows * cols - n
-        mx = np.concatenate([mx, np.zeros(pad, np.float32)]).reshape(rows, cols)
-        my = np.concatenate([my, np.zeros(pad, np.float32)]).reshape(rows, cols)
+        bx = np.zeros(rows * cols, np.float32)
+        by = np.zeros(rows * cols, np.float32)
+        bx[:n], by[:n] = mx, my
+        mx, my = bx.reshape(rows, cols), by.reshape(rows, cols)
     else:
         mx, my = mx.reshape(1, -1), my.reshape(1, -1)
     out = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=border)
@@ -195,6 +196,7 @@ class Terrain:
         ny, nx = self.heights.shape
         span = np.float32(2 * self._block_m)
         hmax = np.float32(self.h_max)
+        smax = (span / np.maximum(a, 1e-3)).astype(np.float32)
         for _ in range(max_iter):
             if idx.size == 0:
                 break
@@ -214,11 +216,13 @@ class Terrain:
                 t_last[hidx] = t[hit]
                 keep = ~done
                 idx = idx[keep]
-                gx, gy, oz, dxg, dyg, dz, a, t, tmax, c, ra = (v[keep] for v in (gx, gy, oz, dxg, dyg, dz, a, t,
-                                                                                 tmax, c, ra))
-            step = np.where(ra > 0, c / np.maximum(ra, 1e-9), np.inf) * np.float32(0.95)
-            step = np.minimum(step, span / np.maximum(a, 1e-3))
-            step = np.maximum(step, abs_step + rel_step * t)
+                gx, gy, oz, dxg, dyg, dz, a, t, tmax, c, ra, smax = (
+                    v[keep] for v in (gx, gy, oz, dxg, dyg, dz, a, t, tmax, c, ra, smax))
+            # A ray that climbs faster than the slope bound (ra <= 0) gets a huge step, capped below.
+            step = c / np.maximum(ra, np.float32(1e-9))
+            step *= np.float32(0.95)
+            np.minimum(step, smax, out=step)
+            np.maximum(step, abs_step + rel_step * t, out=step)
             tp = t
             t = t + step
         if idx.size:

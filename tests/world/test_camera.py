@@ -137,3 +137,24 @@ def test_bad_pose_errors_state_the_valid_range(open_world):
         cam.render(CameraPose(50, 50, 0.1, 0, 30), 0.0)
     with pytest.raises(ValueError, match=r"valid is 16\.\.8192"):
         Camera(open_world, 8, 90)
+
+
+def test_the_scenario_views_the_issue_asks_for():
+    """In the default world, at the CNN's 160 x 90: the fire is plain from 50 m, small but visible from
+    250 m on a clear line of sight, and gone behind a ridge (the docs/img pictures, smaller)."""
+    from d3arc.config import load
+
+    def view(site, distance, altitude, bearing):
+        world = World.from_config(load(overrides=[f"mission.fire_site={site}"]))
+        f = world.fire
+        x = f.x - distance * math.sin(math.radians(bearing))
+        y = f.y - distance * math.cos(math.radians(bearing))
+        z = world.terrain_height(x, y) + altitude
+        pose = looking_at(x, y, z, f.x, f.y, f.z + 0.4 * f.flame_height)
+        return Camera(world, 160, 90, 90).render(pose, 4.0)
+
+    near, far, ridge = view(0, 50, 30, 15), view(2, 250, 45, 285), view(12, 160, 40, 50)
+    assert near.fire_share > 0.01 and fire_pixels(near.image).sum() > 50
+    assert 0 < far.fire_share < 0.01 and not far.fire_occluded and fire_pixels(far.image).sum() >= 3
+    assert ridge.fire_in_view and ridge.fire_occluded and ridge.fire_share == 0
+    assert fire_pixels(ridge.image).sum() == 0
