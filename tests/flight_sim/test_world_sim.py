@@ -1,0 +1,45 @@
+"""The simulator on the scenario's real world: spawn near the base station and apart, standing on the
+terrain, LiDAR ranges from the world; the geodetic projection is PX4's and round-trips."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from d3arc.config import Config
+from flight_sim.geo import GeoFrame
+
+
+def test_geo_round_trip_and_scale():
+    g = GeoFrame()
+    for x, y, z in ((0.0, 0.0, 0.0), (530.0, 530.0, 165.0), (123.4, 456.7, 20.0)):
+        lat, lon, alt = g.to_geodetic(x, y, z)
+        assert g.to_local(lat, lon, alt) == pytest.approx((x, y, z), abs=1e-6)
+    lat, _, _ = g.to_geodetic(0.0, 111.19508, 0.0)     # 1/1000 of a degree of arc on PX4's sphere
+    assert lat - g.lat0_deg == pytest.approx(0.001, rel=1e-5)
+
+
+def test_vehicles_spawn_on_the_world_terrain():
+    world_mod = pytest.importorskip("flight_sim.world")
+    from flight_sim.sim import Simulation
+    cfg = Config()
+    sim = Simulation(cfg, 3, network=False)
+    try:
+        assert isinstance(sim.world, world_mod.World)
+        bx, by = sim.world.base_station[:2]
+        pts = [v.position() for v in sim.vehicles]
+        for i, (x, y, _) in enumerate(pts):
+            assert math.hypot(x - bx, y - by) < 60.0
+            for j in range(i):
+                assert math.hypot(x - pts[j][0], y - pts[j][1]) > 3.5
+        sim.step_until(3.0)
+        for v in sim.vehicles:
+            s = v.body.state
+            assert s.on_ground and abs(v.body.height_above_ground) < 0.03
+            assert s.ground_z == pytest.approx(float(sim.world.terrain_height(s.x, s.y)), abs=0.05)
+            assert len(v.lidar_ranges) == cfg.sensing.lidar_count
+            assert all(0.0 < r <= cfg.sensing.lidar_range_m for r in v.lidar_ranges)
+            assert v.commander.gps_ok and not v.commander.crashed
+    finally:
+        sim.close()
