@@ -90,13 +90,14 @@ def _wait_listening(port: int, role: Role, timeout_s: float) -> bool:
 
 # ------------------------------------------------------------------------------------------ roles
 def role_commands(config, scenario: Path, out: Path, ports: dict[str, int], *, models: str, flavour: str,
-                  rc_position: tuple[float, float, float], python: str = sys.executable) -> list[Role]:
+                  rc_position: tuple[float, float, float], spawn: str | None = None,
+                  python: str = sys.executable) -> list[Role]:
     """flight-sim, rc-station and one uav-agent per robot, as they would be typed in separate terminals."""
     n = config.mission.robots
     sim = Role("flight-sim", [python, "-m", "flight_sim.cli", "--lockstep", "--vehicles", str(n),
                               "--scenario", str(scenario), "--flavour", flavour, "--zenoh-port", str(ports["zenoh"]),
                               "--base-port", str(ports["base"]), "--listen-port", str(ports["listen"]),
-                              "--gcs-port", "0", "--tlog-dir", str(out)])
+                              "--gcs-port", "0", "--tlog-dir", str(out), *(["--spawn", spawn] if spawn else [])])
     rc = Role("rc-station", [python, "-m", "rc_station.cli", "--scenario", str(scenario), "--out", str(out),
                              "--port", str(ports["zenoh"]), "--models", models])
     xyz = ",".join(f"{c:.3f}" for c in rc_position)
@@ -233,9 +234,11 @@ class MissionRun:
     """One mission as processes. ``run()`` returns the exit status."""
 
     def __init__(self, config, out: Path, *, models: str = "models", flavour: str = "px4",
-                 wall_limit_s: float | None = None, stdout=sys.stdout, stderr=sys.stderr,
-                 python: str = sys.executable, env: dict | None = None):
+                 wall_limit_s: float | None = None, spawn: str | None = None, stdout=sys.stdout,
+                 stderr=sys.stderr, python: str = sys.executable, env: dict | None = None):
         self.config, self.out = config, out
+        self.spawn = spawn
+        self.roles: list[Role] = []
         self.wall_limit_s = wall_limit_s
         self.models, self.flavour = models, flavour
         self.stdout, self.stderr = stdout, stderr
@@ -283,7 +286,8 @@ class MissionRun:
         self.ports = pick_ports(cfg.mission.robots)
         bs = base_station_of(cfg)
         roles = role_commands(cfg, scenario, out, self.ports, models=self.models, flavour=self.flavour,
-                              rc_position=bs, python=self.python)
+                              rc_position=bs, spawn=self.spawn, python=self.python)
+        self.roles = roles
         sim, rc, agents = roles[0], roles[1], roles[2:]
         # One CNN thread per process: the roles share the machine's cores, and a fixed thread count
         # keeps the confidences bit-identical from run to run.
@@ -417,7 +421,8 @@ def default_out(config) -> Path:
 def _run(args: argparse.Namespace) -> int:
     config = load(args.scenario, args.overrides)
     out = Path(args.out) if args.out else default_out(config)
-    return MissionRun(config, out, models=args.models, flavour=args.flavour, wall_limit_s=args.wall_limit).run()
+    return MissionRun(config, out, models=args.models, flavour=args.flavour, wall_limit_s=args.wall_limit,
+                      spawn=args.spawn).run()
 
 
 def register(sub) -> None:
@@ -429,6 +434,8 @@ def register(sub) -> None:
                    help="trained networks for the d3arc/d3ar strategies (default: models)")
     p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4",
                    help="the autopilot the simulated vehicles imitate and the agents speak to (default px4)")
+    p.add_argument("--spawn", metavar="X,Y[;X,Y...]",
+                   help="where the vehicles stand at the start, world ENU metres (default: near the base station)")
     p.add_argument("--wall-limit", type=float, default=None, metavar="S",
                    help="give up after S wall seconds (the RC is asked to stop and write its summary; exit 1)")
     p.set_defaults(func=_run)

@@ -1,0 +1,64 @@
+"""End-to-end missions through ``d3arc run``: real flight-sim, rc-station and uav-agent processes on
+loopback, MAVLink and Zenoh. Every role runs with the seeded untrained detector of ``stub_weights.py``:
+these tests check the processes and wires, and the scenario hooks below rely on its known confidence
+(SCS about 0.4995 on every window), not on what a trained CNN would see."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+
+# The stub detector's SCS is just under 0.5: a CFA threshold of 0.45 makes every first window a call.
+CFA_SCENARIO = ["mission.time_limit_s=60", "d3arc.eta_cfa=0.45", "heuristic.transmission_threshold=0.4"]
+
+
+@pytest.fixture(scope="session")
+def stub_env(tmp_path_factory) -> dict[str, str]:
+    sys.path.insert(0, str(HERE))
+    from stub_weights import write_stub_weights
+
+    folder = write_stub_weights(tmp_path_factory.mktemp("weights"))
+    path = os.pathsep.join(p for p in (str(HERE / "stub_site"), os.environ.get("PYTHONPATH", "")) if p)
+    return {"PYTHONPATH": path, "D3ARC_TEST_WEIGHTS_DIR": str(folder)}
+
+
+def d3arc_run(out: Path, overrides: list[str], env: dict[str, str], *extra: str, wall_limit_s: float = 150.0,
+              timeout_s: float = 200.0) -> subprocess.CompletedProcess:
+    """``d3arc run`` as a user types it; on a timeout it is sent SIGTERM, which stops every role."""
+    cmd = [sys.executable, "-m", "d3arc.cli", "run", "--out", str(out), "--wall-limit", str(wall_limit_s), *extra]
+    for o in overrides:
+        cmd += ["--set", o]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **env}, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        stdout, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGTERM)
+        stdout, _ = proc.communicate(timeout=60)
+        pytest.fail(f"d3arc run did not finish within {timeout_s:.0f} s:\n{stdout[-4000:]}")
+    return subprocess.CompletedProcess(cmd, proc.returncode, stdout, "")
+
+
+def records(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / "mission.jsonl").read_text().splitlines() if line.strip()]
+
+
+def summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+@pytest.fixture(scope="session")
+def cfa_mission(tmp_path_factory, stub_env):
+    """The 2-robot, 60 s mission every scenario test below reads: offloads, onboard detections, CFA."""
+    out = tmp_path_factory.mktemp("cfa-mission")
+    result = d3arc_run(out, CFA_SCENARIO, stub_env)
+    return out, result

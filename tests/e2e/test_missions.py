@@ -1,0 +1,149 @@
+"""Missions through ``d3arc run`` (see conftest.py for the scenario hooks)."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+from conftest import CFA_SCENARIO, d3arc_run, records, summary
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
+
+
+def _ok(result) -> None:
+    assert result.returncode == 0, result.stdout[-4000:]
+
+
+def test_two_robot_mission_offloads_and_detects_onboard(cfa_mission):
+    out, result = cfa_mission
+    _ok(result)
+    s = summary(out)
+    assert s["end_reason"] in ("time_limit", "success"), s
+    decisions = [r["decision"] for r in records(out) if r["type"] == "report" and r["task_k"] > 0]
+    assert "offload" in decisions, decisions
+    assert {"full", "quantized"} & set(decisions), decisions
+    remote = [r for r in records(out) if r["type"] == "remote_detection"]
+    assert remote and all(r["frames"] == 33 for r in remote)
+    # The window crossed the shaped radio: it was charged a transmission time.
+    assert s["transmission_time_s"] > 0 and s["computation_time_s"] > 0
+    assert sorted(p.name for p in out.glob("vehicle*.tlog")) == ["vehicle1.tlog", "vehicle2.tlog"]
+    assert (out / "scenario.toml").is_file()
+    # The live progress: one line per timestep and the events.
+    assert "k=1 " in result.stdout and "offload: robot" in result.stdout and "summary:" in result.stdout
+
+
+def test_cfa_is_called_and_another_robot_joins(cfa_mission):
+    out, result = cfa_mission
+    _ok(result)
+    recs = records(out)
+    calls = [r for r in recs if r["type"] == "cfa"]
+    assert calls, "no call for aid"
+    joined = [r for r in recs if r["type"] == "report" and r["in_cfa"]
+              and any(r["robot"] != c["sender"] and r["t"] > c["t"] for c in calls)]
+    assert joined, "no second robot answered a call for aid"
+    assert "CFA: robot" in result.stdout
+
+
+@pytest.mark.xfail(strict=False, reason=(
+    "uav_agent/motion.py Vehicle.call lets mission time pass in 0.1 s ticks while a MAVSDK command waits "
+    "for its ack, so when a command reaches the vehicle depends on wall-clock latency (seen: the gimbal "
+    "manager's CONFIGURE at 15.015 s in one run and 16.015 s in the next, everything before identical); "
+    "the MAVLink gate (flight_sim/mission_host.py) needs Vehicle.applied_seq and the agent's mavlink_seq note"))
+def test_same_scenario_and_seed_give_an_identical_mission_log(cfa_mission, tmp_path, stub_env):
+    out, first = cfa_mission
+    _ok(first)
+    again = d3arc_run(tmp_path, CFA_SCENARIO, stub_env)
+    _ok(again)
+    a, b = (out / "mission.jsonl").read_bytes(), (tmp_path / "mission.jsonl").read_bytes()
+    if a != b:
+        la, lb = a.decode().splitlines(), b.decode().splitlines()
+        first_diff = next((i for i, (x, y) in enumerate(zip(la, lb)) if x != y), min(len(la), len(lb)))
+        pytest.fail(f"mission.jsonl differs from line {first_diff + 1}:\n  {la[first_diff][:400] if first_diff < len(la) else '<end>'}"
+                    f"\n  {lb[first_diff][:400] if first_diff < len(lb) else '<end>'}")
+
+
+def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_path, stub_env):
+    from d3arc.commands.run import MissionRun
+    from d3arc.config import load
+    from d3arc.orchestrator import JsonlFollower
+
+    config = load(None, ["mission.time_limit_s=60"])
+    out = tmp_path / "run"
+    killed = {}
+    import io
+    buf_out, buf_err = io.StringIO(), io.StringIO()
+    run = MissionRun(config, out, wall_limit_s=150, env=stub_env, stdout=buf_out, stderr=buf_err)
+
+    def killer():
+        follow = JsonlFollower(out / "mission.jsonl")
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not killed:
+            for r in follow.read():
+                # Robot 1 has done a task: it is mid-mission.
+                if r["type"] == "report" and r["robot"] == 1 and r["task_k"] >= 1:
+                    agent = next(x for x in run.roles if x.name == "uav-agent-1")
+                    os.killpg(agent.process.pid, signal.SIGKILL)
+                    killed["t"] = r["t"]
+            time.sleep(0.1)
+
+    t = threading.Thread(target=killer, daemon=True)
+    t.start()
+    status = run.run()
+    t.join(5)
+    log = buf_out.getvalue() + buf_err.getvalue()
+    assert killed, "robot 1 never finished a task:\n" + log[-3000:]
+    assert status == 0, log[-3000:]
+    assert "uav-agent-1 stopped (killed by signal SIGKILL)" in log
+    recs = records(out)
+    lost = [r for r in recs if r["type"] == "robot_lost"]
+    assert [r["robot"] for r in lost] == [1], lost
+    # Robot 0 went on working after robot 1 was lost, and the mission ended normally.
+    later = [r for r in recs if r["type"] == "report" and r["robot"] == 0 and r["t"] > lost[0]["t"]]
+    assert later, "robot 0 did nothing after robot 1 was lost"
+    s = summary(out)
+    assert s["end_reason"] in ("time_limit", "success") and s["robots"]["1"]["lost"] is True
+
+
+def _spawn_beside_a_tree(config):
+    """A spawn point about 1.2 m outside the crown of a tree near the base station, at the height the
+    mission flies (just above the crown base, where the crown is widest), with nothing else near."""
+    import numpy as np
+
+    from flight_sim.world import World
+
+    w = World.from_config(config)
+    f = w.forest
+    bx, by, _ = w.base_station
+    order = np.argsort(np.hypot(f.x - bx, f.y - by))
+    for i in order[:200]:
+        if not (3.0 <= f.crown_base[i] <= 6.0 and f.height[i] >= 14.0):
+            continue
+        alt = float(f.crown_base[i]) + 1.0
+        r = float(f.crown_radius[i]) * (f.height[i] - alt) / (f.height[i] - f.crown_base[i])
+        for ang in np.radians(np.arange(0, 360, 30)):
+            d = r + 1.2
+            x, y = float(f.x[i] + d * math.cos(ang)), float(f.y[i] + d * math.sin(ang))
+            others = np.hypot(f.x - x, f.y - y) - f.crown_radius
+            others[i] = np.inf
+            if others.min() > 6.0:
+                return (x, y), alt, int(i)
+    pytest.skip("no tree near the base station suits the obstacle scenario")
+
+
+def test_a_tree_in_the_way_suppresses_a_move(tmp_path, stub_env):
+    from d3arc.config import load
+
+    base = ["mission.robots=1", "mission.time_limit_s=45", "d3arc.axis_range_m=4"]
+    (x, y), alt, tree = _spawn_beside_a_tree(load(None, base))
+    result = d3arc_run(tmp_path, [*base, f"mission.altitude_m={alt:.2f}"], stub_env, "--spawn", f"{x:.3f},{y:.3f}")
+    _ok(result)
+    agent_log = (tmp_path / "logs" / "uav-agent-0.log").read_text()
+    assert "suppressed" in agent_log, f"no move toward tree {tree} was suppressed:\n{agent_log[-3000:]}"
+    assert summary(tmp_path)["robots"]["0"]["tasks"] >= 1
+    sim_log = (tmp_path / "logs" / "flight-sim.log").read_text().lower()
+    assert "crash" not in sim_log, sim_log[-2000:]
