@@ -84,14 +84,12 @@ class FlightController:
         q = quat_from_euler(s.roll, s.pitch, s.yaw)
         rate_sp = self.att.update(q, self._q_sp, self._yaw_ff)
         torque = self.rate.update(dt, (s.p, s.q, s.r), rate_sp)
-        # Thrust along the current body z axis, as PX4 does, so a vehicle still rotating towards its
-        # setpoint does not gain or lose height meanwhile.
-        cr, sr = math.cos(s.roll), math.sin(s.roll)
-        cp, spt = math.cos(s.pitch), math.sin(s.pitch)
-        cy, sy = math.cos(s.yaw), math.sin(s.yaw)
-        zn = cr * spt * cy + sr * sy
-        ze = cr * spt * sy - sr * cy
-        zd = cr * cp
+        # Thrust along the current body z axis (third column of the body->NED rotation), as PX4
+        # does, so a vehicle still rotating towards its setpoint does not gain or lose height meanwhile.
+        w, x, y, z = q
+        zn = 2.0 * (x * z + w * y)
+        ze = 2.0 * (y * z - w * x)
+        zd = 1.0 - 2.0 * (x * x + y * y)
         thrust = max(0.0, -(fn * zn + fe * ze + fd * zd))
         self.thrust_n = thrust
         return self.mixer.mix(thrust, *torque)

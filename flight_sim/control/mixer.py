@@ -17,34 +17,44 @@ class Mixer:
         inv = np.linalg.pinv(a)
         self.n = len(rotors)
         self.col_t = [float(v) for v in inv[:, 0]]
+        if max(self.col_t) - min(self.col_t) > 1e-9:
+            # The saturation handling shifts one collective for all rotors; a layout whose rotors
+            # share thrust unequally would need a per-rotor shift.
+            raise ValueError("rotor layout with an off-centre centre of thrust is not supported by this mixer")
         self.col_rp = [(float(inv[i, 1]), float(inv[i, 2])) for i in range(self.n)]
         self.col_y = [float(v) for v in inv[:, 3]]
         self.tmax = rotor_max_thrust_n
         self.tmin = rotor_max_thrust_n * idle_command * idle_command
 
     def mix(self, thrust_n: float, tx: float, ty: float, tz: float) -> list[float]:
-        n, tmin, tmax = self.n, self.tmin, self.tmax
-        base = [thrust_n * c for c in self.col_t]
+        tmin, tmax = self.tmin, self.tmax
         rp = [tx * a + ty * b for a, b in self.col_rp]
-        span = max(rp) - min(rp)
+        lo_rp, hi_rp = min(rp), max(rp)
+        span = hi_rp - lo_rp
         room = tmax - tmin
         if span > room:
             k = room / span
             rp = [v * k for v in rp]
-        # Shift the collective so roll/pitch fit between idle and full thrust.
-        b0 = base[0]
-        lo = tmin - min(rp)
-        hi = tmax - max(rp)
-        shift = max(lo, min(hi, b0)) - b0
-        t = [base[i] + rp[i] + shift for i in range(n)]
+            lo_rp, hi_rp = lo_rp * k, hi_rp * k
+        # Shift the collective so roll/pitch fit between idle and full thrust (col_t is uniform).
+        base = thrust_n * self.col_t[0]
+        base = max(tmin - lo_rp, min(tmax - hi_rp, base))
         # Yaw gets what headroom is left.
-        yw = [tz * c for c in self.col_y]
         s = 1.0
-        for i in range(n):
-            v = yw[i]
-            if v > 0.0 and t[i] + v > tmax:
-                s = min(s, max(0.0, (tmax - t[i]) / v))
-            elif v < 0.0 and t[i] + v < tmin:
-                s = min(s, max(0.0, (tmin - t[i]) / v))
-        tm = self.tmax
-        return [math.sqrt(max(0.0, min(tm, t[i] + s * yw[i])) / tm) for i in range(n)]
+        out = []
+        for r, c in zip(rp, self.col_y):
+            t = base + r
+            v = tz * c
+            if v > 0.0:
+                if t + v > tmax:
+                    s = min(s, max(0.0, (tmax - t) / v))
+            elif v < 0.0 and t + v < tmin:
+                s = min(s, max(0.0, (tmin - t) / v))
+            out.append((t, v))
+        inv = 1.0 / tmax
+        sq = math.sqrt
+        res = []
+        for t, v in out:
+            f = (t + s * v) * inv
+            res.append(sq(f) if 0.0 < f < 1.0 else (1.0 if f >= 1.0 else 0.0))
+        return res
