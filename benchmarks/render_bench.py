@@ -5,7 +5,8 @@ fresh pose (the static background rendered once, then every frame's fire, smoke 
 
     .venv/bin/python benchmarks/render_bench.py [--repeats N]
 
-Runs single-threaded (OpenCV and BLAS pinned to one thread) so the figure is per core.
+Runs single-threaded (OpenCV and BLAS pinned to one thread) so the figure is per core. On a shared
+machine read the CPU-time figures: wall time there includes waiting for the core.
 """
 
 import os
