@@ -38,6 +38,8 @@ log = logging.getLogger("rc_station")
 
 # Mission-clock seconds between the RC's checks for lost robots while nothing arrives.
 POLL_S = 1.0
+# Mission-clock seconds the RC stays in the lockstep after the end, for its last messages to go out.
+FLUSH_S = 1e-3
 
 
 def decode_frames(batch: OffloadBatch) -> tuple[list[np.ndarray], float | None]:
@@ -127,6 +129,10 @@ class RcStation:
                     self._announce_end()
                 if not self.core.ended:
                     self._execute(self.core.on_time(self.clock.now()))
+            # One more clock call before the caller leaves the lockstep: it tells the time master how many
+            # envelopes the RC has sent, so the terminate is delivered before time moves on (a leave alone
+            # does not make the master wait for them).
+            self.clock.sleep(FLUSH_S)
         except ClockStopped:
             log.warning("the mission clock stopped at %.3f s; ending the mission", self.clock.now())
         finally:

@@ -67,14 +67,17 @@ def run_mission(tmp_path, name, agent_script):
     agent_clock = LockstepClock(agent_session, keys, "uav/0")
     try:
         agent_script(agent_clock, agent_session, keys, port)
-        rc_thread.join(timeout=30)
-        assert not rc_thread.is_alive(), "rc-station did not end the mission"
     finally:
-        station.close()
+        # Like an agent at the end of its mission: leave the lockstep, so that time goes on for the RC.
         try:
             agent_clock.close()
         except Exception:  # the dying agent closed its session under its clock
             pass
+    try:
+        rc_thread.join(timeout=30)
+        assert not rc_thread.is_alive(), "rc-station did not end the mission"
+    finally:
+        station.close()
         master.stop()
         master.close()
         shaper.close()
