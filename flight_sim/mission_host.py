@@ -21,15 +21,16 @@ Parts (comms/README.md, "Flight-sim (the master's owner)"):
 Before every participant has joined, no mission time passes (the clock's first call is a barrier), so
 no physics frame runs and the vehicles would be silent. Agents connect to their autopilot *before*
 they join the clock (MAVSDK waits for a heartbeat on the wall clock), so until then the host answers
-MAVLink at mission time 0 and sends a heartbeat per wall second. Nothing it does then moves a vehicle.
+MAVLink at mission time 0 and sends a heartbeat per wall second (``Simulation.keepalive``). Nothing it
+does then moves a vehicle.
 
 The MAVLink gate (DESIGN.md: "A participant's time request should carry ... the MAVLink sequence
-number of its last command"): ``gate`` holds a step while a participant's ``mavlink_seq`` note is ahead
-of what its vehicle has applied, pumping the vehicle's MAVLink input at the current time meanwhile. It
-needs the vehicle to count what it applied (``Vehicle.applied_seq``) and the agent to set the note
-(``clock.set_note("mavlink_seq", ...)``); while either is missing the gate lets every step through and
-the order of a setpoint and the next step relies on loopback UDP being delivered before the agent's
-Zenoh time request reaches this process.
+number of its last command"): ``gate`` holds a step while a participant's ``mavlink_seq`` note (the
+MAVLink packets its agent has put on the wire) is ahead of what its vehicle's endpoint has applied
+(``MavlinkEndpoint.applied_seq``), taking the vehicle's MAVLink input in at the present mission time
+meanwhile. A participant without the note is not held: then the order of a setpoint and the next step
+relies on loopback UDP arriving before the agent's Zenoh time request. While time is held, the host
+keeps each link's heartbeat going on the wall clock (``MavlinkEndpoint.keepalive``).
 
 Limited-detection robots (``d3arc.decision.limited_detection_robots``, the same draw the RC and the
 agents make) get a degraded camera (``Degradation.draw``: blur, glare or exposure) unless
@@ -63,7 +64,6 @@ log = logging.getLogger("flight_sim.mission")
 
 JPEG_QUALITY = 90
 MAX_WINDOW_FRAMES = 1000
-PREROLL_HEARTBEAT_S = 1.0        # wall seconds between heartbeats while the participants join
 POSE_HISTORY = 20_000            # grants of pose history kept per vehicle (about a minute at 0.1 s ticks)
 CAMERA_CLEARANCE_M = 0.25        # a camera on a landed vehicle still sits above the ground
 
@@ -122,11 +122,16 @@ class MissionHost:
         self.session = open_router(zenoh_port) if session is None else session
         self._entities = []
         self._render_lock = threading.Lock()
+        # The physics and the MAVLink endpoints are stepped by the master's thread and kept alive by
+        # this one: never both at once.
+        self._sim_lock = threading.RLock()
         self._poses = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
         self._pose_times = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
         self._record_poses(sim.t)
         self.frames_served = 0
         self.failed = False
+        self.physics_wall_s = self.render_wall_s = 0.0
+        self.grants = 0
         try:
             self.shaper = LinkShaper(self.session, self.keys, ChannelModel.from_config(config), self._positions)
             self.shaper.attach_local(SIM, lambda d: self._on_control(d.msg), MissionControl)
@@ -214,7 +219,9 @@ class MissionHost:
             try:
                 t0, n, fps = parse_window(str(query.parameters))
                 with self._render_lock:
+                    w0 = time.perf_counter()
                     batch = self.render(i, t0, n, fps)
+                    self.render_wall_s += time.perf_counter() - w0
                 query.reply(key, batch.encode())
                 self.frames_served += n
             except Exception as e:
@@ -228,29 +235,32 @@ class MissionHost:
 
     # -- the clock ------------------------------------------------------------------------------------
     def _advance(self, t_from: float, t_to: float) -> None:
+        w0 = time.perf_counter()
         try:
-            self.sim.step_until(t_to)
+            with self._sim_lock:
+                self.sim.step_until(t_to)
         except Exception:
             # The master's thread ends with this; the mission cannot go on without its physics.
             log.exception("the simulation failed stepping from %.3f s to %.3f s", t_from, t_to)
             self.failed = True
             raise
         self._record_poses(t_to)
+        self.physics_wall_s += time.perf_counter() - w0
+        self.grants += 1
 
     def _gate(self, pid: str, req: TimeRequest) -> bool:
         want = req.notes.get("mavlink_seq")
         i = uav_index(pid)
         if want is None or i is None or i >= self.n:
             return True
-        v = self.sim.vehicles[i]
-        applied = getattr(v, "applied_seq", None)
-        if applied is None:
+        ep = self.sim.endpoints[i]
+        if ep.applied_seq >= want:
             return True
-        if applied >= want:
-            return True
-        # The command may be in the socket already: take it in at the present mission time.
-        v.endpoint.poll(self.sim.t)
-        return getattr(v, "applied_seq", want) >= want
+        # What the agent sent before asking for time may be in the socket already: take it in at the
+        # present mission time, before the step (the master asks again until it is all there).
+        with self._sim_lock:
+            ep.poll(self.sim.t)
+        return ep.applied_seq >= want
 
     def _on_lost(self, pid: str) -> None:
         log.error("%s vanished: the mission clock goes on without it", pid)
@@ -271,24 +281,30 @@ class MissionHost:
         """Answer MAVLink at the present mission time until every participant has asked for time;
         False if stopped first."""
         threading.Thread(target=self.warm_up, name="camera-warm-up", daemon=True).start()
-        last_hb = 0.0
         reported = None
         while not should_stop():
             waiting = self.master.waiting_for()
             if not waiting:
                 return True
-            for ep in self.sim.endpoints:
-                ep.poll(self.sim.t)
-            wall = time.monotonic()
-            if wall - last_hb >= PREROLL_HEARTBEAT_S:
-                last_hb = wall
-                for ep in self.sim.endpoints:
-                    ep.send_heartbeat()
+            with self._sim_lock:
+                self.sim.keepalive()
             if waiting != reported:
                 log.info("waiting for %s to join the mission clock", ", ".join(waiting))
                 reported = waiting
             time.sleep(0.02)
         return False
+
+    def _keepalive(self) -> None:
+        """Heartbeats while a participant holds mission time: MAVSDK drops a system it has not heard
+        for 3 wall seconds, and a slow CNN on a loaded machine can hold the clock that long. Only the
+        heartbeat: taking in MAVLink here, between grants, would apply a command at a wall-dependent
+        moment (the gate takes it in at the grant)."""
+        if self._sim_lock.acquire(blocking=False):
+            try:
+                for ep in self.sim.endpoints:
+                    ep.keepalive()
+            finally:
+                self._sim_lock.release()
 
     def run(self, should_stop=lambda: False, linger_s: float = 20.0) -> float:
         """Pre-roll, then grant time until every participant has left, ``should_stop()``, or ``linger_s``
@@ -311,10 +327,12 @@ class MissionHost:
                                 linger_s, ", ".join(sorted(self.master.participants)) or "none")
                     break
             thread.join(0.1)
+            self._keepalive()
         self.master.stop()
         wall = time.monotonic() - wall0
-        log.info("mission clock stopped at %.3f s after %.1f s wall (%.1fx real time); %d frames rendered",
-                 self.master.t, wall, self.master.t / max(wall, 1e-9), self.frames_served)
+        log.info("mission clock stopped at %.3f s after %.1f s wall (%.1fx real time): %d steps, physics %.1f s "
+                 "wall; %d frames rendered in %.1f s wall", self.master.t, wall, self.master.t / max(wall, 1e-9),
+                 self.grants, self.physics_wall_s, self.frames_served, self.render_wall_s)
         return self.master.t
 
     def close(self) -> None:
