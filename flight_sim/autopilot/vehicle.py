@@ -16,7 +16,7 @@ from ..geo import GeoFrame
 from ..physics import Battery, QuadBody, QuadParams
 from ..physics.model import GRAVITY
 from . import flavour as F
-from .commander import CRITICAL, INFO, WARNING, Commander
+from .commander import INFO, Commander
 from .gimbal import Gimbal
 from .mission import MissionStore
 from .navigator import Navigator

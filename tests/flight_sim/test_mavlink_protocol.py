@@ -12,7 +12,6 @@ from .conftest import FlatWorld
 from .harness import Client, running_sim, wait_until
 
 PORT = 25540
-M = None
 
 
 @pytest.fixture
