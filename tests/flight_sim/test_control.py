@@ -96,3 +96,19 @@ def test_motor_lag_is_first_order():
     m = Motors(p)
     m.step(p.motor_tau_up_s, [1.0] * 4)
     assert m.speed[0] == pytest.approx(1.0 - math.exp(-1.0), rel=1e-6)
+
+
+def test_hover_in_wind_and_gusts_within_0_3_m(hovering):
+    """3 m/s of wind building up over 5 s, 0.8 m/s sinusoidal gusts across it: JSBSim's wind acts through
+    the airframe's drag, the velocity loop's integrator takes the steady part."""
+    body, fc = hovering
+    sp = Setpoint(n=100.0, e=100.0, d=-15.0, yaw=0.0)
+    errs = []
+    for i in range(int(40.0 / DT)):
+        t = i * DT
+        body.fdm["atmosphere/wind-east-fps"] = (3.0 * min(1.0, t / 5.0) + 0.8 * math.sin(2 * math.pi * t / 4.0)) / 0.3048
+        body.fdm["atmosphere/wind-north-fps"] = 0.7 * math.sin(2 * math.pi * t / 7.0) / 0.3048
+        body.step(fc.update(DT, body.state, sp, True))
+        s = body.state
+        errs.append(math.dist((s.x, s.y, s.z), (100.0, 100.0, 15.0)))
+    assert max(errs) < 0.3, max(errs)
