@@ -133,15 +133,12 @@ class Camera:
     @classmethod
     def from_config(cls, world, config, *, nominal: bool = False, degradation: Degradation | None = None,
                     seed: int | None = None) -> "Camera":
-        """The scenario's camera: the CNN input resolution, or the nominal 1920x1080 with ``nominal``."""
+        """The scenario's camera: the CNN input resolution, or the nominal 1920x1080 with ``nominal``.
+        ``seed`` (default ``mission.seed``) sets noise and hover jitter: give each robot its own."""
         s = config.sensing
         w, h = (s.camera_width_px, s.camera_height_px) if nominal else (s.render_width_px, s.render_height_px)
         return cls(world, w, h, s.camera_hfov_deg, s.camera_fps, degradation,
                    config.mission.seed if seed is None else seed)
-
-    @property
-    def window_frames(self) -> int:
-        return 33
 
     # -- validation ----------------------------------------------------------------------------------
     def check_pose(self, pose: CameraPose) -> CameraPose:
