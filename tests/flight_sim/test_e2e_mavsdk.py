@@ -93,10 +93,16 @@ async def fly_one(i: int, target=(6.0, -4.0, -10.0, 90.0)):
         await off.stop()
         await act.land()
 
-        async def landed_disarmed():
-            return not await tel.in_air() and not await tel.armed()
+        async def on_ground():
+            return not await tel.in_air()
 
-        await _until("land and disarm", landed_disarmed, 60)
+        await _until("landing", on_ground, 60)
+        await act.disarm()      # PX4 would also disarm by itself COM_DISARM_LAND after touchdown
+
+        async def disarmed():
+            return not await tel.armed()
+
+        await _until("disarmed", disarmed, 10)
         return True
 
 
