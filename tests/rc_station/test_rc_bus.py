@@ -87,7 +87,6 @@ def run_mission(tmp_path, name, agent_script):
 
 
 def offloading_agent(clock, session, keys, port):
-    token = session.liveliness().declare_token(keys.presence("uav/0"))
     pos = (50.0, 10.0, 20.0)
     jpeg = cv2.imencode(".jpg", np.zeros((9, 16, 3), np.uint8))[1].tobytes()
     clock.send("rc", "state", ready(0, 0, clock.now(), pos))
@@ -105,7 +104,6 @@ def offloading_agent(clock, session, keys, port):
         clock.send("rc", "state", ready(0, task, clock.now(), pos, scs=det.scs, decision="offload"))
     end = clock.wait_for(MissionControl, 60).msg
     assert end.command == "terminate" and end.success
-    token.undeclare()
 
 
 def test_mission_over_the_bus_succeeds_and_is_reproducible(tmp_path):
