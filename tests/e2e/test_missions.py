@@ -50,10 +50,10 @@ def test_cfa_is_called_and_another_robot_joins(cfa_mission):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "uav_agent/motion.py Vehicle.call lets mission time pass in 0.1 s ticks while a MAVSDK command waits "
-    "for its ack, so when a command reaches the vehicle depends on wall-clock latency (seen: the gimbal "
-    "manager's CONFIGURE at 15.015 s in one run and 16.015 s in the next, everything before identical); "
-    "the MAVLink gate (flight_sim/mission_host.py) needs Vehicle.applied_seq and the agent's mavlink_seq note"))
+    "the agent's MAVSDK sends packets of its own between the agent's time requests (action.takeoff's "
+    "command after its MIS_TAKEOFF_ALT ack, the gimbal plugin's CONFIGURE/PITCHYAW on its wall-clock "
+    "discovery), so the mavlink_seq gate cannot hold the step for them and they reach the vehicle at a "
+    "wall-dependent mission time (seen: NAV_TAKEOFF at 2.300 s in one run, 2.255 s in the next)"))
 def test_same_scenario_and_seed_give_an_identical_mission_log(cfa_mission, tmp_path, stub_env):
     out, first = cfa_mission
     _ok(first)
