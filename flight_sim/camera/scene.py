@@ -35,10 +35,14 @@ class Scene:
         ny = int(round((t.y1 - t.y0) / TEXEL_M)) + 1
         rng = np.random.default_rng([world.seed, 71])
         self.tree_rgb = self._tree_colours(rng)
-        base, shade = self._ground(rng, nx, ny)
+        planes, shade = self._ground(rng, nx, ny)
+        # Shadows darken the ground they fall on; crowns are drawn over them; the sun shading then
+        # covers everything, so that the forest on a shaded slope is shaded too.
+        k = self._shadow_factor(nx, ny)
+        base = cv2.merge([np.clip(pl * k * 255.0, 0, 255).astype(np.uint8) for pl in planes])
+        del planes, k
         self._bake_canopy(base)
-        # Sun shading after the canopy, so that the forest on a shaded slope is shaded too.
-        base = np.clip(base * shade[..., None], 0, 255).astype(np.uint8)
+        base = cv2.merge([np.clip(pl * shade, 0, 255).astype(np.uint8) for pl in cv2.split(base)])
         del shade
         self.levels = [base]
         while min(self.levels[-1].shape[:2]) > 64 and len(self.levels) < 6:
@@ -56,17 +60,18 @@ class Scene:
         del mx, my
         gx = cv2.Sobel(h, cv2.CV_32F, 1, 0, ksize=3) / (8 * TEXEL_M)
         gy = cv2.Sobel(h, cv2.CV_32F, 0, 1, ksize=3) / (8 * TEXEL_M)
-        n = np.stack([-gx, -gy, np.ones_like(gx)], -1)
-        n /= np.linalg.norm(n, axis=-1, keepdims=True)
-        s = sun_vector().astype(np.float32)
-        lambert = np.clip(n @ s, 0, 1)
-        slope = np.hypot(gx, gy)
+        sv = sun_vector().astype(np.float32)
+        slope = cv2.magnitude(gx, gy)
+        # Lambert term of the unit normal (-gx, -gy, 1) / |.| against the sun.
+        lambert = np.clip((sv[2] - gx * sv[0] - gy * sv[1]) / np.sqrt(slope * slope + 1.0), 0, 1)
+        del gx, gy
         rel = (h - t.h_min) / max(t.h_max - t.h_min, 1e-6)
         # Hollows are darker (sky occlusion): height below its 40 m neighbourhood average.
         k = int(40 / TEXEL_M) | 1
         small = cv2.resize(h, (nx // 8, ny // 8), interpolation=cv2.INTER_AREA)
         avg = cv2.resize(cv2.blur(small, (k // 8 | 1, k // 8 | 1)), (nx, ny), interpolation=cv2.INTER_LINEAR)
-        occl = np.clip(1.0 + (h - avg) / 40.0, 0.75, 1.08)
+        shade = np.clip(1.0 + (h - avg) / 40.0, 0.75, 1.08) * (0.42 + 0.85 * lambert)
+        del avg, lambert
 
         def noise(cell_m, amp):
             c = max(2, int(cell_m / TEXEL_M))
@@ -74,23 +79,40 @@ class Scene:
             g = rng.random((ky, kx), dtype=np.float32)
             return amp * (cv2.resize(g, (kx * c, ky * c), interpolation=cv2.INTER_CUBIC)[c:c + ny, c:c + nx] - 0.5)
 
-        mottling = noise(40, 0.5) + noise(12, 0.35) + noise(4, 0.25) + noise(1.5, 0.2)
+        mottling = 1.0 + noise(40, 0.5) + noise(12, 0.35) + noise(4, 0.25) + noise(1.5, 0.2)
         # Forest floor under the canopy, grass in meadows, rock and scree on steep slopes and summits.
-        density = self._canopy_density(nx, ny)
-        floor = np.array([0.17, 0.20, 0.10], np.float32)
-        grass = np.array([0.40, 0.45, 0.20], np.float32)
-        dry = np.array([0.52, 0.47, 0.30], np.float32)
-        rock = np.array([0.47, 0.45, 0.42], np.float32)
+        d = self._canopy_density(nx, ny)
+        floor = (0.17, 0.20, 0.10)
+        grass = (0.40, 0.45, 0.20)
+        dry = (0.52, 0.47, 0.30)
+        rock = (0.47, 0.45, 0.42)
         w_rock = np.clip((slope - 0.75) / 0.5, 0, 1) + np.clip((rel - 0.9) / 0.08, 0, 1) * 0.7
-        w_rock = np.clip(w_rock + 0.3 * noise(25, 1.0), 0, 1)[..., None]
-        w_dry = np.clip(0.5 + noise(60, 1.6) + 0.4 * rel - 0.4, 0, 1)[..., None]
-        open_ground = grass * (1 - w_dry) + dry * w_dry
-        d = density[..., None]
-        albedo = floor * d + open_ground * (1 - d)
-        albedo = albedo * (1 - w_rock) + rock * w_rock
-        albedo = albedo * (1.0 + mottling[..., None])
-        shade = ((0.42 + 0.85 * lambert) * occl).astype(np.float32)
-        return np.clip(albedo * 255.0, 0, 255).astype(np.uint8), shade
+        w_rock = np.clip(w_rock + 0.3 * noise(25, 1.0), 0, 1)
+        w_dry = np.clip(0.5 + noise(60, 1.6) + 0.4 * rel - 0.4, 0, 1)
+        del slope, rel
+        planes = []
+        for c in range(3):
+            open_ground = grass[c] + (dry[c] - grass[c]) * w_dry
+            albedo = open_ground + (floor[c] - open_ground) * d
+            albedo += (rock[c] - albedo) * w_rock
+            albedo *= mottling
+            planes.append(albedo.astype(np.float32))
+        return planes, shade.astype(np.float32)
+
+    def _shadow_factor(self, nx, ny) -> np.ndarray:
+        """1 in the sun, 0.5 in a tree's shadow (cast away from the sun, softened)."""
+        f = self.world.forest
+        s = sun_vector()
+        sh = -s[:2] / math.tan(math.radians(SUN_ELEVATION_DEG))
+        sub = 4  # sub-texel precision of cv2 drawing (shift bits = 2)
+        mask = np.zeros((ny, nx), np.uint8)
+        H = f.height * 0.55 / TEXEL_M
+        cx = ((f.x - self.x0) / TEXEL_M + sh[0] * H) * sub
+        cy = ((f.y - self.y0) / TEXEL_M + sh[1] * H) * sub
+        r = f.crown_radius / TEXEL_M * 0.95 * sub
+        for x, y, rr in zip(cx.astype(int).tolist(), cy.astype(int).tolist(), r.astype(int).tolist()):
+            cv2.circle(mask, (x, y), rr, 255, -1, cv2.LINE_AA, 2)
+        return 1.0 - 0.5 * cv2.GaussianBlur(mask, (0, 0), 1.5).astype(np.float32) / 255.0
 
     def _canopy_density(self, nx, ny) -> np.ndarray:
         """Smoothed tree cover (0..1) on the texel grid: the forest floor under and between crowns."""
@@ -112,34 +134,23 @@ class Scene:
         return np.clip(base * tone + var, 0.02, 0.6)
 
     def _bake_canopy(self, img: np.ndarray) -> None:
-        """Crowns and their shadows seen from above, for the trees too small to draw as sprites."""
+        """Crowns seen from above, for the trees too far to draw as sprites. Dark crowns with a small
+        highlight: from afar they read as canopy, and under a tree sprite as the shade at its foot."""
         f = self.world.forest
         s = sun_vector()
-        sh = -s[:2] / math.tan(math.radians(SUN_ELEVATION_DEG))
         sub = 4  # sub-texel precision of cv2 drawing (shift bits = 2)
-        shade = np.zeros(img.shape[:2], np.uint8)
+        cx = (f.x - self.x0) / TEXEL_M
+        cy = (f.y - self.y0) / TEXEL_M
+        r = f.crown_radius / TEXEL_M
+        dark = np.clip(self.tree_rgb * 255 * 0.7, 0, 255).astype(int).tolist()
+        lit = np.clip(self.tree_rgb * 255 * 1.15, 0, 255).astype(int).tolist()
+        c0 = np.stack([cx * sub, cy * sub], 1).astype(int).tolist()
+        c1 = np.stack([(cx + s[0] * 0.35 * r) * sub, (cy + s[1] * 0.35 * r) * sub], 1).astype(int).tolist()
+        r0 = (0.7 * r * sub).astype(int).tolist()
+        r1 = (0.35 * r * sub).astype(int).tolist()
         for i in range(len(f)):
-            cx = (f.x[i] - self.x0) / TEXEL_M
-            cy = (f.y[i] - self.y0) / TEXEL_M
-            H = f.height[i] * 0.55 / TEXEL_M
-            cv2.circle(shade, (int((cx + sh[0] * H) * sub), int((cy + sh[1] * H) * sub)),
-                       int(f.crown_radius[i] / TEXEL_M * 0.95 * sub), 255, -1, cv2.LINE_AA, 2)
-        # Shadows darken the ground they fall on rather than paint it one colour.
-        k = 1.0 - 0.5 * cv2.GaussianBlur(shade, (0, 0), 1.5).astype(np.float32) / 255.0
-        img[:] = (img * k[..., None]).astype(np.uint8)
-        for i in range(len(f)):
-            cx = (f.x[i] - self.x0) / TEXEL_M
-            cy = (f.y[i] - self.y0) / TEXEL_M
-            r = f.crown_radius[i] / TEXEL_M
-            col = self.tree_rgb[i]
-            # Dark crowns with a small highlight: from afar they read as canopy, and under a tree
-            # sprite as the shade at its foot.
-            dark = tuple(int(v) for v in np.clip(col * 255 * 0.7, 0, 255))
-            lit = tuple(int(v) for v in np.clip(col * 255 * 1.15, 0, 255))
-            cv2.circle(img, (int(cx * sub), int(cy * sub)), int(0.7 * r * sub), dark, -1, cv2.LINE_AA, 2)
-            off = 0.35 * r
-            cv2.circle(img, (int((cx + s[0] * off) * sub), int((cy + s[1] * off) * sub)), int(r * 0.35 * sub),
-                       lit, -1, cv2.LINE_AA, 2)
+            cv2.circle(img, c0[i], r0[i], dark[i], -1, cv2.LINE_AA, 2)
+            cv2.circle(img, c1[i], r1[i], lit[i], -1, cv2.LINE_AA, 2)
 
     def _detail_tile(self, rng) -> np.ndarray:
         """A 256 x 256 tileable brightness pattern (about 1.0 mean) for close-up ground and crowns."""
