@@ -69,7 +69,6 @@ class RcStation:
         self.detector = detector
         self._detector_loader = detector_loader
         self._lost: queue.SimpleQueue[int] = queue.SimpleQueue()
-        self._present: set[int] = set()
         self._token = self._presence_sub = self._control_sub = None
         self._stop_requested = False
         # In the rc-station command the loop runs on the main thread, where a stop must also get through
@@ -88,9 +87,7 @@ class RcStation:
             robot = uav_index(self.keys.node_of(key, "presence"))
             if robot is None:
                 return
-            if alive:
-                self._present.add(robot)
-            else:
+            if not alive:
                 self._lost.put(robot)
 
         self._presence_sub = watch_presence(self.session, self.keys.all_presence(), on_presence)
@@ -162,7 +159,13 @@ class RcStation:
             self._execute(self.core.on_report(msg, t))
         elif isinstance(msg, OffloadBatch):
             frames, share = decode_frames(msg)
-            conf, scs = remote_scs(self._get_detector(), frames)
+            try:
+                conf, scs = remote_scs(self._get_detector(), frames)
+            except ValueError as exc:
+                # A window the CNN cannot take (frames of no size, say) must not take the RC down; the robot
+                # still gets an answer, with no evidence in it.
+                log.error("robot %d's window of timestep %d could not be processed: %s", msg.robot, msg.timestep, exc)
+                conf, scs = [], 0.0
             self._execute(self.core.on_remote_detection(msg.robot, msg.timestep, conf, scs, t, share))
         elif isinstance(msg, Cfa):
             self._execute(self.core.on_cfa(msg, t))

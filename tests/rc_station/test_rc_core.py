@@ -205,3 +205,24 @@ def test_warm_up_samples_pair_commands_with_the_reports_and_rewards_they_led_to(
     assert s.terms[0].tolist() == [k2["reward"][t] for t in ("eta", "constr", "time_s", "ap")]
     norm = Normaliser.fit(s.terms)
     assert np.isfinite(mutual_reward(norm.transform(RewardTerms(*s.terms[0])), [1, 2, 1, 2]))
+
+
+def test_remote_detection_of_a_window_with_unreadable_frames():
+    import cv2
+
+    from comms.messages import Frame, OffloadBatch
+    from rc_station.core import remote_scs
+    from rc_station.station import decode_frames
+
+    good = cv2.imencode(".jpg", np.full((9, 16, 3), 200, np.uint8))[1].tobytes()
+    frames = tuple(Frame(jpeg=j, sim_time_s=0.0, position_m=(0.0, 0.0, 0.0), attitude_deg=(0.0, 0.0, 0.0),
+                         gimbal_deg=(0.0, 0.0), fire_share=f) for j, f in ((good, 0.2), (b"not a jpeg", 0.0)))
+    images, share = decode_frames(OffloadBatch(robot=0, timestep=1, frames=frames))
+    assert len(images) == 1 and images[0].shape == (9, 16, 3) and share == 0.2
+
+    class Half:
+        def predict(self, batch):
+            return np.full(len(batch), 0.5)
+
+    assert remote_scs(Half(), images) == ([0.5], 0.5)
+    assert remote_scs(Half(), []) == ([], 0.0)
