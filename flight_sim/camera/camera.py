@@ -260,7 +260,7 @@ class Camera:
             self._detail = (d, cv2.merge([dv, dv, dv]))
         return self._detail
 
-    def _antialias_sky(self, pose, sky, tf, a, n: int = 3):
+    def _antialias_sky(self, pose, sky, tf, a, n: int = 2):
         """Sky coverage of the cast cells on the skyline from n x n rays per cell, so that a skyline
         scaled up from the coarse grid is smooth instead of a staircase of cells."""
         hc, wc = sky.shape
