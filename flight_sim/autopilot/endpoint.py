@@ -133,6 +133,7 @@ class MavlinkEndpoint:
         self.rx_errors = 0
         self.tx_errors = 0
         self._last_hb_wall = 0.0
+        self._last_reject_text = 0.0
         self.applied_seq = 0     # packets applied from the companion, as the sender counts them
         self._seq_unwrapped: dict[tuple[int, int], int] = {}
         self.gcs_heartbeat_wall = 0.0
@@ -153,7 +154,8 @@ class MavlinkEndpoint:
 
     def _set_rate(self, mid: int, hz: float) -> None:
         if hz > 0:
-            self.streams[mid] = [1.0 / hz, self.v.t]
+            # Slower than one message in 1000 s is as good as off, and keeps intervals in int32 µs.
+            self.streams[mid] = [1.0 / max(hz, 1e-3), self.v.t]
         else:
             self.streams.pop(mid, None)
 
@@ -252,7 +254,10 @@ class MavlinkEndpoint:
             h(m)
         except Exception as e:   # a message we cannot act on must never stop the simulator
             self.rx_errors += 1
-            self.v.statustext(4, f"Ignored {name}: {type(e).__name__}")
+            w = time.monotonic()
+            if w - self._last_reject_text >= 1.0:     # one line a second, however hard it is fuzzed
+                self._last_reject_text = w
+                self.v.statustext(4, f"Ignored {name}: {type(e).__name__}")
 
     def _ack(self, m, command: int, result: int) -> None:
         self.mav.command_ack_send(command=command, result=result, progress=0, result_param2=0,
@@ -399,7 +404,11 @@ class MavlinkEndpoint:
             x, y, z = v.position()
             v.home = (x, y, z - v.qp.gear_height_m)
         elif _finite(p[4], p[5], p[6]) and -90 <= p[4] <= 90 and -180 <= p[5] <= 180:
-            v.home = v.geo.to_local(p[4], p[5], p[6])
+            home = v.geo.to_local(p[4], p[5], p[6])
+            # A home the vehicle could never return to (or whose numbers overflow MAVLink's fields).
+            if not (math.hypot(home[0], home[1]) < 100e3 and -1000.0 < home[2] < 10e3):
+                return DENIED
+            v.home = home
         else:
             return DENIED
         self.send_home()
@@ -454,7 +463,7 @@ class MavlinkEndpoint:
         return ACCEPTED
 
     def _cmd_510(self, m, p):     # GET_MESSAGE_INTERVAL
-        if not _finite(p[0]):
+        if not _finite(p[0]) or not 0 <= p[0] <= 65535:
             return DENIED
         mid = int(p[0])
         st = self.streams.get(mid)

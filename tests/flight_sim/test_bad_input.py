@@ -22,6 +22,7 @@ STEERING = {"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_POSITION_TARGET_LOCA
             "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "REQUEST_DATA_STREAM", "GIMBAL_MANAGER_SET_ATTITUDE",
             "GIMBAL_MANAGER_SET_PITCHYAW", "SET_ATTITUDE_TARGET", "MANUAL_CONTROL", "RC_CHANNELS_OVERRIDE",
             "SET_HOME_POSITION", "SET_GPS_GLOBAL_ORIGIN", "PARAM_EXT_SET", "FILE_TRANSFER_PROTOCOL"}
+ALL_COMMANDS = False   # the handler-exception sweep flips it
 SAFE_COMMANDS = [511, 512, 510, 520, 1000, 1001, 205, 178, 4242, 0, 65535, 31000]
 FLOATS = [0.0, -0.0, 1.0, -1.0, math.nan, math.inf, -math.inf, 1e38, -1e38, 1e-38, 123.456]
 
@@ -50,7 +51,7 @@ def random_message(rng, sysid):
         elif name == "target_system":
             args.append(99 if cls.msgname in STEERING else rng.choice([0, sysid, 99]))
         elif name == "command" and cls.msgname in ("COMMAND_LONG", "COMMAND_INT"):
-            args.append(rng.choice(SAFE_COMMANDS))
+            args.append(rng.choice(SAFE_COMMANDS) if not ALL_COMMANDS else rng.randrange(0, 1100))
         else:
             args.append(_value(rng, t))
     return cls(*args)
@@ -150,3 +151,33 @@ def test_nan_inf_and_out_of_range_setpoints():
             assert not v.commander.crashed and v.commander.armed
         finally:
             c.close()
+
+
+def test_every_command_with_hostile_parameters_never_raises():
+    """Each command the vehicle handles, thousands of times with NaN/Inf/huge/random parameters, in
+    both flavours: no handler raises, and nothing it leaves behind makes a telemetry message unsendable."""
+    from d3arc.config import Config
+    from flight_sim.sim import Simulation
+
+    values = [0.0, 1.0, -1.0, math.nan, math.inf, -math.inf, 1e38, -1e9, 21196.0, 4.0, 6.0, 90.0, 47.39, 8.54, 500.0]
+    for flavour in ("px4", "ardupilot"):
+        sim = Simulation(Config(), 1, flavour, world=FlatWorld(0.0), network=False)
+        try:
+            ep = sim.endpoints[0]
+            sim.step_until(2.0)
+            cmds = sorted(int(k[5:]) for k in dir(ep) if k.startswith("_cmd_"))
+            rng = random.Random(7)
+            sender = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+            parser = mavlink.MAVLink(None)
+            for i in range(3000):
+                cmd = rng.choice(cmds)
+                p = [rng.choice(values) if rng.random() < 0.7 else rng.uniform(-1e3, 1e3) for _ in range(7)]
+                m = parser.parse_buffer(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p).pack(sender))[0]
+                getattr(ep, f"_cmd_{cmd}")(m, [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7])
+                if i % 50 == 0:
+                    sim.step_until(sim.t + 0.1)
+            sim.step_until(sim.t + 2.0)
+            assert ep.tx_errors == 0
+            assert all(map(math.isfinite, sim.vehicles[0].position()))
+        finally:
+            sim.close()
