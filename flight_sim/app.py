@@ -90,6 +90,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         print(f"flight-sim: cannot open the MAVLink ports: {e}", file=sys.stderr)
         return 1
+    except ValueError as e:
+        print(f"flight-sim: {e}", file=sys.stderr)
+        return 2
     stop = {"now": False}
 
     def _stop(signum, frame):

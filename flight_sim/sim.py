@@ -91,6 +91,11 @@ class Simulation:
         self.epoch_unix = time.time()
         self.lidar = make_lidar(world, config)
         if spawn:
+            lo, hi = world.bounds.lo, world.bounds.hi
+            for x, y in spawn:
+                if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]):
+                    raise ValueError(f"spawn point ({x:g}, {y:g}) is outside the world box "
+                                     f"x {lo[0]:g}..{hi[0]:g}, y {lo[1]:g}..{hi[1]:g} m")
             pts = [(float(x), float(y), float(world.terrain_height(x, y))) for x, y in spawn[:n_vehicles]]
             pts += spawn_points(world, n_vehicles)[len(pts):]
         else:
