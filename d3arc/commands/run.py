@@ -39,6 +39,8 @@ from .config import add_scenario_args
 ROUTER_START_S = 60.0
 # Wall seconds the RC gets, after being asked to stop, to write its summary.
 STOP_GRACE_S = 15.0
+# Wall seconds without a grant, once the mission clock runs, after which the mission counts as stuck.
+STALL_S = 30.0
 
 
 # ------------------------------------------------------------------------------------------ ports
@@ -230,6 +232,46 @@ def print_summary(summary: dict, wall_s: float, out=sys.stdout) -> None:
 
 
 # ------------------------------------------------------------------------------------------ the run
+class ClockWatch:
+    """Follows the mission clock's grants (Zenoh ``clock`` key): a clock that stopped moving while every
+    role is alive is a participant that never asks for time again, which only the log of flight-sim's
+    time master names."""
+
+    def __init__(self, session, keys):
+        from comms.messages import TimeGrant, guarded
+
+        self.t: float | None = None
+        self.changed_wall = time.monotonic()
+        self._sub = session.declare_subscriber(keys.clock(), guarded(self._on_grant, TimeGrant))
+
+    def _on_grant(self, g) -> None:
+        if self.t is None or g.t_s > self.t:
+            self.t = g.t_s
+            self.changed_wall = time.monotonic()
+
+    def stuck_for(self) -> float:
+        return 0.0 if self.t is None else time.monotonic() - self.changed_wall
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def _waiting_line(log_path: Path | None) -> str:
+    if log_path is None:
+        return ""
+    lines = [ln for ln in _read_tail(log_path).splitlines() if "lockstep at" in ln and "waiting" in ln]
+    return lines[-1].split(" WARNING ", 1)[-1] if lines else ""
+
+
+def _read_tail(path: Path, size: int = 20000) -> str:
+    try:
+        with open(path, "rb") as f:
+            f.seek(max(0, path.stat().st_size - size))
+            return f.read().decode(errors="replace")
+    except OSError:
+        return ""
+
+
 class MissionRun:
     """One mission as processes. ``run()`` returns the exit status."""
 
@@ -247,6 +289,7 @@ class MissionRun:
         self.wall_s = 0.0
         self.ports: dict[str, int] = {}
         self._session = None
+        self._clock: ClockWatch | None = None
 
     def _say(self, text: str) -> None:
         print(f"[d3arc] {text}", file=self.stderr, flush=True)
@@ -308,10 +351,12 @@ class MissionRun:
                     self._say(f"flight-sim did not open its Zenoh router on port {self.ports['zenoh']}; "
                               f"see {sim.log_path}")
                     return 1
+                from comms.keys import Keys
+                self._clock = ClockWatch(self._zenoh(), Keys(cfg.mission.name))
                 sup.start(rc)
                 for a in agents:
                     sup.start(a)
-                status = self._watch(sup, rc, agents, progress, follower)
+                status = self._watch(sup, sim, rc, agents, progress, follower)
             except KeyboardInterrupt:
                 status = self._interrupted(sup, rc, progress, follower)
             finally:
@@ -319,6 +364,8 @@ class MissionRun:
                 for rec in follower.read():
                     progress.feed(rec)
                 sup.stop_all()
+                if self._clock is not None:
+                    self._clock.close()
                 if self._session is not None:
                     try:
                         self._session.close()
@@ -329,7 +376,8 @@ class MissionRun:
         self._report_end()
         return status
 
-    def _watch(self, sup: Supervisor, rc: Role, agents: list[Role], progress: Progress, follower) -> int:
+    def _watch(self, sup: Supervisor, sim: Role, rc: Role, agents: list[Role], progress: Progress,
+               follower) -> int:
         dead_agents: set[int] = set()
         grace = None
         while True:
@@ -360,6 +408,12 @@ class MissionRun:
                 else:
                     self._say(f"{fatal.name} is essential: ending the mission")
                     return 1
+            if self._clock.stuck_for() > STALL_S and not progress.ended:
+                why = _waiting_line(sim.log_path)
+                self._say(f"the mission clock has not moved for {STALL_S:.0f} s (wall) at {self._clock.t:.3f} s"
+                          f"{': ' + why if why else ''}")
+                self._stop_rc(rc, progress, follower)
+                return 1
             if self.wall_limit_s is not None and time.monotonic() - self._wall0 > self.wall_limit_s:
                 self._say(f"--wall-limit: {self.wall_limit_s:g} s of wall time are up")
                 self._stop_rc(rc, progress, follower)
