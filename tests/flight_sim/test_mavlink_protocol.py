@@ -389,3 +389,26 @@ def test_body_ned_velocity_and_takeoff_param7(px4):
         stop.set()
         th.join()
     assert abs(v.position()[1] - y0) < 1.0
+
+
+def test_rtl_returns_lands_and_disarms(px4):
+    sim, c = px4
+    v = _airborne(sim, c, 5.0)
+    for name, value in ((b"RTL_RETURN_ALT", 10.0), (b"RTL_DESCEND_ALT", 5.0)):
+        c.mav.param_set_send(1, 1, name, value, 9)
+        c.wait("PARAM_VALUE", 3, lambda m, n=name.decode(): m.param_id == n)
+    hx, hy, _ = v.home
+    lat, lon, _ = v.geo.to_geodetic(hx + 25.0, hy + 10.0, 0.0)
+    assert c.command(192, -1, 1, 0, math.nan, lat, lon, v.geo.alt0_m + v.home[2] + 5.0) == 0
+    wait_until(lambda: math.hypot(v.position()[0] - hx - 25.0, v.position()[1] - hy - 10.0) < 1.0, 20, "away")
+    assert c.command(20) == 0
+    assert v.commander.mode == "RTL"
+    peak = [0.0]
+
+    def track():
+        peak[0] = max(peak[0], v.position()[2] - v.home[2])
+        return not v.commander.armed
+    wait_until(track, 60, "RTL landed and disarmed")
+    x, y, _ = v.position()
+    assert math.hypot(x - hx, y - hy) < 1.0
+    assert 9.0 < peak[0] < 11.5
