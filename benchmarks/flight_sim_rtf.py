@@ -28,7 +28,7 @@ ALT = 45.0   # m above home: over the forest canopy around the base stations
 sys.path.insert(0, str(ROOT))
 
 
-def one_case(n: int, seconds: float, base_port: int, lidar: bool = True) -> dict:
+def one_case(n: int, seconds: float, base_port: int, lidar: bool = True, hover: bool = False) -> dict:
     from d3arc.config import Config
     from flight_sim.autopilot import flavour as F
     from flight_sim.sim import Ports, Simulation
@@ -63,7 +63,7 @@ def one_case(n: int, seconds: float, base_port: int, lidar: bool = True) -> dict
                     v.navigator.reposition(tx, ty, hz + ALT, math.nan, math.nan)
 
     t0_sim, t0, c0 = sim.t, time.perf_counter(), time.process_time()
-    sim.run(speed=0.0, duration=seconds, on_tick=fly_square)
+    sim.run(speed=0.0, duration=seconds, on_tick=None if hover else fly_square)
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
     out = {
@@ -85,19 +85,21 @@ def main() -> int:
     p.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per case")
     p.add_argument("--base-port", type=int, default=34540, help="away from 14540 so no live client hears it")
     p.add_argument("--no-lidar", action="store_true", help="diagnosis: skip the LiDAR ray casts")
+    p.add_argument("--hover", action="store_true", help="hover in place instead of flying the square "
+                                                        "(as a D3ARC robot does while it senses)")
     p.add_argument("--case", type=int, default=None, help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.case is not None:
-        print(json.dumps(one_case(a.case, a.seconds, a.base_port, not a.no_lidar)))
+        print(json.dumps(one_case(a.case, a.seconds, a.base_port, not a.no_lidar, a.hover)))
         return 0
     print(f"flight-sim RTF benchmark: {a.seconds:g} simulated s per case, free-running, MAVLink streaming on"
-          + (", LiDAR casts OFF (diagnosis)" if a.no_lidar else ""))
+          + (", LiDAR casts OFF (diagnosis)" if a.no_lidar else "") + (", hovering" if a.hover else ", flying a 40 m square"))
     print("RTF = simulated s per wall s; RTF/cpu = per s of this process's CPU time (what an unloaded core gives)")
     print(f"{'vehicles':>8} {'RTF':>8} {'RTF/cpu':>8} {'sim s':>7} {'wall s':>7} {'peak RSS MiB':>13} {'pkts/sim s':>11} "
           f"{'crashed':>7}")
     for n in a.vehicles:
         r = subprocess.run([sys.executable, __file__, "--case", str(n), "--seconds", str(a.seconds),
-                            "--base-port", str(a.base_port)] + (["--no-lidar"] if a.no_lidar else []), capture_output=True, text=True, cwd=ROOT)
+                            "--base-port", str(a.base_port)] + (["--no-lidar"] if a.no_lidar else []) + (["--hover"] if a.hover else []), capture_output=True, text=True, cwd=ROOT)
         if r.returncode != 0:
             print(f"{n:>8} failed:\n{r.stderr[-2000:]}")
             continue
