@@ -306,25 +306,27 @@ class MissionHost:
             finally:
                 self._sim_lock.release()
 
-    def run(self, should_stop=lambda: False, linger_s: float = 20.0) -> float:
+    def run(self, should_stop=lambda: False, linger_s: float = 3.0) -> float:
         """Pre-roll, then grant time until every participant has left, ``should_stop()``, or ``linger_s``
-        wall seconds after the RC ended the mission; returns the mission time reached."""
+        wall seconds after the RC ended the mission and left; returns the mission time reached."""
         if not self.preroll(should_stop):
             self.master.stop()
             return self.master.t
         log.info("every participant joined: the mission clock starts at %.3f s", self.master.t)
         wall0 = time.monotonic()
         thread = self.master.start()
-        ended_at = None
+        rc_gone_at = None
         while thread.is_alive():
             if should_stop():
                 log.info("stopping the mission clock at %.3f s", self.master.t)
                 break
-            if self.ended.is_set():
-                ended_at = ended_at or time.monotonic()
-                if time.monotonic() - ended_at > linger_s:
-                    log.warning("participants still in the clock %.0f s after the mission ended: %s",
-                                linger_s, ", ".join(sorted(self.master.participants)) or "none")
+            if self.ended.is_set() and RC not in self.master.participants:
+                # Nobody hears a robot after the RC has gone: an agent still finishing its task would
+                # only make the physics run on. It gets ClockStopped and ends.
+                rc_gone_at = rc_gone_at or time.monotonic()
+                if time.monotonic() - rc_gone_at > linger_s:
+                    log.info("the mission is over; the clock stops for %s",
+                             ", ".join(sorted(self.master.participants)) or "nobody")
                     break
             thread.join(0.1)
             self._keepalive()

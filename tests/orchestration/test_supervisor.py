@@ -14,7 +14,12 @@ def _alive(pid):
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    return True
+    # A killed orphan stays a zombie until init reaps it, which a loaded machine may take a while to do.
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 def test_essential_death_is_reported_with_its_log(tmp_path):
