@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -102,6 +103,8 @@ class Simulation:
             pts = spawn_points(world, n_vehicles)
         self.vehicles: list[Vehicle] = []
         self.endpoints: list[MavlinkEndpoint] = []
+        self._closing = threading.Event()
+        self._keepalive: threading.Thread | None = None
         if tlog_dir is not None:
             Path(tlog_dir).mkdir(parents=True, exist_ok=True)
         salt = int(self.epoch_unix * 1000) & 0xFFFFF
@@ -122,6 +125,20 @@ class Simulation:
             raise
         self._lidar_period = 1.0 / config.sensing.lidar_rate_hz
         self._next_lidar = 0.0
+        if network:
+            # Heartbeats on the wall clock while nobody steps the simulation (a lockstep master holding
+            # time, a paused loop): MAVSDK would drop the vehicles after 3 s of silence. While time
+            # runs, the streams' own 1 Hz heartbeats keep this thread silent.
+            self._keepalive = threading.Thread(target=self._keepalive_loop, name="mavlink-keepalive", daemon=True)
+            self._keepalive.start()
+
+    def _keepalive_loop(self) -> None:
+        while not self._closing.wait(0.5):
+            for ep in self.endpoints:
+                try:
+                    ep.keepalive(quiet_s=1.5)
+                except Exception as e:   # a closed socket at shutdown, nothing more
+                    log.debug("keepalive: %s", e)
 
     # -- the step loop ---------------------------------------------------------------------------
     def step(self) -> None:
@@ -204,5 +221,8 @@ class Simulation:
             ep.keepalive()
 
     def close(self) -> None:
+        self._closing.set()
+        if self._keepalive is not None and self._keepalive is not threading.current_thread():
+            self._keepalive.join(timeout=2.0)
         for ep in self.endpoints:
             ep.close()

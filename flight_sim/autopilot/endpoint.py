@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import struct
+import threading
 import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -132,8 +133,9 @@ class MavlinkEndpoint:
         self.rx_messages = 0
         self.rx_errors = 0
         self.tx_errors = 0
-        self._last_hb_wall = 0.0
+        self._last_hb_wall = time.monotonic()
         self._last_reject_text = 0.0
+        self._wlock = threading.Lock()
         self.applied_seq = 0     # packets applied from the companion, as the sender counts them
         self._seq_unwrapped: dict[tuple[int, int], int] = {}
         self.gcs_heartbeat_wall = 0.0
@@ -141,10 +143,13 @@ class MavlinkEndpoint:
 
     # -- plumbing --------------------------------------------------------------------------------
     def _write(self, buf: bytes) -> None:
-        for link in self.links:
-            link.send(buf)
-        if self.tlog is not None:
-            self.tlog.write(self.unix_usec(), buf)
+        # The keepalive thread may send a heartbeat while the step loop sends: keep each packet's
+        # tlog stamp and bytes together.
+        with self._wlock:
+            for link in self.links:
+                link.send(buf)
+            if self.tlog is not None:
+                self.tlog.write(self.unix_usec(), buf)
 
     def unix_usec(self) -> int:
         return int((self.epoch_unix + self.v.t) * 1e6)
@@ -832,11 +837,11 @@ class MavlinkEndpoint:
             g.command_rates(math.degrees(m.pitch_rate), math.degrees(m.yaw_rate))
 
     # -- outgoing messages -----------------------------------------------------------------------
-    def keepalive(self) -> None:
-        """A HEARTBEAT if none went out for a wall second: clients watch the link on the wall clock
-        (MAVSDK drops a system after 3 s), so while a lockstep master holds simulated time the owner
-        of the loop calls this to keep the link alive. It moves nothing."""
-        if time.monotonic() - self._last_hb_wall >= 1.0:
+    def keepalive(self, quiet_s: float = 1.0) -> None:
+        """A HEARTBEAT if none went out for ``quiet_s`` wall seconds: clients watch the link on the wall
+        clock (MAVSDK drops a system after 3 s), so while simulated time is held (a lockstep master
+        waiting for a participant) the link must still look alive. It moves nothing."""
+        if time.monotonic() - self._last_hb_wall >= quiet_s:
             self.send_heartbeat()
 
     def send_heartbeat(self) -> None:

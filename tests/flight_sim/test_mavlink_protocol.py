@@ -343,11 +343,10 @@ def test_paused_clock_keeps_link_and_offboard(tmp_path):
         sim.step_until(sim.t + 0.05)
         assert v.commander.set_mode("OFFBOARD", sim.t) == 0
         c.drain()
-        end = time.monotonic() + 2.5          # 2.5 wall seconds, no simulated time, no setpoints
-        while time.monotonic() < end:
-            sim.keepalive()
-            time.sleep(0.05)
-        assert c.wait("HEARTBEAT", 1).custom_mode == 6 << 16
+        time.sleep(2.5)                       # 2.5 wall seconds, no simulated time, no setpoints
+        hb = [m for m in iter(lambda: c.m.recv_match(type="HEARTBEAT", blocking=False), None)]
+        assert len(hb) >= 1 and hb[-1].custom_mode == 6 << 16   # the keepalive thread kept the link
+        sim.keepalive()
         sim.step_until(sim.t + 0.2)
         assert v.commander.mode == "OFFBOARD"
         sim.step_until(sim.t + 2.0)           # now simulated time passes without setpoints: fail safe
