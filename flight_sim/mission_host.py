@@ -29,8 +29,8 @@ number of its last command"): ``gate`` holds a step while a participant's ``mavl
 MAVLink packets its agent has put on the wire) is ahead of what its vehicle's endpoint has applied
 (``MavlinkEndpoint.applied_seq``), taking the vehicle's MAVLink input in at the present mission time
 meanwhile. A participant without the note is not held: then the order of a setpoint and the next step
-relies on loopback UDP arriving before the agent's Zenoh time request. While time is held, the host
-keeps each link's heartbeat going on the wall clock (``MavlinkEndpoint.keepalive``).
+relies on loopback UDP arriving before the agent's Zenoh time request. While time is held the
+simulation's own keepalive thread keeps each link's heartbeat going on the wall clock.
 
 Limited-detection robots (``d3arc.decision.limited_detection_robots``, the same draw the RC and the
 agents make) get a degraded camera (``Degradation.draw``: blur, glare or exposure) unless
@@ -122,8 +122,8 @@ class MissionHost:
         self.session = open_router(zenoh_port) if session is None else session
         self._entities = []
         self._render_lock = threading.Lock()
-        # The physics and the MAVLink endpoints are stepped by the master's thread and kept alive by
-        # this one: never both at once.
+        # The physics and the MAVLink input are stepped by the master's thread and taken in by the
+        # pre-roll and the gate: never two at once.
         self._sim_lock = threading.RLock()
         self._poses = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
         self._pose_times = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
@@ -294,18 +294,6 @@ class MissionHost:
             time.sleep(0.02)
         return False
 
-    def _keepalive(self) -> None:
-        """Heartbeats while a participant holds mission time: MAVSDK drops a system it has not heard
-        for 3 wall seconds, and a slow CNN on a loaded machine can hold the clock that long. Only the
-        heartbeat: taking in MAVLink here, between grants, would apply a command at a wall-dependent
-        moment (the gate takes it in at the grant)."""
-        if self._sim_lock.acquire(blocking=False):
-            try:
-                for ep in self.sim.endpoints:
-                    ep.keepalive()
-            finally:
-                self._sim_lock.release()
-
     def run(self, should_stop=lambda: False, linger_s: float = 3.0) -> float:
         """Pre-roll, then grant time until every participant has left, ``should_stop()``, or ``linger_s``
         wall seconds after the RC ended the mission and left; returns the mission time reached."""
@@ -329,7 +317,6 @@ class MissionHost:
                              ", ".join(sorted(self.master.participants)) or "nobody")
                     break
             thread.join(0.1)
-            self._keepalive()
         self.master.stop()
         wall = time.monotonic() - wall0
         log.info("mission clock stopped at %.3f s after %.1f s wall (%.1fx real time): %d steps, physics %.1f s "
