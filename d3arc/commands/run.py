@@ -40,7 +40,7 @@ ROUTER_START_S = 60.0
 # Wall seconds the RC gets, after being asked to stop, to write its summary.
 STOP_GRACE_S = 15.0
 # Wall seconds without a grant, once the mission clock runs, after which the mission counts as stuck.
-STALL_S = 30.0
+STALL_S = 15.0
 
 
 # ------------------------------------------------------------------------------------------ ports
