@@ -147,3 +147,39 @@ def test_a_tree_in_the_way_suppresses_a_move(tmp_path, stub_env):
     assert summary(tmp_path)["robots"]["0"]["tasks"] >= 1
     sim_log = (tmp_path / "logs" / "flight-sim.log").read_text().lower()
     assert "crash" not in sim_log, sim_log[-2000:]
+
+
+def test_ctrl_c_ends_the_mission_with_a_summary_and_no_process_left(tmp_path, stub_env):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    cmd = [sys.executable, "-m", "d3arc.cli", "run", "--out", str(tmp_path), "--wall-limit", "120",
+           "--set", "mission.time_limit_s=120"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **stub_env}, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            path = tmp_path / "mission.jsonl"
+            if path.is_file() and '"type":"timestep"' in path.read_text():
+                break
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        stdout, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stdout[-3000:]
+    assert "interrupted" in stdout and summary(tmp_path)["end_reason"] == "stopped"
+    time.sleep(0.5)
+    left = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                if str(tmp_path).encode() in f.read():
+                    left.append(pid)
+        except OSError:
+            pass
+    assert not left, f"processes of the mission still running: {left}"
