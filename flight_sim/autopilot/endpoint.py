@@ -118,7 +118,8 @@ class MavlinkEndpoint:
         self._handlers = {
             "HEARTBEAT": self._on_heartbeat, "COMMAND_LONG": self._on_command_long, "COMMAND_INT": self._on_command_int,
             "SET_MODE": self._on_set_mode, "SET_POSITION_TARGET_LOCAL_NED": self._on_sp_local,
-            "SET_POSITION_TARGET_GLOBAL_INT": self._on_sp_global, "PARAM_REQUEST_LIST": self._on_param_list,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._on_sp_global, "SET_ATTITUDE_TARGET": self._on_sp_attitude,
+            "PARAM_REQUEST_LIST": self._on_param_list,
             "PARAM_REQUEST_READ": self._on_param_read, "PARAM_SET": self._on_param_set,
             "MISSION_COUNT": self._on_mission_count, "MISSION_ITEM_INT": self._on_mission_item,
             "MISSION_ITEM": self._on_mission_item, "MISSION_REQUEST_LIST": self._on_mission_request_list,
@@ -589,6 +590,33 @@ class MavlinkEndpoint:
         yaw = m.yaw if not mask & 1024 and math.isfinite(m.yaw) else NAN
         yaw_rate = m.yaw_rate if not mask & 2048 and math.isfinite(m.yaw_rate) else NAN
         self._apply_setpoint(world, vel, yaw, yaw_rate)
+
+    def _on_sp_attitude(self, m) -> None:
+        """SET_ATTITUDE_TARGET: type_mask bits 1/2/4 ignore the body rates, 64 the thrust, 128 the attitude."""
+        mask = m.type_mask
+        if mask & 64:
+            return      # PX4 needs a thrust with an attitude or rate setpoint
+        thrust = m.thrust
+        if not math.isfinite(thrust):
+            return
+        att = None
+        if not mask & 128:
+            q = tuple(m.q)
+            n2 = sum(x * x for x in q)
+            if not all(math.isfinite(x) for x in q) or not 0.5 < n2 < 1.5:
+                return
+            k = 1.0 / math.sqrt(n2)
+            att = tuple(x * k for x in q)
+        rates = None
+        if (mask & 7) != 7:
+            r = (m.body_roll_rate if not mask & 1 else 0.0, m.body_pitch_rate if not mask & 2 else 0.0,
+                 m.body_yaw_rate if not mask & 4 else 0.0)
+            if not all(math.isfinite(x) for x in r):
+                return
+            rates = r
+        if att is None and rates is None:
+            return
+        self.v.offboard_setpoint(Setpoint(attitude=att, body_rates=rates, thrust=max(0.0, min(1.0, thrust))))
 
     def _apply_setpoint(self, world, vel, yaw, yaw_rate) -> None:
         v = self.v

@@ -87,8 +87,8 @@ class Navigator:
         elif mode == F.MISSION:
             self._enter_mission()
         elif mode in (F.OFFBOARD, F.GUIDED):
-            if not (self.offboard.n == self.offboard.n or self.offboard.vn == self.offboard.vn
-                    or self.offboard.d == self.offboard.d or self.offboard.vd == self.offboard.vd):
+            o = self.offboard
+            if not (o.n == o.n or o.vn == o.vn or o.d == o.d or o.vd == o.vd or o.is_attitude):
                 self.hold_here()
                 self.offboard = self.sp.copy()
         else:   # HOLD and the manual-like modes

@@ -171,6 +171,8 @@ class Vehicle:
             return False
         sp = self.navigator.sp
         s = self.body.state
+        if sp.is_attitude:
+            return sp.thrust * self.qp.max_thrust_n * len(self.qp.rotors) > 0.9 * self.hover_thrust_n()
         if sp.d == sp.d:
             return -sp.d > s.z + 0.2
         if sp.vd == sp.vd:

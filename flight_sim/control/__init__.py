@@ -57,6 +57,8 @@ class FlightController:
             self.thrust_n = 0.0
             self._thrust_vec = (0.0, 0.0, 0.0)
             return self.idle
+        if sp.is_attitude:
+            return self._attitude_offboard(dt, s, sp)
         if self._frame % self.position_every == 0 or self._thrust_vec == (0.0, 0.0, 0.0):
             pdt = dt * self.position_every
             if sp.yaw == sp.yaw:
@@ -92,4 +94,26 @@ class FlightController:
         zd = 1.0 - 2.0 * (x * x + y * y)
         thrust = max(0.0, -(fn * zn + fe * ze + fd * zd))
         self.thrust_n = thrust
+        return self.mixer.mix(thrust, *torque)
+
+    def _attitude_offboard(self, dt: float, s: BodyState, sp: Setpoint) -> list[float]:
+        """PX4's offboard attitude / rate modes: the caller flies the thrust and the attitude."""
+        lim = self.limits
+        q = quat_from_euler(s.roll, s.pitch, s.yaw)
+        if sp.attitude is not None:
+            rate_sp = self.att.update(q, sp.attitude, 0.0)
+            if sp.body_rates is not None:
+                rate_sp = tuple(a + b for a, b in zip(rate_sp, sp.body_rates))
+        else:
+            rate_sp = sp.body_rates
+        rmax, ymax = lim.rollpitch_rate_max, lim.yaw_rate_max
+        rate_sp = (max(-rmax, min(rmax, rate_sp[0])), max(-rmax, min(rmax, rate_sp[1])),
+                   max(-ymax, min(ymax, rate_sp[2])))
+        torque = self.rate.update(dt, (s.p, s.q, s.r), rate_sp)
+        total = self.params.max_thrust_n * len(self.params.rotors)
+        thrust = total * max(0.0, min(lim.thrust_max, sp.thrust))
+        self.thrust_n = thrust
+        self.yaw_sp = s.yaw
+        self.pos.reset_velocity_setpoint(s.vy, s.vx, -s.vz)
+        self._thrust_vec = (0.0, 0.0, 0.0)
         return self.mixer.mix(thrust, *torque)

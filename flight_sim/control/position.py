@@ -26,9 +26,19 @@ class Setpoint:
     vd: float = NAN
     yaw: float = NAN        # rad, NED heading
     yaw_rate: float = NAN   # rad/s, used when yaw is NaN
+    # Attitude offboard (SET_ATTITUDE_TARGET): body->NED quaternion and/or FRD body rates (rad/s)
+    # with a collective thrust 0..1 of full thrust; when set, the position loop is bypassed.
+    attitude: tuple[float, float, float, float] | None = None
+    body_rates: tuple[float, float, float] | None = None
+    thrust: float = NAN
 
     def copy(self) -> "Setpoint":
-        return Setpoint(self.n, self.e, self.d, self.vn, self.ve, self.vd, self.yaw, self.yaw_rate)
+        return Setpoint(self.n, self.e, self.d, self.vn, self.ve, self.vd, self.yaw, self.yaw_rate,
+                        self.attitude, self.body_rates, self.thrust)
+
+    @property
+    def is_attitude(self) -> bool:
+        return self.thrust == self.thrust and (self.attitude is not None or self.body_rates is not None)
 
 
 def _nz(v: float) -> float:

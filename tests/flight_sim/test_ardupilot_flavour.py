@@ -26,6 +26,7 @@ def test_ardupilot_guided_flight():
             c.mav.request_data_stream_send(1, 1, 0, 4, 1)
             c.wait("GLOBAL_POSITION_INT", 5)
             # parameters: cast, not bytewise
+            c.drain()
             c.mav.param_request_read_send(1, 1, b"DISARM_DELAY", -1)
             assert c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "DISARM_DELAY").param_value == 10.0
             wait_until(lambda: v.commander.gps_ok, 5, "gps")

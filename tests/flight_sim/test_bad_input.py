@@ -65,6 +65,7 @@ def test_fuzz_flying_vehicle_still_flies_and_answers():
             c.wait("HEARTBEAT", 5)
             v = sim.vehicles[0]
             wait_until(lambda: v.commander.gps_ok, 5, "gps")
+            c.drain()
             c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 6.0, 9)
             assert c.command(400, 1) == 0 and c.command(22, *[math.nan] * 7) == 0
             wait_until(lambda: v.commander.mode == "HOLD" and v.position()[2] > 5.0, 20, "takeoff")

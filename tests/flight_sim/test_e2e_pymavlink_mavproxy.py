@@ -24,12 +24,14 @@ def test_pymavlink_connect_params_arm_takeoff(tmp_path):
         try:
             hb = c.wait("HEARTBEAT", 10)
             assert hb.autopilot == 12 and hb.type == 2
+            c.drain()
             c.mav.param_request_list_send(1, 1)
             first = c.wait("PARAM_VALUE", 5)
             names = {first.param_id}
             while len(names) < first.param_count:
                 names.add(c.wait("PARAM_VALUE", 5).param_id)
             assert {"MIS_TAKEOFF_ALT", "MPC_XY_CRUISE", "COM_OF_LOSS_T"} <= names
+            c.drain()
             c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 6.0, 9)
             c.wait("PARAM_VALUE", 5, lambda m: m.param_id == "MIS_TAKEOFF_ALT" and m.param_value == 6.0)
             deadline = time.monotonic() + 15

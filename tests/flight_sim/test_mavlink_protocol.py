@@ -28,6 +28,7 @@ def px4(tmp_path):
 def _airborne(sim, c, alt=5.0):
     v = sim.vehicles[0]
     wait_until(lambda: v.commander.gps_ok, 5, "gps")
+    c.drain()
     c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", alt, 9)
     c.wait("PARAM_VALUE", 5, lambda m: m.param_id == "MIS_TAKEOFF_ALT")
     assert c.command(400, 1) == 0
@@ -51,6 +52,7 @@ def test_heartbeat_identity_and_unique_uid(px4):
 def test_full_parameter_list_and_bytewise_ints(px4):
     sim, c = px4
     n = len(sim.vehicles[0].params.names)
+    c.drain()
     c.mav.param_request_list_send(1, 1)
     got = {}
     while len(got) < n:
@@ -62,13 +64,16 @@ def test_full_parameter_list_and_bytewise_ints(px4):
     sa = by_name["SYS_AUTOSTART"]
     assert sa.param_type == 6 and struct.unpack("<i", struct.pack("<f", sa.param_value))[0] == 4001
     # set an INT32 bytewise, read it back
+    c.drain()
     c.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", 7.5, 9)
     c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "COM_DISARM_PRFLT")
     wire = struct.unpack("<f", struct.pack("<i", 3))[0]
+    c.drain()
     c.mav.param_set_send(1, 1, b"GF_ACTION", wire, 6)
     v = c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "GF_ACTION")
     assert struct.unpack("<i", struct.pack("<f", v.param_value))[0] == 3
     assert sim.vehicles[0].params["GF_ACTION"] == 3
+    c.drain()
     c.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
     assert c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "MPC_XY_CRUISE").param_value == pytest.approx(5.0)
 
@@ -140,6 +145,7 @@ def test_mission_upload_download_clear_and_auto(px4):
     for i, (x, y) in enumerate(wps):
         lat, lon, _ = geo.to_geodetic(x, y, 0)
         items.append((i, 6, 16, 0.0, 1.0, 0.0, math.nan, int(lat * 1e7), int(lon * 1e7), 8.0))
+    c.drain()
     c.mav.mission_count_send(1, 1, len(items), 0)
     for _ in items:
         req = c.wait("MISSION_REQUEST_INT", 3)
@@ -147,6 +153,7 @@ def test_mission_upload_download_clear_and_auto(px4):
         c.mav.mission_item_int_send(1, 1, seq, frame, cmd, 0, 1, p1, p2, p3, p4, x, y, z, 0)
     assert c.wait("MISSION_ACK", 3).type == 0
     # download
+    c.drain()
     c.mav.mission_request_list_send(1, 1, 0)
     assert c.wait("MISSION_COUNT", 3).count == 2
     c.mav.mission_request_int_send(1, 1, 1, 0)
@@ -155,6 +162,7 @@ def test_mission_upload_download_clear_and_auto(px4):
     c.mav.mission_ack_send(1, 1, 0, 0)
     # fence and rally lists, as QGroundControl asks at connect: empty but answered
     for mt in (1, 2):
+        c.drain()
         c.mav.mission_request_list_send(1, 1, mt)
         assert c.wait("MISSION_COUNT", 3, lambda m: m.mission_type == mt).count == 0
     # AUTO from the ground: arm, mission mode, visits both waypoints
@@ -176,6 +184,7 @@ def test_mission_outside_fence_is_refused(px4):
     v = sim.vehicles[0]
     wait_until(lambda: v.commander.gps_ok, 5, "gps")
     lat, lon, _ = v.geo.to_geodetic(-50.0, 20.0, 0.0)      # west of the world box
+    c.drain()
     c.mav.mission_count_send(1, 1, 1, 0)
     c.wait("MISSION_REQUEST_INT", 3)
     c.mav.mission_item_int_send(1, 1, 0, 6, 16, 0, 1, 0, 2, 0, math.nan, int(lat * 1e7), int(lon * 1e7), 10, 0)
@@ -394,6 +403,7 @@ def test_rtl_returns_lands_and_disarms(px4):
     sim, c = px4
     v = _airborne(sim, c, 5.0)
     for name, value in ((b"RTL_RETURN_ALT", 10.0), (b"RTL_DESCEND_ALT", 5.0)):
+        c.drain()
         c.mav.param_set_send(1, 1, name, value, 9)
         c.wait("PARAM_VALUE", 3, lambda m, n=name.decode(): m.param_id == n)
     hx, hy, _ = v.home
@@ -411,3 +421,31 @@ def test_rtl_returns_lands_and_disarms(px4):
     x, y, _ = v.position()
     assert math.hypot(x - hx, y - hy) < 1.0
     assert 9.0 < peak[0] < 11.5
+
+
+def test_offboard_attitude_target(px4):
+    sim, c = px4
+    v = _airborne(sim, c, 6.0)
+    hover = v.hover_thrust_n() / (v.qp.max_thrust_n * 4)
+    from flight_sim.control.mathutil import quat_from_euler
+    import threading
+    stop = threading.Event()
+    q = {"q": quat_from_euler(0.0, 0.0, 0.0), "thrust": hover}
+
+    def stream():
+        while not stop.is_set():
+            c.mav.set_attitude_target_send(0, 1, 1, 0b00000111, list(q["q"]), 0, 0, 0, q["thrust"])
+            stop.wait(0.05)
+    th = threading.Thread(target=stream, daemon=True)
+    th.start()
+    try:
+        wait_until(lambda: v.commander.set_mode("OFFBOARD", v.t) == 0 or v.commander.mode == "OFFBOARD", 3, "ofb")
+        y0 = v.position()[1]
+        q["q"], q["thrust"] = quat_from_euler(0.0, math.radians(-8.0), 0.0), hover * 1.02
+        wait_until(lambda: v.position()[1] - y0 > 3.0, 10, "pitching forward flies north")
+        assert abs(math.degrees(v.body.state.pitch) + 8.0) < 2.0
+    finally:
+        stop.set()
+        th.join()
+    # the stream stopped: fail-safe hold, level again
+    wait_until(lambda: v.commander.mode == "HOLD", 5, "hold")
