@@ -126,6 +126,7 @@ class Progress:
     def __init__(self, robots: int, out=sys.stdout):
         self.out = out
         self.phase = {r: "start" for r in range(robots)}
+        self.decision = {r: "-" for r in range(robots)}
         self.scs = {r: 0.0 for r in range(robots)}
         self.cfa = set()
         self.lost = set()
@@ -143,7 +144,8 @@ class Progress:
                 parts.append(f"r{r}:lost")
                 continue
             tag = "+cfa" if r in self.cfa else ""
-            parts.append(f"r{r}:{self.phase[r]}{tag} {self.scs[r]:.2f}")
+            # What the robot did last (its stage-2 decision and SCS) and what it is doing now.
+            parts.append(f"r{r}:{self.decision[r]}{tag} {self.scs[r]:.2f}>{self.phase[r]}")
         return "  ".join(parts)
 
     def feed(self, rec: dict) -> None:
@@ -161,7 +163,8 @@ class Progress:
         elif kind == "report":
             r = rec.get("robot")
             if r in self.phase:
-                self.phase[r] = rec.get("decision") or "ready"
+                self.phase[r] = "ready"
+                self.decision[r] = rec.get("decision") or "took-off"
                 self.scs[r] = float(rec.get("scs") or 0.0)
                 (self.cfa.add if rec.get("in_cfa") else self.cfa.discard)(r)
                 if rec.get("task_k", 0) > 0:

@@ -54,7 +54,7 @@ def test_progress_prints_timesteps_and_events():
         p.feed(rec)
     lines = out.getvalue().splitlines()
     assert "limited-detection [1]" in lines[0]
-    assert any("k=1" in ln and "r0:move 0.00" in ln and "r1:offload+cfa 0.40" in ln for ln in lines)
+    assert any("k=1" in ln and "r0:- 0.00>move" in ln and "r1:offload+cfa 0.40>ready" in ln for ln in lines)
     assert any("offload: robot 1" in ln for ln in lines)
     assert any("CFA: robot 1 calls for aid at (1, 2, 3)" in ln and "relayed to [0]" in ln for ln in lines)
     assert any("robot 0 lost" in ln for ln in lines)
