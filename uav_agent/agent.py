@@ -30,7 +30,7 @@ from comms.keys import RC, Keys, uav_node
 from comms.link import BROADCAST, Delivery
 from comms.messages import (Cfa, DetectionResult, LinkNotice, MissionControl, MotionCommand, OffloadBatch,
                             ReadinessReport, decode)
-from comms.session import declare_presence, watch_presence
+from comms.session import declare_presence, present, watch_presence
 from d3arc.config import Config
 from d3arc.decision import (Bounds, CfaCall, CfaTracker, RobotAction, cfa_move, choose_detection, detection_times,
                             draw_resources, limited_detection_robots, mechanisms, reached, robot_policy,
@@ -45,6 +45,7 @@ from .sensing import Camera, Detection, OnboardDetectors
 log = logging.getLogger("uav_agent")
 
 POLL_S = 1.0              # mission seconds between looks at presence and mission state while waiting
+RC_QUERY_WALL_S = 5.0     # wall seconds to ask whether the RC is there at start
 OFFLOAD_RESULT_S = 600.0  # mission seconds an offloaded window may take before the agent gives up on it
 
 
@@ -77,12 +78,16 @@ class Progress:
 
 
 class Agent:
-    """One UAV agent. ``clock`` is a comms clock with radio and inbox (LockstepClock or WallClock)."""
+    """One UAV agent. ``clock`` is a comms clock with radio and inbox (LockstepClock or WallClock), the
+    one ``vehicle`` was made with."""
 
     def __init__(self, config: Config, robot: int, vehicle: Vehicle, clock, session, camera: Camera, *,
                  rc_position_m: tuple[float, float, float] | None = None, models_dir: str = "models",
                  detectors: OnboardDetectors | None = None, world_origin=None, lockstep: bool = True):
-        self.config, self.robot, self.vehicle, self.clock, self.session = config, robot, vehicle, clock, session
+        if clock is not vehicle.raw_clock:
+            raise ValueError("the agent and its vehicle must share one mission clock")
+        # The vehicle's view of the clock: every wait carries the mavlink_seq note.
+        self.config, self.robot, self.vehicle, self.clock, self.session = config, robot, vehicle, vehicle.clock, session
         self.camera = camera
         self.lockstep = lockstep
         self.keys = Keys(config.mission.name)
@@ -124,6 +129,11 @@ class Agent:
                 self.rc_present.clear()
 
         self._rc_watch = watch_presence(self.session, rc_key, on_presence)
+        # Ask once, on the wall clock, before the loop starts: the watcher's first answer arrives
+        # whenever Zenoh gets to it, and the loop must not hold for a second of mission time because
+        # it came late (that would make the mission depend on this machine's speed).
+        if present(self.session, rc_key, timeout_s=RC_QUERY_WALL_S):
+            self.rc_present.set()
         self._control_sub = self.session.declare_subscriber(self.keys.control(), self._on_control_sample)
         self.clock.on(MissionControl, lambda d: self._on_control(d.msg))
 

@@ -37,8 +37,62 @@ TELEMETRY_WALL_S = 1.0     # wall seconds to wait for the sample due now before 
 TELEMETRY_TRIES = 20
 STAMP_SLACK_MS = 3
 IMMEDIATE_WALL_S = 0.2  # wall seconds a link call may take before it is taken to wait for the vehicle
-SETTLE_WALL_S = 0.03    # wall seconds after each tick for the vehicle's answer to reach the link
+REQUEST_WALL_S = 5.0    # wall seconds a started request may take to leave MAVSDK
+SETTLE_WALL_S = 0.05    # wall seconds after a step's telemetry for the vehicle's answer to reach the caller
 BRAKE_M_S2 = 3.0        # horizontal braking the in-flight guard counts on (PX4's MPC_ACC_HOR default)
+
+
+class NotedClock:
+    """The mission clock as the agent's vehicle needs it in lockstep (flight_sim/mission_host.py's gate).
+
+    Before every time request it releases what the link held back, and notes how many MAVLink
+    packets have gone to the vehicle (``mavlink_seq``): the master starts no step before the vehicle
+    has applied them. While the request stands (time may pass) the link holds what MAVSDK sends, so
+    that nothing reaches the vehicle in the middle of a step. Long waits are cut into slices of
+    ``slice_s`` so that the held PX4 setpoint stream still reaches the vehicle several times per
+    simulated second (PX4's offboard rule wants more than 2 Hz). On the wall clock, or with a link that
+    cannot count its packets, it is the clock itself.
+    """
+
+    def __init__(self, clock, link: AutopilotLink, slice_s: float = 0.1):
+        self._clock, self._link, self.slice_s = clock, link, slice_s
+
+    def __getattr__(self, name):
+        return getattr(self._clock, name)
+
+    @property
+    def _gated(self) -> bool:
+        return self._link.transport is not None and hasattr(self._clock, "set_note")
+
+    def _request(self, call, until: float):
+        transport = self._link.transport
+        sent = transport.release(keep_holding=True)
+        self._clock.set_note("mavlink_seq", sent)
+        try:
+            return call(until)
+        finally:
+            transport.release()
+
+    def sleep(self, dt: float) -> None:
+        if not self._gated:
+            return self._clock.sleep(dt)
+        self.sleep_until(self._clock.now() + max(0.0, float(dt)))
+
+    def sleep_until(self, t: float) -> None:
+        if not self._gated:
+            return self._clock.sleep_until(t)
+        while self._clock.now() < t - 1e-9:
+            self._request(self._clock.sleep_until, min(t, self._clock.now() + self.slice_s))
+
+    def wait_for(self, predicate=None, timeout_s: float | None = None):
+        if not self._gated:
+            return self._clock.wait_for(predicate, timeout_s)
+        deadline = math.inf if timeout_s is None else self._clock.now() + max(0.0, float(timeout_s))
+        while True:
+            step = min(self.slice_s, deadline - self._clock.now())
+            got = self._request(lambda _until: self._clock.wait_for(predicate, max(0.0, step)), deadline)
+            if got is not None or self._clock.now() >= deadline - 1e-9:
+                return got
 
 
 class Vehicle:
@@ -55,7 +109,9 @@ class Vehicle:
     """
 
     def __init__(self, runner: LinkRunner, link: AutopilotLink, clock, *, tick_s: float = 0.1):
-        self.runner, self.link, self.clock, self.tick_s = runner, link, clock, tick_s
+        self.runner, self.link, self.tick_s = runner, link, tick_s
+        self.raw_clock = clock
+        self.clock = NotedClock(clock, link)
         self.offset_ms = 0
         self._period_ms = 0
         self._phase_ms = 0
@@ -77,10 +133,18 @@ class Vehicle:
             if timeout_s is not None and time.monotonic() - started > timeout_s:
                 future.cancel()
                 raise AutopilotTimeout(f"autopilot call still running after {timeout_s:.0f} s (wall)")
+            # A request MAVSDK's threads have not sent yet would reach the vehicle a step late on a
+            # loaded machine: time passes only once everything started is on its way.
+            wire_deadline = time.monotonic() + REQUEST_WALL_S
+            while not self.link.requests_on_the_wire() and not future.done() and time.monotonic() < wire_deadline:
+                time.sleep(0.001)
             self.clock.sleep(self.tick_s)
-            # What the vehicle answered during that tick reaches the link within milliseconds on
-            # loopback: wait for it before asking for more time, so that the number of ticks a call
-            # takes depends on the vehicle's clock, not on how fast this machine is.
+            # What the vehicle answered during that tick must reach the link before more time is
+            # asked for, so that the number of ticks a call takes depends on the vehicle's clock, not
+            # on how fast this machine is. The vehicle sends its answers before the telemetry that
+            # ends the step, on the same socket: once that sample is in, only local hand-over is left.
+            if self._period_ms:
+                self.sample()
             try:
                 return future.result(SETTLE_WALL_S)
             except concurrent.futures.TimeoutError:
@@ -247,4 +311,4 @@ def movement_time_limit_s(distance_m: float, speed_m_s: float, vertical_m: float
     return 3.0 * (straight + turning) + 10.0
 
 
-__all__ = ["MoveOutcome", "Vehicle", "fly", "movement_time_limit_s"]
+__all__ = ["MoveOutcome", "NotedClock", "Vehicle", "fly", "movement_time_limit_s"]

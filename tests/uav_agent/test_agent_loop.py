@@ -175,16 +175,13 @@ def test_agent_flies_commands_offloads_calls_and_answers_a_cfa(tmp_path):
     assert ids == sorted(set(ids)), ids
 
 
-def test_agent_in_lockstep_with_flight_sim_camera_and_shaped_link(tmp_path):
-    """The same agent on the lockstep clock of ``flight-sim --lockstep`` (its router, time master, link
-    shaper and camera), with a scripted RC that is a lockstep participant too: real rendered frames,
-    a transmission time charged by the shaper, and every duration on simulated time."""
+def _lockstep_mission(tmp_path):
+    """One run of the agent on the lockstep clock of ``flight-sim --lockstep``; (reason, reports, offloads, config)."""
     from comms.clock import LockstepClock
     from comms.keys import Keys
     from comms.messages import DetectionResult, MissionControl, MotionCommand, OffloadBatch, ReadinessReport
     from comms.session import open_client
     from d3arc.config import load
-    from d3arc.decision import window_transmission_time_s
     from flight_sim.world.world import World
     from uav_agent.agent import Agent
     from uav_agent.autopilot import open_link
@@ -249,7 +246,26 @@ def test_agent_in_lockstep_with_flight_sim_camera_and_shaped_link(tmp_path):
             runner.close()
             for s in (rc_session, agent_session):
                 s.close()
+    return reason, reports, offloads, config
 
+
+def test_agent_in_lockstep_with_flight_sim_camera_and_shaped_link(tmp_path):
+    """The same agent on the lockstep clock of ``flight-sim --lockstep`` (its router, time master, link
+    shaper and camera), with a scripted RC that is a lockstep participant too: real rendered frames,
+    a transmission time charged by the shaper, every duration on simulated time, and the same mission
+    twice (the agent's mavlink_seq note lets no step start before the vehicle applied its packets)."""
+    from d3arc.decision import window_transmission_time_s
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    reason, reports, offloads, config = _lockstep_mission(tmp_path / "a")
+    again = _lockstep_mission(tmp_path / "b")[1]
+
+    def trace(rs):
+        return [(r.timestep, tuple(round(c, 3) for c in r.position_m), round(r.yaw_deg, 2), r.motion_s,
+                 r.ready_at_s, r.transmission_s, r.computation_s, t) for r, t in rs]
+
+    assert trace(reports) == trace(again)
     assert reason.startswith("terminate")
     (ready, t_ready), (first, t_first), (second, _) = reports[:3]
     assert ready.timestep == 0 and first.timestep == 1 and second.timestep == 2

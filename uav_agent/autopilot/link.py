@@ -29,6 +29,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 
 from . import ranges as ranges_mod
+from .transport import UdpRawTransport, parse_udpin
 from .types import AutopilotError, AutopilotTimeout, ObstacleRanges, RangeReading, Telemetry
 
 log = logging.getLogger("uav_agent.autopilot")
@@ -110,6 +111,8 @@ class AutopilotLink(abc.ABC):
         self.default_half_fov_deg = default_half_fov_deg
         self.connect_timeout_s = connect_timeout_s
         self._mavsdk: Mavsdk | None = None
+        self._transport: UdpRawTransport | None = None
+        self._requests_started = 0
         self._system = None
         self._direct: MavlinkDirect | None = None
         self._subscriptions: list[Any] = []
@@ -146,7 +149,13 @@ class AutopilotLink(abc.ABC):
         self._new_sample = asyncio.Event()
         self._new_ranges = asyncio.Event()
         self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        await self._mavsdk.add_any_connection(self.url)
+        udpin = parse_udpin(self.url)
+        if udpin is not None:
+            # Our own socket under MAVSDK, so that the packets it sends can be counted (lockstep gate).
+            await self._mavsdk.add_any_connection("raw://")
+            self._transport = UdpRawTransport(self._mavsdk._mavsdk, *udpin)
+        else:
+            await self._mavsdk.add_any_connection(self.url)
         self._system = await self._find_system(self.connect_timeout_s)
         self._sysid = await self._system.get_system_id()
         self._direct = MavlinkDirect(self._system._system)
@@ -194,6 +203,9 @@ class AutopilotLink(abc.ABC):
             self._subscriptions.clear()
             self._direct.destroy()
             self._direct = None
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
         if self._mavsdk is not None:
             self._mavsdk.destroy()
             self._mavsdk = None
@@ -314,6 +326,26 @@ class AutopilotLink(abc.ABC):
         return list(self._status_texts)
 
     @property
+    def transport(self) -> UdpRawTransport | None:
+        """The link's own UDP transport (udpin URLs), which can hold packets at lockstep boundaries."""
+        return self._transport
+
+    def expect_request(self, count: int = 1) -> None:
+        """Say that a request (a command or a parameter read/write, answered by the vehicle) is about to
+        be handed to MAVSDK; :meth:`requests_on_the_wire` then tells when it has really gone out."""
+        self._requests_started += count
+
+    def requests_on_the_wire(self) -> bool:
+        """Whether every request started so far has left MAVSDK (always True without a counting transport)."""
+        return self._transport is None or self._transport.requests_handed >= self._requests_started
+
+    @property
+    def packets_sent(self) -> int | None:
+        """MAVLink packets sent to the vehicle so far (its ``mavlink_seq``), None where not counted
+        (a serial or TCP URL: real hardware, where no lockstep gate waits for them)."""
+        return self._transport.packets_sent if self._transport is not None else None
+
+    @property
     def home(self) -> tuple[float, float, float] | None:
         """Home (the origin of the local NED frame) as (lat deg, lon deg, alt AMSL m), once reported."""
         return self._home
@@ -405,6 +437,7 @@ class AutopilotLink(abc.ABC):
         text = json.dumps(body)
         message = MavlinkMessage("COMMAND_LONG", self._own_sysid, self._own_compid, self._sysid, 1, text)
         loop = asyncio.get_running_loop()
+        self.expect_request()
         try:
             ack = await loop.run_in_executor(None, self._direct.send_command, message)
         except Exception as exc:  # MavlinkDirectError: no final ack
@@ -452,8 +485,12 @@ class AutopilotLink(abc.ABC):
         params = ParamAsync(self._system)
         try:
             if self._speed_baseline is None:
-                self._speed_baseline = {n: await params.get_param_float(n) for n in self.SPEED_PARAMS}
+                self._speed_baseline = {}
+                for name in self.SPEED_PARAMS:
+                    self.expect_request()
+                    self._speed_baseline[name] = await params.get_param_float(name)
             for name, base in self._speed_baseline.items():
+                self.expect_request()
                 await params.set_param_float(name, float(base * factor))
         except Exception as exc:  # ParamError: unknown parameter or no answer
             log.warning("autopilot %d: speed factor %.2f refused (%s)", self._sysid, factor, exc)

@@ -1,0 +1,161 @@
+"""A UDP transport of the link's own under MAVSDK (its ``raw://`` connection), for ``udpin`` URLs.
+
+Why: the lockstep time master lets a step pass only once the vehicle has applied everything the agent
+sent before asking for time (DESIGN.md, lockstep traps; flight_sim/mission_host.py's gate). The
+agent tells it how far it got with the ``mavlink_seq`` note: the number of MAVLink packets its
+MAVSDK instance has put on the wire, counted as the vehicle counts them (the 8-bit sequence number
+unwrapped, starting at 0). MAVSDK does not expose that count, but with a raw connection every packet
+it sends passes through :meth:`UdpRawTransport._outgoing`, where the count is kept.
+
+The same count only means something if no packet reaches the vehicle while it steps: a packet that
+arrives in the middle of a grant is applied at whichever physics frame happens to read it. So while
+the agent waits in the lockstep clock the transport *holds* what MAVSDK sends (its own follow-ups,
+retries, heartbeats, the PX4 setpoint stream) and lets it go at the next step boundary, just before
+the agent's next time request counts it (:meth:`hold` / :meth:`release`, driven by
+``motion.NotedClock``). Outside lockstep nothing is held.
+
+Semantics are those of MAVSDK's ``udpin://HOST:PORT``: bind, take datagrams from anyone, send to
+whoever spoke last.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+
+log = logging.getLogger("uav_agent.autopilot")
+
+MAVLINK_V1_STX, MAVLINK_V2_STX = 0xFE, 0xFD
+
+
+def parse_udpin(url: str) -> tuple[str, int] | None:
+    """(host, port) of a ``udpin://HOST:PORT`` URL, None for any other kind of URL."""
+    if not url.startswith("udpin://"):
+        return None
+    host, _, port = url[len("udpin://"):].rpartition(":")
+    if not host or not port.isdigit():
+        return None
+    return host, int(port)
+
+
+# Requests a vehicle answers (COMMAND_INT, COMMAND_LONG, PARAM_REQUEST_READ, PARAM_SET): the link counts
+# those it starts, so that an agent can wait until MAVSDK's threads have really sent them.
+REQUEST_IDS = frozenset({75, 76, 20, 23})
+
+
+def packet_ids(data: bytes) -> list[int]:
+    """The message ids of the MAVLink packets in one outgoing buffer."""
+    ids, i = [], 0
+    while i + 3 <= len(data):
+        stx = data[i]
+        if stx == MAVLINK_V2_STX and i + 10 <= len(data):
+            length, incompat = data[i + 1], data[i + 2]
+            ids.append(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
+            i += 12 + length + (13 if incompat & 0x01 else 0)
+        elif stx == MAVLINK_V1_STX and i + 6 <= len(data):
+            ids.append(data[i + 5])
+            i += 8 + data[i + 1]
+        else:
+            i += 1
+    return ids
+
+
+def packet_seqs(data: bytes) -> list[int]:
+    """The sequence numbers of the MAVLink packets in one outgoing buffer (v1 and v2 frames)."""
+    seqs, i = [], 0
+    while i + 3 <= len(data):
+        stx = data[i]
+        if stx == MAVLINK_V2_STX and i + 5 <= len(data):
+            length, incompat = data[i + 1], data[i + 2]
+            seqs.append(data[i + 4])
+            i += 12 + length + (13 if incompat & 0x01 else 0)
+        elif stx == MAVLINK_V1_STX:
+            seqs.append(data[i + 2])
+            i += 8 + data[i + 1]
+        else:
+            i += 1  # not a frame start: MAVSDK hands whole frames, so this is only defensive
+    return seqs
+
+
+class UdpRawTransport:
+    def __init__(self, mavsdk_raw, host: str, port: int):
+        self._mavsdk = mavsdk_raw
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind((host, port))
+        self.sock.settimeout(0.2)
+        self.peer: tuple[str, int] | None = None
+        self._lock = threading.Lock()
+        self._last_seq: int | None = None
+        self._sent = 0
+        self._held: list[bytes] | None = None
+        self.requests_handed = 0   # REQUEST_IDS packets MAVSDK has handed over (held or sent)
+        self._closed = False
+        self._handle = mavsdk_raw.subscribe_raw_bytes_to_be_sent(self._outgoing)
+        self._thread = threading.Thread(target=self._incoming, name=f"mavlink-udp-{port}", daemon=True)
+        self._thread.start()
+
+    @property
+    def packets_sent(self) -> int:
+        """MAVLink packets put on the wire so far, counted as the receiver unwraps their sequence."""
+        with self._lock:
+            return self._sent
+
+    def hold(self) -> None:
+        """Keep what MAVSDK sends from now on until :meth:`release`."""
+        with self._lock:
+            if self._held is None:
+                self._held = []
+
+    def release(self, keep_holding: bool = False) -> int:
+        """Send what was held (in order); with ``keep_holding`` go on holding. Returns :attr:`packets_sent`."""
+        with self._lock:
+            held, self._held = (self._held or []), ([] if keep_holding else None)
+            for data in held:
+                self._send(data)
+            return self._sent
+
+    def _outgoing(self, data: bytes) -> None:
+        with self._lock:
+            self.requests_handed += sum(1 for m in packet_ids(data) if m in REQUEST_IDS)
+            if self._held is not None:
+                self._held.append(data)
+            else:
+                self._send(data)
+
+    def _send(self, data: bytes) -> None:
+        peer = self.peer
+        if peer is None:
+            return  # nobody has spoken yet: like udpin, nothing goes out, and nothing is counted
+        # Unwrapped from the first packet that went out, as the receiver unwraps from the first it
+        # got: both counts are "last sequence + 1".
+        for seq in packet_seqs(data):
+            self._sent = seq + 1 if self._last_seq is None else self._sent + ((seq - self._last_seq) & 0xFF)
+            self._last_seq = seq
+        try:
+            self.sock.sendto(data, peer)
+        except OSError as exc:
+            log.debug("MAVLink send to %s failed: %s", peer, exc)
+
+    def _incoming(self) -> None:
+        while not self._closed:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except socket.timeout:
+                continue
+            except OSError:
+                if self._closed:
+                    return
+                continue
+            self.peer = addr
+            self._mavsdk.pass_received_raw_bytes(data)
+
+    def close(self) -> None:
+        self._closed = True
+        try:
+            self._mavsdk.unsubscribe_raw_bytes_to_be_sent(self._handle)
+        except Exception:  # the MAVSDK instance may be gone already
+            pass
+        self._thread.join(timeout=1.0)
+        self.sock.close()
