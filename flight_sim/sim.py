@@ -29,6 +29,7 @@ from .autopilot.vehicle import Vehicle, VehicleConfig
 log = logging.getLogger("flight_sim")
 
 DT = 1.0 / 200.0
+VEHICLE_RADIUS_M = 0.3    # rotor tips of an Iris-class frame from its centre
 
 
 @dataclass
@@ -89,6 +90,7 @@ class Simulation:
         self.dt = dt
         self.ports = ports or Ports()
         self.t = 0.0
+        self._frame = 0
         self.epoch_unix = time.time()
         self.lidar = make_lidar(world, config)
         if spawn:
@@ -145,11 +147,30 @@ class Simulation:
         for v in self.vehicles:
             v.step()
         self.t += self.dt
+        self._frame += 1
+        if self._frame % 4 == 0 and len(self.vehicles) > 1:
+            self._check_collisions()
         if self.t >= self._next_lidar:
             self._next_lidar += self._lidar_period
             if self._next_lidar <= self.t:
                 self._next_lidar = self.t + self._lidar_period
             self._cast_lidar()
+
+    def _check_collisions(self) -> None:
+        """Two airframes closer than two body radii have hit each other: both crash."""
+        vs = self.vehicles
+        lim = 2.0 * VEHICLE_RADIUS_M
+        for i in range(len(vs)):
+            a = vs[i]
+            ax, ay, az = a.position()
+            for j in range(i + 1, len(vs)):
+                b = vs[j]
+                bx, by, bz = b.position()
+                if abs(ax - bx) < lim and abs(ay - by) < lim and abs(az - bz) < lim \
+                        and math.dist((ax, ay, az), (bx, by, bz)) < lim \
+                        and not (a.commander.landed and b.commander.landed):
+                    for v, other in ((a, b), (b, a)):
+                        v.commander.crash(self.t, f"collision with vehicle {other.sysid}")
 
     def step_until(self, t_sim: float) -> None:
         """Run physics, autopilots and MAVLink I/O in whole frames until the clock reaches t_sim."""

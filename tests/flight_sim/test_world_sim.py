@@ -43,3 +43,24 @@ def test_vehicles_spawn_on_the_world_terrain():
             assert v.commander.gps_ok and not v.commander.crashed
     finally:
         sim.close()
+
+
+def test_two_vehicles_that_meet_both_crash():
+    from .conftest import FlatWorld
+    from flight_sim.autopilot import flavour as F
+    from flight_sim.sim import Simulation
+    sim = Simulation(Config(), 2, world=FlatWorld(0.0), network=False, spawn=[(40.0, 40.0), (46.0, 40.0)])
+    try:
+        sim.step_until(1.5)
+        for v in sim.vehicles:
+            v.params.set("MIS_TAKEOFF_ALT", 5.0)
+            assert v.commander.arm(sim.t, False) == 0
+            v.commander.set_mode(F.TAKEOFF, sim.t)
+        sim.step_until(10.0)
+        a, b = sim.vehicles
+        a.navigator.reposition(46.0, 40.0, 5.0, math.nan, math.nan)     # into the other one
+        sim.step_until(16.0)
+        assert a.commander.crashed and b.commander.crashed
+        assert any("collision with vehicle 2" in t for _, t in a.statustexts)
+    finally:
+        sim.close()
