@@ -30,7 +30,7 @@ class TrainOptions:
     data: Path
     weights_dir: Path
     work_dir: Path
-    epochs: int = 12
+    epochs: int = 14
     batch_size: int = 32
     learning_rate: float = 2e-4
     weight_decay: float = 1e-4

@@ -94,7 +94,7 @@ def register(sub) -> None:
     tr.add_argument("--weights", default=str(DEFAULT_WORK / "weights"),
                     help="where full.pt and quantized.pt go (the shipped ones: detectors/weights)")
     tr.add_argument("--work", default=str(DEFAULT_WORK), help="checkpoint folder (last.pt after every epoch)")
-    tr.add_argument("--epochs", type=int, default=12)
+    tr.add_argument("--epochs", type=int, default=14)
     tr.add_argument("--batch-size", type=int, default=32)
     tr.add_argument("--lr", type=float, default=None, help="peak learning rate (default: cv.learning_rate)")
     tr.add_argument("--seed", type=int, default=0)

@@ -189,9 +189,9 @@ def degrade(img, rng):
         out = out * (1 - a) + haze * a
     if rng.random() < 0.25:  # colour cast (white balance)
         out = out * rng.uniform(0.85, 1.15, 3).astype(np.float32)
-    if rng.random() < 0.15:  # desaturation, down to a grey-looking frame
+    if rng.random() < 0.15:  # washed-out colour; never fully grey, where flames would be a label no one could see
         grey = out.mean(axis=2, keepdims=True)
-        s = rng.uniform(0.0, 0.7)
+        s = rng.uniform(0.35, 0.8)
         out = grey + s * (out - grey)
     if rng.random() < 0.2:  # vignetting
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)

@@ -23,17 +23,17 @@ import numpy as np
 
 from detectors.dfire import FIRE, SMOKE, Box, write_sample
 
-from ..world.geometry import CameraPose, project
+from ..world.geometry import CameraPose
 from ..world.world import World
 from . import augment
 
 # Ground truth thresholds. Flames under MIN_FLAME_PX pixels of the camera's flame mask while the
-# world's geometry still sees MIN_VISIBLE of the flame body, or a smoke plume under MIN_SMOKE_PX
-# pixels, are too little to call either way: such frames are dropped rather than labelled, as a human
-# labeller of D-Fire would skip them.
+# world's geometry still sees MIN_VISIBLE of the flame body, or a smoke plume with a signal (see
+# smoke_box) under MIN_SMOKE_SIGNAL, are too little to call either way: such frames are dropped rather
+# than labelled, as a human labeller of D-Fire would skip them. Pixels are at the render resolution.
 MIN_VISIBLE = 0.08
 MIN_FLAME_PX = 3
-MIN_SMOKE_PX = 12.0
+MIN_SMOKE_SIGNAL = 60.0
 
 
 @dataclass(frozen=True)
@@ -123,40 +123,55 @@ def _free_pose(world: World, rng) -> CameraPose:
     return CameraPose(x, y, max(z, ground + 2), rng.uniform(0, 360), tilt)
 
 
-def smoke_box(world: World, pose: CameraPose, t: float, w: int, h: int, hfov: float):
-    """Pixel box of the smoke plume's particles in clear sight, and its approximate area in pixels."""
-    sm = world.fire.smoke(t)
-    u, v, z = project(sm.centres, pose, w, h, hfov)
+def smoke_box(camera, pose: CameraPose, t: float):
+    """Pixel box (output resolution) of the smoke the camera actually shows, and its signal.
+
+    Each plume particle is weighed as the renderer draws it: its opacity, its occlusion against the
+    background's depth buffer, and its contrast with the background colour behind it (grey smoke on a
+    grey-blue sky barely shows). The signal is the sum over particles of area x opacity x contrast, in
+    pixels of fully opaque, fully contrasting smoke.
+    """
+    bg = camera.background(pose)
+    sm = camera.world.fire.smoke(t)
+    hi, wi = bg.depth.shape
+    ss = wi / camera.width
+    rel = sm.centres - bg.pose.position
+    cam = rel @ bg.pose.basis().T
+    z = cam[:, 2]
     front = z > 0.5
     if not front.any():
         return None, 0.0
-    f = 0.5 * w / math.tan(math.radians(hfov) / 2)
-    ru = f * sm.sigma_h / np.maximum(z, 0.5)
-    rv = f * sm.sigma_v / np.maximum(z, 0.5)
-    inside = front & (u + ru > 0) & (u - ru < w) & (v + rv > 0) & (v - rv < h) & (sm.strength > 0.08)
-    if not inside.any():
-        return None, 0.0
-    clear = np.zeros(len(u), bool)
-    clear[inside] = world.clear_lines(pose.position, sm.centres[inside])
-    k = clear
+    zs = np.where(front, z, 1.0)
+    fi = camera.f * ss
+    u, v = wi / 2 + fi * cam[:, 0] / zs, hi / 2 + fi * cam[:, 1] / zs
+    su, sv = fi * sm.sigma_h / zs, fi * sm.sigma_v / zs
+    ui, vi = np.clip(u.astype(int), 0, wi - 1), np.clip(v.astype(int), 0, hi - 1)
+    on = front & (u >= 0) & (u < wi) & (v >= 0) & (v < hi)
+    dist = np.linalg.norm(rel, axis=1)
+    occ = np.clip((bg.depth[vi, ui] - dist) / np.maximum(sm.sigma_h, 1.0) + 1.0, 0.0, 1.0)
+    contrast = np.abs(sm.rgb - bg.colour[vi, ui]).mean(axis=1)
+    weight = np.where(on, sm.strength * occ * contrast, 0.0)
+    signal = float(np.sum(np.pi * su * sv * weight) / ss ** 2)
+    k = weight > 0.04
     if not k.any():
-        return None, 0.0
-    x0, x1 = np.clip((u - ru)[k].min(), 0, w), np.clip((u + ru)[k].max(), 0, w)
-    y0, y1 = np.clip((v - rv)[k].min(), 0, h), np.clip((v + rv)[k].max(), 0, h)
-    area = float(np.sum(np.pi * ru[k] * rv[k] * sm.strength[k]))
-    return (float(x0), float(y0), float(x1), float(y1)), min(area, (x1 - x0) * (y1 - y0))
+        return None, signal
+    x0, x1 = np.clip((u - su)[k].min(), 0, wi) / ss, np.clip((u + su)[k].max(), 0, wi) / ss
+    y0, y1 = np.clip((v - sv)[k].min(), 0, hi) / ss, np.clip((v + sv)[k].max(), 0, hi) / ss
+    return (float(x0), float(y0), float(x1), float(y1)), signal
 
 
-def label(world: World, frame, w: int, h: int, hfov: float):
-    """YOLO boxes from ground truth for a rendered ``frame`` (flight_sim.camera.Frame), and whether the
+def label(camera, pose: CameraPose, frame):
+    """YOLO boxes from ground truth for ``frame`` rendered by ``camera`` at ``pose``, and whether the
     frame is clear enough to label at all.
 
     Flames: the camera's own flame mask (pixels at least FLAME_PIXEL flame), the truth of what was drawn;
     a flame body the world's geometry calls visible that left no such pixel is too faint to call.
-    Smoke: the plume's particles in clear sight, projected; the camera keeps no smoke mask.
+    Smoke: see ``smoke_box``; a plume with a signal between 0 and MIN_SMOKE_SIGNAL is too faint to call.
     """
+    world = camera.world
     if world.fire is None:
         return [], True
+    w, h = camera.width, camera.height
     boxes: list[Box] = []
     ambiguous = False
     mask = frame.fire_mask
@@ -165,15 +180,14 @@ def label(world: World, frame, w: int, h: int, hfov: float):
         u0, u1, v0, v1 = cols[0], cols[-1] + 1, rows[0], rows[-1] + 1
         boxes.append(Box(FIRE, (u0 + u1) / 2 / w, (v0 + v1) / 2 / h, (u1 - u0) / w, (v1 - v0) / h))
     else:
-        view = world.fire_visibility(frame.pose, w, h, hfov)
+        view = world.fire_visibility(pose, w, h, camera.hfov_deg)
         ambiguous = (mask is not None and mask.any()) or view.visible_fraction >= MIN_VISIBLE
-    sbox, s_area = smoke_box(world, frame.pose, frame.t, w, h, hfov)
-    if sbox is not None:
-        if s_area >= MIN_SMOKE_PX:
-            u0, v0, u1, v1 = sbox
-            boxes.append(Box(SMOKE, (u0 + u1) / 2 / w, (v0 + v1) / 2 / h, (u1 - u0) / w, (v1 - v0) / h))
-        else:
-            ambiguous = True
+    sbox, signal = smoke_box(camera, pose, frame.t)
+    if sbox is not None and signal >= MIN_SMOKE_SIGNAL:
+        u0, v0, u1, v1 = sbox
+        boxes.append(Box(SMOKE, (u0 + u1) / 2 / w, (v0 + v1) / 2 / h, (u1 - u0) / w, (v1 - v0) / h))
+    elif signal > MIN_SMOKE_SIGNAL / 8:
+        ambiguous = True
     return boxes, bool(boxes) or not ambiguous
 
 
@@ -220,7 +234,7 @@ def generate(config, opts: DatasetOptions) -> dict:
     summary: dict = {"size": [w, h], "hfov_deg": hfov, "seed": opts.seed, "splits": {}}
     for si, sp in enumerate(plan(config, opts)):
         rng = np.random.default_rng([opts.seed, si, 7919])
-        counts = {"frames": 0, "positives": 0, "dropped": 0, "fire_boxes": 0, "smoke_boxes": 0,
+        counts = {"frames": 0, "positives": 0, "ambiguous": 0, "over_quota": 0, "fire_boxes": 0, "smoke_boxes": 0,
                   "distractors": 0, "occluders": 0, "no_fire_world": 0}
         bar = _bar(sp.frames, opts.progress, f"render {sp.name}")
         n_pos_wanted = int(round(opts.positive_share * sp.frames))
@@ -239,11 +253,11 @@ def generate(config, opts: DatasetOptions) -> dict:
                 t = float(rng.uniform(0, 180))
                 pose = _aimed_pose(world, rng, hfov, vfov) if want_pos else _free_pose(world, rng)
                 rendered = camera.render(pose, t, seed=int(rng.integers(1 << 30)))
-                boxes, clear = label(world, rendered, w, h, hfov)
+                boxes, clear = label(camera, pose, rendered)
                 positive = bool(boxes)
                 full = n_pos >= n_pos_wanted if positive else n_neg >= sp.frames - n_pos_wanted
                 if not clear or full:
-                    counts["dropped"] += 1
+                    counts["ambiguous" if not clear else "over_quota"] += 1
                     continue
                 frame = cv2.cvtColor(rendered.image, cv2.COLOR_RGB2BGR)  # the camera renders RGB
                 protect = _protect(boxes, w, h)

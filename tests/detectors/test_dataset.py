@@ -31,11 +31,11 @@ def test_labels_come_from_what_the_camera_sees():
     cam = Camera(world, 160, 90, 90.0)
     facing = CameraPose(100.0, 40.0, 15.0, yaw_deg=0.0, tilt_deg=5.0)  # 60 m south, looking north
     away = CameraPose(100.0, 40.0, 15.0, yaw_deg=180.0, tilt_deg=5.0)
-    boxes, clear = label(world, cam.render(facing, 5.0, seed=1), 160, 90, 90.0)
+    boxes, clear = label(cam, facing, cam.render(facing, 5.0, seed=1))
     assert clear and {b.cls for b in boxes} == {dfire.FIRE, dfire.SMOKE}
     fire = next(b for b in boxes if b.cls == dfire.FIRE)
     assert abs(fire.cx - 0.5) < 0.1 and 0 < fire.w < 0.5  # straight ahead, a fraction of the view
-    assert label(world, cam.render(away, 5.0, seed=1), 160, 90, 90.0) == ([], True)
+    assert label(cam, away, cam.render(away, 5.0, seed=1)) == ([], True)
 
 
 def test_augmentations_keep_shape_and_spare_the_fire():
