@@ -18,7 +18,10 @@ ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 
 # The stub detector's SCS is just under 0.5: a CFA threshold of 0.45 makes every first window a call.
-CFA_SCENARIO = ["mission.time_limit_s=60", "d3arc.eta_cfa=0.45", "heuristic.transmission_threshold=0.4"]
+# With both heuristic thresholds at 0 both ratios always clear them, so ch-rbs draws offload or onboard
+# at random on every task (H-RBS's rule, DESIGN.md): both kinds of detection within a few tasks.
+CFA_SCENARIO = ["mission.time_limit_s=60", "d3arc.eta_cfa=0.45", "heuristic.transmission_threshold=0.0",
+                "heuristic.processing_threshold=0.0"]
 
 
 @pytest.fixture(scope="session")
