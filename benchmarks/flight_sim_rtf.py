@@ -47,20 +47,19 @@ def one_case(n: int, seconds: float, base_port: int, lidar: bool = True, hover: 
         v.commander.set_mode(F.TAKEOFF, sim.t)
     sim.step_until(sim.t + 30.0)
     corners = [(40, 0), (40, 40), (0, 40), (0, 0)]
-    k = 0
+    corner = [0] * n          # each vehicle flies its own square round its own home, 3 m above the last
 
     def fly_square(s):
-        nonlocal k
-        for v in s.vehicles:
+        for i, v in enumerate(s.vehicles):
             if v.commander.mode == F.HOLD and v.navigator.phase in ("", "reposition"):
                 x, y, z = v.position()
                 hx, hy, hz = v.home
-                tx, ty = hx + corners[k % 4][0], hy + corners[k % 4][1]
+                tx, ty = hx + corners[corner[i] % 4][0], hy + corners[corner[i] % 4][1]
                 if math.hypot(tx - x, ty - y) < 1.0 or v.navigator.phase == "":
                     if math.hypot(tx - x, ty - y) < 1.0:
-                        k += 1
-                        tx, ty = hx + corners[k % 4][0], hy + corners[k % 4][1]
-                    v.navigator.reposition(tx, ty, hz + ALT, math.nan, math.nan)
+                        corner[i] += 1
+                        tx, ty = hx + corners[corner[i] % 4][0], hy + corners[corner[i] % 4][1]
+                    v.navigator.reposition(tx, ty, hz + ALT + 3.0 * i, math.nan, math.nan)
 
     t0_sim, t0, c0 = sim.t, time.perf_counter(), time.process_time()
     sim.run(speed=0.0, duration=seconds, on_tick=None if hover else fly_square)
