@@ -66,3 +66,19 @@ def test_obstacle_distance_north_aligned_uses_yaw_and_integer_increment():
     rs = from_obstacle_distance(od(distances=[100, 200] + [UINT16_MAX] * 70, increment=45, increment_f=0.0,
                                    frame=1, angle_offset=10.0), yaw_deg=90.0)
     assert [r.bearing_deg for r in rs] == [280.0, 325.0]
+
+
+def test_outgoing_packet_headers_for_the_lockstep_count():
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from uav_agent.autopilot.transport import packet_headers
+
+    mav = mavlink2.MAVLink(None, srcSystem=245, srcComponent=190)
+    buf = b""
+    for seq in (254, 255, 0):
+        mav.seq = seq
+        buf += mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+    mav.seq = 1
+    hb = mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav)
+    assert packet_headers(buf) == [(254, 76), (255, 76), (0, 76)]
+    assert packet_headers(hb) == [(1, 0)]

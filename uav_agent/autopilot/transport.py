@@ -44,38 +44,20 @@ def parse_udpin(url: str) -> tuple[str, int] | None:
 REQUEST_IDS = frozenset({75, 76, 20, 23})
 
 
-def packet_ids(data: bytes) -> list[int]:
-    """The message ids of the MAVLink packets in one outgoing buffer."""
-    ids, i = [], 0
-    while i + 3 <= len(data):
-        stx = data[i]
+def packet_headers(data: bytes) -> list[tuple[int, int]]:
+    """(sequence number, message id) of each MAVLink packet in one outgoing buffer (v1 and v2 frames)."""
+    out, i = [], 0
+    while i + 6 <= len(data):
+        stx, length = data[i], data[i + 1]
         if stx == MAVLINK_V2_STX and i + 10 <= len(data):
-            length, incompat = data[i + 1], data[i + 2]
-            ids.append(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
-            i += 12 + length + (13 if incompat & 0x01 else 0)
-        elif stx == MAVLINK_V1_STX and i + 6 <= len(data):
-            ids.append(data[i + 5])
-            i += 8 + data[i + 1]
-        else:
-            i += 1
-    return ids
-
-
-def packet_seqs(data: bytes) -> list[int]:
-    """The sequence numbers of the MAVLink packets in one outgoing buffer (v1 and v2 frames)."""
-    seqs, i = [], 0
-    while i + 3 <= len(data):
-        stx = data[i]
-        if stx == MAVLINK_V2_STX and i + 5 <= len(data):
-            length, incompat = data[i + 1], data[i + 2]
-            seqs.append(data[i + 4])
-            i += 12 + length + (13 if incompat & 0x01 else 0)
+            out.append((data[i + 4], data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16))
+            i += 12 + length + (13 if data[i + 2] & 0x01 else 0)
         elif stx == MAVLINK_V1_STX:
-            seqs.append(data[i + 2])
-            i += 8 + data[i + 1]
+            out.append((data[i + 2], data[i + 5]))
+            i += 8 + length
         else:
             i += 1  # not a frame start: MAVSDK hands whole frames, so this is only defensive
-    return seqs
+    return out
 
 
 class UdpRawTransport:
@@ -118,7 +100,7 @@ class UdpRawTransport:
 
     def _outgoing(self, data: bytes) -> None:
         with self._lock:
-            self.requests_handed += sum(1 for m in packet_ids(data) if m in REQUEST_IDS)
+            self.requests_handed += sum(1 for _, m in packet_headers(data) if m in REQUEST_IDS)
             if self._held is not None:
                 self._held.append(data)
             else:
@@ -130,7 +112,7 @@ class UdpRawTransport:
             return  # nobody has spoken yet: like udpin, nothing goes out, and nothing is counted
         # Unwrapped from the first packet that went out, as the receiver unwraps from the first it
         # got: both counts are "last sequence + 1".
-        for seq in packet_seqs(data):
+        for seq, _ in packet_headers(data):
             self._sent = seq + 1 if self._last_seq is None else self._sent + ((seq - self._last_seq) & 0xFF)
             self._last_seq = seq
         try:
