@@ -393,6 +393,11 @@ class MissionRun:
                 sup.check()
                 self._say(f"rc-station ended without a summary (exit status {rc_status})")
                 return 1
+            if progress.ended and not sim.reported_dead and sim.process.poll() == 0:
+                # The mission is over and flight-sim left with the last participant, as it should: the
+                # RC is writing its summary.
+                sim.reported_dead = True
+                grace = grace or time.monotonic() + STOP_GRACE_S
             fatal = sup.check()
             for i, a in enumerate(agents):
                 if a.reported_dead and i not in dead_agents:
@@ -404,13 +409,8 @@ class MissionRun:
                         except Exception as e:
                             self._say(f"could not release robot {i} from the mission clock: {e}")
             if fatal is not None:
-                if fatal.process.returncode == 0 and progress.ended:
-                    # The mission is over and flight-sim left with the last participant: the RC is
-                    # writing its summary.
-                    grace = grace or time.monotonic() + STOP_GRACE_S
-                else:
-                    self._say(f"{fatal.name} is essential: ending the mission")
-                    return 1
+                self._say(f"{fatal.name} is essential: ending the mission")
+                return 1
             if self._clock.stuck_for() > STALL_S and not progress.ended:
                 why = _waiting_line(sim.log_path)
                 self._say(f"the mission clock has not moved for {STALL_S:.0f} s (wall) at {self._clock.t:.3f} s"
