@@ -113,3 +113,29 @@ def test_training_resumes_to_the_same_weights(tiny_dfire, tmp_path):
     resumed = run(tmp_path / "b", resume=True)
     for k in straight:
         assert torch.equal(straight[k], resumed[k]), k
+
+
+def test_roc_and_auc_count_ties_as_half():
+    from detectors.evaluate import auc, quality, roc_curve
+
+    labels = np.array([1, 1, 0, 0])
+    assert auc(np.array([0.9, 0.8, 0.2, 0.1]), labels) == 1.0
+    assert auc(np.array([0.1, 0.2, 0.8, 0.9]), labels) == 0.0
+    assert auc(np.full(4, 0.5), labels) == 0.5  # one tied run: the diagonal
+    assert auc(np.array([0.9, 0.5, 0.5, 0.1]), labels) == pytest.approx(0.875)
+    fpr, tpr = roc_curve(np.array([0.9, 0.5, 0.5, 0.1]), labels)
+    assert (fpr[0], tpr[0], fpr[-1], tpr[-1]) == (0, 0, 1, 1) and np.all(np.diff(fpr) >= 0)
+    q = quality(np.array([0.9, 0.4, 0.6, 0.1]), labels)
+    assert (q["tp"], q["fn"], q["fp"], q["tn"]) == (1, 1, 1, 1) and q["accuracy"] == 0.5
+    assert np.isnan(auc(np.array([0.3, 0.7]), np.array([1, 1])))
+
+
+def test_a_set_without_split_folders_trains_and_evaluates(tmp_path):
+    from conftest import write_tiny_dfire
+    from detectors.evaluate import evaluate
+
+    root = write_tiny_dfire(tmp_path / "flat", {None: 16})
+    train(TrainOptions(data=root, weights_dir=tmp_path / "w", work_dir=tmp_path / "work", epochs=1, batch_size=8,
+                       progress=False, calibration_frames=8, spec=TINY), log=lambda _: None)
+    r = evaluate(root, "test", tmp_path / "w", repeats=1)
+    assert r["full"]["frames"] == r["quantized"]["frames"] == 16
