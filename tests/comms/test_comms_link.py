@@ -14,7 +14,7 @@ from comms.keys import Keys, uav_node
 from comms.link import BROADCAST, LinkShaper, fixed_positions
 from comms.messages import Cfa, Frame, LinkNotice, MissionControl, MotionCommand, OffloadBatch
 from d3arc.config import Config
-from conftest import wait_matching
+from .conftest import wait_matching
 
 C = 299_792_458.0
 B = 20e6

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import free_port
+from .conftest import free_port
 
 ACTOR = Path(__file__).with_name("lockstep_actor.py")
 ROOT = Path(__file__).resolve().parents[2]

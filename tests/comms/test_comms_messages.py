@@ -9,7 +9,7 @@ import pytest
 
 from comms import messages as m
 from comms.keys import Keys
-from conftest import wait_matching
+from .conftest import wait_matching
 
 FRAME = m.Frame(jpeg=b"\xff\xd8jpeg\xff\xd9", sim_time_s=3.25, position_m=(10.0, 20.0, 30.0),
                 attitude_deg=(0.5, -1.0, 270.0), gimbal_deg=(45.0, 0.0), fire_share=0.12)

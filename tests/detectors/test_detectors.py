@@ -131,7 +131,7 @@ def test_roc_and_auc_count_ties_as_half():
 
 
 def test_a_set_without_split_folders_trains_and_evaluates(tmp_path):
-    from conftest import write_tiny_dfire
+    from .conftest import write_tiny_dfire
     from detectors.evaluate import evaluate
 
     root = write_tiny_dfire(tmp_path / "flat", {None: 16})

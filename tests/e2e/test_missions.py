@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from conftest import CFA_SCENARIO, d3arc_run, records, summary
+from .conftest import CFA_SCENARIO, d3arc_run, records, summary
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
@@ -153,7 +153,7 @@ def test_ctrl_c_ends_the_mission_with_a_summary_and_no_process_left(tmp_path, st
     import subprocess
     import sys
 
-    from conftest import ROOT
+    from .conftest import ROOT
 
     cmd = [sys.executable, "-m", "d3arc.cli", "run", "--out", str(tmp_path), "--wall-limit", "120",
            "--set", "mission.time_limit_s=120"]

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 import pytest
 
-from agent_simproc import flight_sim
+from .agent_simproc import flight_sim
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(170)]
 

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from agent_simproc import flight_sim
+from .agent_simproc import flight_sim
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(150)]
 
