@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -65,3 +66,10 @@ def cfa_mission(tmp_path_factory, stub_env):
     out = tmp_path_factory.mktemp("cfa-mission")
     result = d3arc_run(out, CFA_SCENARIO, stub_env)
     return out, result
+
+
+@pytest.fixture(scope="session")
+def e2e():
+    """The helpers above, for the tests (a fixture, so that no test imports this file by name)."""
+    return SimpleNamespace(ROOT=ROOT, CFA_SCENARIO=CFA_SCENARIO, d3arc_run=d3arc_run, records=records,
+                           summary=summary)

@@ -10,8 +10,6 @@ import time
 
 import pytest
 
-from .conftest import CFA_SCENARIO, d3arc_run, records, summary
-
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
 
@@ -19,15 +17,15 @@ def _ok(result) -> None:
     assert result.returncode == 0, result.stdout[-4000:]
 
 
-def test_two_robot_mission_offloads_and_detects_onboard(cfa_mission):
+def test_two_robot_mission_offloads_and_detects_onboard(cfa_mission, e2e):
     out, result = cfa_mission
     _ok(result)
-    s = summary(out)
+    s = e2e.summary(out)
     assert s["end_reason"] in ("time_limit", "success"), s
-    decisions = [r["decision"] for r in records(out) if r["type"] == "report" and r["task_k"] > 0]
+    decisions = [r["decision"] for r in e2e.records(out) if r["type"] == "report" and r["task_k"] > 0]
     assert "offload" in decisions, decisions
     assert {"full", "quantized"} & set(decisions), decisions
-    remote = [r for r in records(out) if r["type"] == "remote_detection"]
+    remote = [r for r in e2e.records(out) if r["type"] == "remote_detection"]
     assert remote and all(r["frames"] == 33 for r in remote)
     # The window crossed the shaped radio: it was charged a transmission time.
     assert s["transmission_time_s"] > 0 and s["computation_time_s"] > 0
@@ -37,10 +35,10 @@ def test_two_robot_mission_offloads_and_detects_onboard(cfa_mission):
     assert "k=1 " in result.stdout and "offload: robot" in result.stdout and "summary:" in result.stdout
 
 
-def test_cfa_is_called_and_another_robot_joins(cfa_mission):
+def test_cfa_is_called_and_another_robot_joins(cfa_mission, e2e):
     out, result = cfa_mission
     _ok(result)
-    recs = records(out)
+    recs = e2e.records(out)
     calls = [r for r in recs if r["type"] == "cfa"]
     assert calls, "no call for aid"
     joined = [r for r in recs if r["type"] == "report" and r["in_cfa"]
@@ -54,10 +52,10 @@ def test_cfa_is_called_and_another_robot_joins(cfa_mission):
     "command after its MIS_TAKEOFF_ALT ack, the gimbal plugin's CONFIGURE/PITCHYAW on its wall-clock "
     "discovery), so the mavlink_seq gate cannot hold the step for them and they reach the vehicle at a "
     "wall-dependent mission time (seen: NAV_TAKEOFF at 2.300 s in one run, 2.255 s in the next)"))
-def test_same_scenario_and_seed_give_an_identical_mission_log(cfa_mission, tmp_path, stub_env):
+def test_same_scenario_and_seed_give_an_identical_mission_log(cfa_mission, tmp_path, stub_env, e2e):
     out, first = cfa_mission
     _ok(first)
-    again = d3arc_run(tmp_path, CFA_SCENARIO, stub_env)
+    again = e2e.d3arc_run(tmp_path, e2e.CFA_SCENARIO, stub_env)
     _ok(again)
     a, b = (out / "mission.jsonl").read_bytes(), (tmp_path / "mission.jsonl").read_bytes()
     if a != b:
@@ -67,7 +65,7 @@ def test_same_scenario_and_seed_give_an_identical_mission_log(cfa_mission, tmp_p
                     f"\n  {lb[first_diff][:400] if first_diff < len(lb) else '<end>'}")
 
 
-def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_path, stub_env):
+def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_path, stub_env, e2e):
     from d3arc.commands.run import MissionRun
     from d3arc.config import load
     from d3arc.orchestrator import JsonlFollower
@@ -99,13 +97,13 @@ def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_
     assert killed, "robot 1 never finished a task:\n" + log[-3000:]
     assert status == 0, log[-3000:]
     assert "uav-agent-1 stopped (killed by signal SIGKILL)" in log
-    recs = records(out)
+    recs = e2e.records(out)
     lost = [r for r in recs if r["type"] == "robot_lost"]
     assert [r["robot"] for r in lost] == [1], lost
     # Robot 0 went on working after robot 1 was lost, and the mission ended normally.
     later = [r for r in recs if r["type"] == "report" and r["robot"] == 0 and r["t"] > lost[0]["t"]]
     assert later, "robot 0 did nothing after robot 1 was lost"
-    s = summary(out)
+    s = e2e.summary(out)
     assert s["end_reason"] in ("time_limit", "success") and s["robots"]["1"]["lost"] is True
 
 
@@ -135,29 +133,27 @@ def _spawn_beside_a_tree(config):
     pytest.skip("no tree near the base station suits the obstacle scenario")
 
 
-def test_a_tree_in_the_way_suppresses_a_move(tmp_path, stub_env):
+def test_a_tree_in_the_way_suppresses_a_move(tmp_path, stub_env, e2e):
     from d3arc.config import load
 
     base = ["mission.robots=1", "mission.time_limit_s=45", "d3arc.axis_range_m=4"]
     (x, y), alt, tree = _spawn_beside_a_tree(load(None, base))
-    result = d3arc_run(tmp_path, [*base, f"mission.altitude_m={alt:.2f}"], stub_env, "--spawn", f"{x:.3f},{y:.3f}")
+    result = e2e.d3arc_run(tmp_path, [*base, f"mission.altitude_m={alt:.2f}"], stub_env, "--spawn", f"{x:.3f},{y:.3f}")
     _ok(result)
     agent_log = (tmp_path / "logs" / "uav-agent-0.log").read_text()
     assert "suppressed" in agent_log, f"no move toward tree {tree} was suppressed:\n{agent_log[-3000:]}"
-    assert summary(tmp_path)["robots"]["0"]["tasks"] >= 1
+    assert e2e.summary(tmp_path)["robots"]["0"]["tasks"] >= 1
     sim_log = (tmp_path / "logs" / "flight-sim.log").read_text().lower()
     assert "crash" not in sim_log, sim_log[-2000:]
 
 
-def test_ctrl_c_ends_the_mission_with_a_summary_and_no_process_left(tmp_path, stub_env):
+def test_ctrl_c_ends_the_mission_with_a_summary_and_no_process_left(tmp_path, stub_env, e2e):
     import subprocess
     import sys
 
-    from .conftest import ROOT
-
     cmd = [sys.executable, "-m", "d3arc.cli", "run", "--out", str(tmp_path), "--wall-limit", "120",
            "--set", "mission.time_limit_s=120"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **stub_env}, stdout=subprocess.PIPE,
+    proc = subprocess.Popen(cmd, cwd=e2e.ROOT, env={**os.environ, **stub_env}, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 120
@@ -172,7 +168,7 @@ def test_ctrl_c_ends_the_mission_with_a_summary_and_no_process_left(tmp_path, st
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, stdout[-3000:]
-    assert "interrupted" in stdout and summary(tmp_path)["end_reason"] == "stopped"
+    assert "interrupted" in stdout and e2e.summary(tmp_path)["end_reason"] == "stopped"
     time.sleep(0.5)
     left = []
     for pid in filter(str.isdigit, os.listdir("/proc")):
