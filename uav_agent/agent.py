@@ -106,6 +106,7 @@ class Agent:
         self.frame: LocalFrame | None = None
         self.rc_present = threading.Event()
         self.ended = threading.Event()
+        self._end_lock = threading.Lock()
         self.end_reason = ""
         self._last_report: ReadinessReport | None = None
         self._token = self._rc_watch = self._control_sub = None
@@ -143,10 +144,13 @@ class Agent:
             self._on_control(msg)
 
     def _on_control(self, msg: MissionControl) -> None:
-        if msg.command in ("terminate", "stop") and not self.ended.is_set():
+        # The same end comes by radio and on the control key, on two Zenoh threads.
+        with self._end_lock:
+            if msg.command not in ("terminate", "stop") or self.ended.is_set():
+                return
             self.end_reason = f"{msg.command} ({'success' if msg.success else msg.reason or 'no success'})"
-            log.info("mission ended by the RC: %s", self.end_reason)
             self.ended.set()
+        log.info("mission ended by the RC: %s", self.end_reason)
 
     def close(self) -> None:
         for entity in (self._control_sub, self._rc_watch, self._token):
@@ -247,6 +251,8 @@ class Agent:
         t_start = self.clock.now()
         self.clock.radio.timestep = task.timestep
         move = self._move(task)
+        if self.ended.is_set():
+            return  # the mission ended while the robot flew: no window to sense, nobody to report to
         here = self.frame.to_world(*move.final.position)
         yaw = move.final.yaw_deg if math.isfinite(move.final.yaw_deg) else task.yaw_deg
         tilt = move.final.gimbal_tilt_deg if math.isfinite(move.final.gimbal_tilt_deg) else task.tilt_deg
@@ -263,6 +269,8 @@ class Agent:
         s = sensing_period_s(cfg, task.in_cfa)
         t_sense = self.clock.now()
         self.clock.sleep_until(t_sense + s)
+        if self.ended.is_set():
+            return
         frames = self.camera.window(t_sense, n, cfg.sensing.camera_fps)
 
         computation_s = transmission_s = 0.0

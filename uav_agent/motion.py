@@ -39,6 +39,7 @@ STAMP_SLACK_MS = 3
 IMMEDIATE_WALL_S = 0.2  # wall seconds a link call may take before it is taken to wait for the vehicle
 REQUEST_WALL_S = 5.0    # wall seconds a started request may take to leave MAVSDK
 SETTLE_WALL_S = 0.05    # wall seconds after a step's telemetry for the vehicle's answer to reach the caller
+POLL_SETTLE_WALL_S = 0.012  # the same when no request waits for an answer (two of the link's polls)
 BRAKE_M_S2 = 3.0        # horizontal braking the in-flight guard counts on (PX4's MPC_ACC_HOR default)
 
 
@@ -145,8 +146,11 @@ class Vehicle:
             # ends the step, on the same socket: once that sample is in, only local hand-over is left.
             if self._period_ms:
                 self.sample()
+            # An answer to a request comes through MAVSDK's threads; what follows from telemetry or
+            # a heartbeat is seen by the link's 5 ms polls.
+            settle = SETTLE_WALL_S if self.link.requests_unanswered() else POLL_SETTLE_WALL_S
             try:
-                return future.result(SETTLE_WALL_S)
+                return future.result(settle)
             except concurrent.futures.TimeoutError:
                 pass
 

@@ -113,6 +113,7 @@ class AutopilotLink(abc.ABC):
         self._mavsdk: Mavsdk | None = None
         self._transport: UdpRawTransport | None = None
         self._requests_started = 0
+        self._requests_answered = 0
         self._system = None
         self._direct: MavlinkDirect | None = None
         self._subscriptions: list[Any] = []
@@ -335,6 +336,21 @@ class AutopilotLink(abc.ABC):
         be handed to MAVSDK; :meth:`requests_on_the_wire` then tells when it has really gone out."""
         self._requests_started += count
 
+    async def answered(self, request):
+        """Await a MAVSDK call that sends one request and waits for the vehicle's answer, counted."""
+        self.expect_request()
+        try:
+            return await request
+        finally:
+            self.request_answered()
+
+    def request_answered(self, count: int = 1) -> None:
+        self._requests_answered += count
+
+    def requests_unanswered(self) -> bool:
+        """Whether a request started is still waiting for the vehicle's answer."""
+        return self._requests_answered < self._requests_started
+
     def requests_on_the_wire(self) -> bool:
         """Whether every request started so far has left MAVSDK (always True without a counting transport)."""
         return self._transport is None or self._transport.requests_handed >= self._requests_started
@@ -442,6 +458,8 @@ class AutopilotLink(abc.ABC):
             ack = await loop.run_in_executor(None, self._direct.send_command, message)
         except Exception as exc:  # MavlinkDirectError: no final ack
             raise AutopilotTimeout(f"autopilot {self._sysid}: command {command} got no ack ({exc})") from exc
+        finally:
+            self.request_answered()
         result = int(json.loads(ack.fields_json).get("result", -1))
         if check and result != 0:
             raise AutopilotError(f"autopilot {self._sysid}: command {command} {MAV_RESULT.get(result, result)}"
@@ -487,11 +505,9 @@ class AutopilotLink(abc.ABC):
             if self._speed_baseline is None:
                 self._speed_baseline = {}
                 for name in self.SPEED_PARAMS:
-                    self.expect_request()
-                    self._speed_baseline[name] = await params.get_param_float(name)
+                    self._speed_baseline[name] = await self.answered(params.get_param_float(name))
             for name, base in self._speed_baseline.items():
-                self.expect_request()
-                await params.set_param_float(name, float(base * factor))
+                await self.answered(params.set_param_float(name, float(base * factor)))
         except Exception as exc:  # ParamError: unknown parameter or no answer
             log.warning("autopilot %d: speed factor %.2f refused (%s)", self._sysid, factor, exc)
             return False

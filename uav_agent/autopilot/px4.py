@@ -69,17 +69,14 @@ class Px4Link(AutopilotLink):
 
     async def _try_arm(self) -> str | None:
         try:
-            self.expect_request()
-            await self.action.arm()
+            await self.answered(self.action.arm())
         except ActionError as exc:
             return str(exc)
         return None
 
     async def _command_takeoff(self, altitude_m: float) -> None:
-        self.expect_request()
-        await self.action.set_takeoff_altitude(altitude_m)
-        self.expect_request()
-        await self.action.takeoff()
+        await self.answered(self.action.set_takeoff_altitude(altitude_m))
+        await self.answered(self.action.takeoff())
 
     async def _hover_after_takeoff(self, start: Telemetry, reached: Telemetry, altitude_m: float,
                                    timeout_s: float) -> None:
@@ -103,6 +100,5 @@ class Px4Link(AutopilotLink):
 
     async def land(self, timeout_s: float = 120.0) -> None:
         self._setpoint = None
-        self.expect_request()
-        await self.action.land()
+        await self.answered(self.action.land())
         await self.wait_until(lambda s: s.landed_state == 1 or not s.armed, timeout_s, "landed")
