@@ -48,10 +48,9 @@ def test_cfa_is_called_and_another_robot_joins(cfa_mission, e2e):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "the agent's MAVSDK sends packets of its own between the agent's time requests (action.takeoff's "
-    "command after its MIS_TAKEOFF_ALT ack, the gimbal plugin's CONFIGURE/PITCHYAW on its wall-clock "
-    "discovery), so the mavlink_seq gate cannot hold the step for them and they reach the vehicle at a "
-    "wall-dependent mission time (seen: NAV_TAKEOFF at 2.300 s in one run, 2.255 s in the next)"))
+    "runs agree up to the first move with an in-flight obstacle suppression (7.90 s in one run, 8.00 s "
+    "in the next): uav_agent/motion.py's in-flight check reads Vehicle.ranges(), the newest range "
+    "readings to arrive, not the ones stamped at the sample's time (link.wait_ranges exists)"))
 def test_same_scenario_and_seed_give_an_identical_mission_log(cfa_mission, tmp_path, stub_env, e2e):
     out, first = cfa_mission
     _ok(first)
