@@ -55,7 +55,7 @@ from comms.clock import TimeMaster
 from comms.keys import RC, SIM, Keys, uav_index, uav_node
 from comms.link import LinkShaper
 from comms.messages import Frame, MissionControl, OffloadBatch, TimeRequest, decode
-from comms.session import declare_presence, open_router
+from comms.session import declare_presence, open_router, watch_presence
 
 from .camera import Camera, Degradation
 from .world.geometry import CameraPose
@@ -143,6 +143,7 @@ class MissionHost:
                 self._entities.append(self.session.declare_queryable(self.keys.frames(i), self._frame_handler(i)))
             self._entities.append(self.session.declare_subscriber(self.keys.control(), self._on_control_sample))
             self._entities.append(declare_presence(self.session, self.keys.presence(SIM)))
+            self._entities.append(watch_presence(self.session, self.keys.all_presence(), self._on_presence))
         except Exception:
             self.close()
             raise
@@ -264,6 +265,15 @@ class MissionHost:
 
     def _on_lost(self, pid: str) -> None:
         log.error("%s vanished: the mission clock goes on without it", pid)
+
+    def _on_presence(self, key: str, alive: bool) -> None:
+        # A role started again by hand (an RC after a crash: the agents hold position and wait for it)
+        # takes its old place in the lockstep; time does not pass it until it has asked.
+        pid = self.keys.node_of(key, "presence")
+        if alive and pid in self.master.lost and pid not in self.master.participants and not self.ended.is_set():
+            self.master.lost.remove(pid)
+            self.master.add_participant(pid)
+            log.warning("%s is back: it rejoins the mission clock at %.3f s", pid, self.master.t)
 
     def _on_control_sample(self, sample) -> None:
         msg = decode(sample.payload.to_bytes(), str(sample.key_expr), MissionControl)

@@ -102,3 +102,58 @@ def test_lockstep_clock_and_camera_window(host):
         session.close()
     assert proc.wait(30) == 0, log_path.read_text()[-2000:]
     assert "mission clock stopped" in log_path.read_text()
+
+
+RC_ACTOR = """
+import sys, time
+from comms.clock import LockstepClock, ClockStopped
+from comms.keys import Keys
+from comms.session import open_client
+clock = LockstepClock(open_client(int(sys.argv[1])), Keys("default"), "rc")
+try:
+    while True:
+        clock.sleep(1.0)
+        print(f"{clock.now():.3f}", flush=True)
+except ClockStopped:
+    pass
+"""
+
+
+def test_a_participant_that_died_rejoins_when_it_comes_back(host, tmp_path):
+    from comms.clock import LockstepClock
+    from comms.keys import Keys
+    from comms.session import open_client
+
+    proc, port, log_path = host
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+    def start_rc(name):
+        out = open(tmp_path / name, "w")
+        return subprocess.Popen([sys.executable, "-c", RC_ACTOR, str(port)], cwd=ROOT, env=env, stdout=out,
+                                stderr=subprocess.STDOUT, start_new_session=True), tmp_path / name
+
+    session = open_client(port)
+    uav = LockstepClock(session, Keys("default"), "uav/0")
+    first, first_out = start_rc("rc1.out")
+    second = None
+    try:
+        uav.sleep(5.0)
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait(10)
+        uav.sleep(10.0)              # time goes on without the dead RC
+        assert "rc vanished" in log_path.read_text()
+        second, second_out = start_rc("rc2.out")
+        uav.sleep(30.0)              # and the new one is granted time again
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not second_out.read_text().strip():
+            time.sleep(0.2)
+        times = [float(x) for x in second_out.read_text().split()]
+        assert times and times[-1] > 10.0, second_out.read_text()
+        assert "rc is back" in log_path.read_text()
+    finally:
+        uav.close()
+        session.close()
+        for p in (first, second):
+            if p is not None and p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(10)
