@@ -132,6 +132,7 @@ class MissionHost:
         self.failed = False
         self.physics_wall_s = self.render_wall_s = 0.0
         self.grants = 0
+        self.gate_polls = 0         # steps the MAVLink gate held until a vehicle took in what was sent
         try:
             self.shaper = LinkShaper(self.session, self.keys, ChannelModel.from_config(config), self._positions)
             self.shaper.attach_local(SIM, lambda d: self._on_control(d.msg), MissionControl)
@@ -261,6 +262,7 @@ class MissionHost:
         # present mission time, before the step (the master asks again until it is all there).
         with self._sim_lock:
             ep.poll(self.sim.t)
+        self.gate_polls += 1
         return ep.applied_seq >= want
 
     def _on_lost(self, pid: str) -> None:
@@ -330,8 +332,9 @@ class MissionHost:
         self.master.stop()
         wall = time.monotonic() - wall0
         log.info("mission clock stopped at %.3f s after %.1f s wall (%.1fx real time): %d steps, physics %.1f s "
-                 "wall; %d frames rendered in %.1f s wall", self.master.t, wall, self.master.t / max(wall, 1e-9),
-                 self.grants, self.physics_wall_s, self.frames_served, self.render_wall_s)
+                 "wall; %d frames rendered in %.1f s wall; MAVLink gate took in input %d times",
+                 self.master.t, wall, self.master.t / max(wall, 1e-9), self.grants, self.physics_wall_s,
+                 self.frames_served, self.render_wall_s, self.gate_polls)
         return self.master.t
 
     def close(self) -> None:
