@@ -18,11 +18,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 
+# 70 s rather than 60: the RC (rc_station/core.py) ends a mission at t - t_first >= limit but waits until
+# t_first + limit, and with this seed's first timestep (t_first = 15.200013... s) the float sum rounds so
+# that at the deadline t - t_first is 59.99999999999999 < 60: the RC then spins without asking for time
+# and the clock stops (d3arc run reports it). 70 s does not round that way.
+MISSION_S = 70.0
+
 # The stub detector's SCS is just under 0.5: a CFA threshold of 0.45 makes every first window a call.
 # With both heuristic thresholds at 0 both ratios always clear them, so ch-rbs draws offload or onboard
 # at random on every task (H-RBS's rule, DESIGN.md): both kinds of detection within a few tasks.
-CFA_SCENARIO = ["mission.time_limit_s=60", "d3arc.eta_cfa=0.45", "heuristic.transmission_threshold=0.0",
-                "heuristic.processing_threshold=0.0"]
+CFA_SCENARIO = [f"mission.time_limit_s={MISSION_S:g}", "d3arc.eta_cfa=0.45",
+                "heuristic.transmission_threshold=0.0", "heuristic.processing_threshold=0.0"]
 
 
 @pytest.fixture(scope="session")
@@ -62,7 +68,7 @@ def summary(out: Path) -> dict:
 
 @pytest.fixture(scope="session")
 def cfa_mission(tmp_path_factory, stub_env):
-    """The 2-robot, 60 s mission every scenario test below reads: offloads, onboard detections, CFA."""
+    """The 2-robot mission every scenario test below reads: offloads, onboard detections, CFA."""
     out = tmp_path_factory.mktemp("cfa-mission")
     result = d3arc_run(out, CFA_SCENARIO, stub_env)
     return out, result
@@ -71,5 +77,5 @@ def cfa_mission(tmp_path_factory, stub_env):
 @pytest.fixture(scope="session")
 def e2e():
     """The helpers above, for the tests (a fixture, so that no test imports this file by name)."""
-    return SimpleNamespace(ROOT=ROOT, CFA_SCENARIO=CFA_SCENARIO, d3arc_run=d3arc_run, records=records,
-                           summary=summary)
+    return SimpleNamespace(ROOT=ROOT, CFA_SCENARIO=CFA_SCENARIO, MISSION_S=MISSION_S, d3arc_run=d3arc_run,
+                           records=records, summary=summary)

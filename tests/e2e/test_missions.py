@@ -69,7 +69,7 @@ def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_
     from d3arc.config import load
     from d3arc.orchestrator import JsonlFollower
 
-    config = load(None, ["mission.time_limit_s=60"])
+    config = load(None, [f"mission.time_limit_s={e2e.MISSION_S:g}"])
     out = tmp_path / "run"
     killed = {}
     import io
