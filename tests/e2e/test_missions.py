@@ -59,9 +59,12 @@ def test_same_scenario_and_seed_give_an_identical_mission_log(cfa_mission, tmp_p
     a, b = (out / "mission.jsonl").read_bytes(), (tmp_path / "mission.jsonl").read_bytes()
     if a != b:
         la, lb = a.decode().splitlines(), b.decode().splitlines()
-        first_diff = next((i for i, (x, y) in enumerate(zip(la, lb)) if x != y), min(len(la), len(lb)))
-        pytest.fail(f"mission.jsonl differs from line {first_diff + 1}:\n  {la[first_diff][:400] if first_diff < len(la) else '<end>'}"
-                    f"\n  {lb[first_diff][:400] if first_diff < len(lb) else '<end>'}")
+        i = next((i for i, (x, y) in enumerate(zip(la, lb)) if x != y), min(len(la), len(lb)))
+
+        def line(lines):
+            return lines[i][:400] if i < len(lines) else "<end>"
+
+        pytest.fail(f"mission.jsonl differs from line {i + 1}:\n  {line(la)}\n  {line(lb)}")
 
 
 def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_path, stub_env, e2e):
