@@ -169,6 +169,8 @@ class Agent:
         v.calibrate(same_clock)
         # Take-off is the autopilot's own manoeuvre: the agent sits in the mission clock meanwhile.
         v.call(link.takeoff(self.config.mission.altitude_m))
+        # Takes gimbal control and learns which gimbal command the vehicle takes, before the mission.
+        v.call(link.set_gimbal(0.0))
         home = link.home
         if home is None:
             raise RuntimeError("the autopilot never sent HOME_POSITION: cannot place the vehicle in the world")

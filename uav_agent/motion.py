@@ -38,8 +38,8 @@ TELEMETRY_TRIES = 20
 STAMP_SLACK_MS = 3
 IMMEDIATE_WALL_S = 0.2  # wall seconds a link call may take before it is taken to wait for the vehicle
 REQUEST_WALL_S = 5.0    # wall seconds a started request may take to leave MAVSDK
-SETTLE_WALL_S = 0.05    # wall seconds after a step's telemetry for the vehicle's answer to reach the caller
-POLL_SETTLE_WALL_S = 0.012  # the same when no request waits for an answer (two of the link's polls)
+ANSWER_WALL_S = 0.3     # wall seconds after a step for an answer to reach the link (under MAVSDK's 0.5 s retry)
+POLL_SETTLE_WALL_S = 0.012  # wall seconds for a link call to move on after a step (two of the link's polls)
 BRAKE_M_S2 = 3.0        # horizontal braking the in-flight guard counts on (PX4's MPC_ACC_HOR default)
 
 
@@ -67,6 +67,11 @@ class NotedClock:
 
     def _request(self, call, until: float):
         transport = self._link.transport
+        # What the agent sent is queued in MAVSDK and leaves from its thread: it must be counted in
+        # the note (so the gate waits for it), not slip out in the middle of the step.
+        deadline = time.monotonic() + REQUEST_WALL_S
+        while not self._link.messages_on_the_wire() and time.monotonic() < deadline:
+            time.sleep(0.0005)
         sent = transport.release(keep_holding=True)
         self._clock.set_note("mavlink_seq", sent)
         try:
@@ -146,11 +151,15 @@ class Vehicle:
             # ends the step, on the same socket: once that sample is in, only local hand-over is left.
             if self._period_ms:
                 self.sample()
-            # An answer to a request comes through MAVSDK's threads; what follows from telemetry or
-            # a heartbeat is seen by the link's 5 ms polls.
-            settle = SETTLE_WALL_S if self.link.requests_unanswered() else POLL_SETTLE_WALL_S
+            # The vehicle answers a request in the step that applied it (the gate applies it at the
+            # step's start), and the answer comes through MAVSDK's threads: wait for it, however
+            # long this machine takes; what follows from telemetry or a heartbeat is then seen by
+            # the link's 5 ms polls.
+            answer_deadline = time.monotonic() + ANSWER_WALL_S
+            while self.link.requests_unanswered() and not future.done() and time.monotonic() < answer_deadline:
+                time.sleep(0.001)
             try:
-                return future.result(settle)
+                return future.result(POLL_SETTLE_WALL_S)
             except concurrent.futures.TimeoutError:
                 pass
 
@@ -186,7 +195,10 @@ class Vehicle:
                 return self.runner.call(self.link.telemetry(after_ms=want, timeout_s=TELEMETRY_WALL_S))
             except AutopilotTimeout:
                 # Not produced yet (the stream's grid moved, or the vehicle has not stepped to now):
-                # let one period of mission time pass and take the first sample after it.
+                # let one period of mission time pass and take the first sample after it. Said, because
+                # the mission's timing then depends on this wait.
+                log.info("no telemetry stamped %d ms within %.1f s (wall): one telemetry period passes", want,
+                         TELEMETRY_WALL_S)
                 self.clock.sleep(max(self._period_ms, 1) / 1000.0)
         raise AutopilotTimeout(f"no telemetry stamped at {want} ms (last: {self.link.latest()})")
 

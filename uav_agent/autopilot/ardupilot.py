@@ -59,6 +59,8 @@ class ArduPilotLink(AutopilotLink):
         self._target_yaw_deg: float | None = None
         self._last_resend_ms = -10**9
         self._yaw_in_target = False  # set once CONDITION_YAW turns out unsupported
+        self._yaw_command_ok = False  # set once CONDITION_YAW has been accepted: later ones need no ack
+        self._mount_control = False
         self._on_sample.append(self._resend_target)
 
     def _check_flavour(self) -> None:
@@ -136,10 +138,13 @@ class ArduPilotLink(AutopilotLink):
         self._target_yaw_deg = float(yaw_deg)
         now = self.latest()
         self._send_target(now.time_boot_ms if now else 0)
-        if new_yaw and not self._yaw_in_target:
+        if new_yaw and self._yaw_command_ok:
+            self.command_nowait(MAV_CMD_CONDITION_YAW, yaw_deg % 360.0, 0.0, 0.0, 0.0)
+        elif new_yaw and not self._yaw_in_target:
             # param1 heading (0..360), param2 rate (0: the autopilot's default), param3 direction
             # (0: the shorter way), param4 0: absolute.
             result = await self.command_long(MAV_CMD_CONDITION_YAW, yaw_deg % 360.0, 0.0, 0.0, 0.0, check=False)
+            self._yaw_command_ok = result == 0
             if result == 3:  # UNSUPPORTED: carry the heading in the position target instead
                 log.info("autopilot %d has no CONDITION_YAW: yaw travels in the position target (mask %d)",
                          self.sysid, TYPE_MASK_POSITION_YAW)
@@ -149,15 +154,22 @@ class ArduPilotLink(AutopilotLink):
                 raise AutopilotError(f"autopilot {self.sysid}: CONDITION_YAW {MAV_RESULT.get(result, result)}"
                                      + self._recent_status())
 
-    async def set_gimbal(self, tilt_deg: float) -> None:
+    async def set_gimbal(self, tilt_deg: float, wait: bool = True) -> None:
+        tilt = max(0.0, min(90.0, float(tilt_deg)))
+        mount = (MAV_CMD_DO_MOUNT_CONTROL, -tilt, 0.0, 0.0, 0, 0, 0, MAV_MOUNT_MODE_MAVLINK_TARGETING)
+        if self._mount_control:
+            if wait:
+                await self.command_long(*mount)
+            else:
+                self.command_nowait(*mount)
+            return
         try:
-            await super().set_gimbal(tilt_deg)
+            await super().set_gimbal(tilt_deg, wait)
         except AutopilotError as exc:
             # A servo mount without the gimbal manager: the older mount command does the same.
             log.info("gimbal manager refused (%s); using DO_MOUNT_CONTROL", exc)
-            tilt = max(0.0, min(90.0, float(tilt_deg)))
-            await self.command_long(MAV_CMD_DO_MOUNT_CONTROL, -tilt, 0.0, 0.0, 0, 0, 0,
-                                    MAV_MOUNT_MODE_MAVLINK_TARGETING)
+            await self.command_long(*mount)
+            self._mount_control = True
 
     async def land(self, timeout_s: float = 120.0) -> None:
         self._target = None

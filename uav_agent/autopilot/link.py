@@ -29,11 +29,12 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 
 from . import ranges as ranges_mod
-from .transport import UdpRawTransport, parse_udpin
+from .transport import REQUEST_IDS, UdpRawTransport, parse_udpin
 from .types import AutopilotError, AutopilotTimeout, ObstacleRanges, RangeReading, Telemetry
 
 log = logging.getLogger("uav_agent.autopilot")
 
+MESSAGE_IDS = {"SET_POSITION_TARGET_LOCAL_NED": 84, "COMMAND_LONG": 76, "REQUEST_DATA_STREAM": 66}
 MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
               5: "IN_PROGRESS", 6: "CANCELLED"}
 MAV_FRAME_LOCAL_NED = 1
@@ -114,6 +115,7 @@ class AutopilotLink(abc.ABC):
         self._transport: UdpRawTransport | None = None
         self._requests_started = 0
         self._requests_answered = 0
+        self._messages_started: collections.Counter = collections.Counter()
         self._system = None
         self._direct: MavlinkDirect | None = None
         self._subscriptions: list[Any] = []
@@ -351,6 +353,15 @@ class AutopilotLink(abc.ABC):
         """Whether a request started is still waiting for the vehicle's answer."""
         return self._requests_answered < self._requests_started
 
+    def messages_on_the_wire(self) -> bool:
+        """Whether every message and request this link started has left MAVSDK (True without a
+        counting transport). A lockstep agent waits for it before it lets time pass."""
+        if self._transport is None:
+            return True
+        handed = self._transport.handed
+        return (self.requests_on_the_wire()
+                and all(handed[m] >= n for m, n in self._messages_started.items() if m not in REQUEST_IDS))
+
     def requests_on_the_wire(self) -> bool:
         """Whether every request started so far has left MAVSDK (always True without a counting transport)."""
         return self._transport is None or self._transport.requests_handed >= self._requests_started
@@ -435,8 +446,12 @@ class AutopilotLink(abc.ABC):
                 pass
 
     # ------------------------------------------------------------------ outgoing messages
-    def send_message(self, name: str, fields: dict[str, Any]) -> None:
-        """Send one MAVLink message to the autopilot now (queued by MAVSDK, returns at once)."""
+    def send_message(self, name: str, fields: dict) -> None:
+        """Send one MAVLink message to the autopilot now (queued by MAVSDK, returns at once; MAVSDK's
+        thread puts it on the wire a moment later: :meth:`messages_on_the_wire` says when)."""
+        msgid = MESSAGE_IDS.get(name)
+        if msgid is not None:
+            self._messages_started[msgid] += 1
         body = {"target_system": self._sysid, "target_component": 1, **fields}
         self._direct.send_message(MavlinkMessage(name, self._own_sysid, self._own_compid, self._sysid, 1,
                                                  json.dumps(body)))
@@ -513,16 +528,33 @@ class AutopilotLink(abc.ABC):
             return False
         return True
 
-    async def set_gimbal(self, tilt_deg: float) -> None:
-        """Gimbal tilt below the horizon, degrees (0 horizon .. 90 down), yaw following the body."""
+    def command_nowait(self, command: int, *params: float) -> None:
+        """COMMAND_LONG sent once, its ack not waited for: for a command the vehicle has accepted before,
+        so that asking for it again costs no round trip (and, in lockstep, no tick of mission time)."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self.send_message("COMMAND_LONG", {"command": command, "confirmation": 0,
+                                           **{f"param{i + 1}": (v if math.isfinite(v) else None)
+                                              for i, v in enumerate(p)}})
+
+    def _gimbal_params(self, tilt_deg: float) -> tuple[float, ...]:
         tilt = max(0.0, min(90.0, float(tilt_deg)))
+        return (-tilt, 0.0, math.nan, math.nan, GIMBAL_MANAGER_FLAGS_ROLL_LOCK | GIMBAL_MANAGER_FLAGS_PITCH_LOCK,
+                0.0, 0.0)
+
+    async def set_gimbal(self, tilt_deg: float, wait: bool = True) -> None:
+        """Gimbal tilt below the horizon, degrees (0 horizon .. 90 down), yaw following the body.
+
+        ``wait=False`` sends it without waiting for the ack once an earlier call has been accepted.
+        """
+        if not wait and self._gimbal_control:
+            self.command_nowait(MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, *self._gimbal_params(tilt_deg))
+            return
         if not self._gimbal_control:
             # Gimbal protocol v2: become the primary controller (-2: the sender), once; a manager
             # without control arbitration answers UNSUPPORTED, which is fine.
             await self.command_long(MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, -2, -2, -1, -1, 0, 0, 0, check=False)
-            self._gimbal_control = True
-        await self.command_long(MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -tilt, 0.0, math.nan, math.nan,
-                                GIMBAL_MANAGER_FLAGS_ROLL_LOCK | GIMBAL_MANAGER_FLAGS_PITCH_LOCK, 0.0, 0.0)
+        await self.command_long(MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, *self._gimbal_params(tilt_deg))
+        self._gimbal_control = True
 
     # ------------------------------------------------------------------ the flavour's part
     @abc.abstractmethod

@@ -20,6 +20,7 @@ whoever spoke last.
 
 from __future__ import annotations
 
+import collections
 import logging
 import socket
 import threading
@@ -73,6 +74,7 @@ class UdpRawTransport:
         self._sent = 0
         self._held: list[bytes] | None = None
         self.requests_handed = 0   # REQUEST_IDS packets MAVSDK has handed over (held or sent)
+        self.handed = collections.Counter()  # every packet MAVSDK has handed over, by message id
         self._closed = False
         self._handle = mavsdk_raw.subscribe_raw_bytes_to_be_sent(self._outgoing)
         self._thread = threading.Thread(target=self._incoming, name=f"mavlink-udp-{port}", daemon=True)
@@ -100,7 +102,9 @@ class UdpRawTransport:
 
     def _outgoing(self, data: bytes) -> None:
         with self._lock:
-            self.requests_handed += sum(1 for _, m in packet_headers(data) if m in REQUEST_IDS)
+            ids = [m for _, m in packet_headers(data)]
+            self.handed.update(ids)
+            self.requests_handed += sum(1 for m in ids if m in REQUEST_IDS)
             if self._held is not None:
                 self._held.append(data)
             else:
