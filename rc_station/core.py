@@ -226,7 +226,9 @@ class RcCore:
     def on_time(self, t: float) -> Outputs:
         """Called whenever time passes: ends the mission at the time limit (T_total > t_thr)."""
         out = Outputs()
-        if not self.ended and self.t_first is not None and t - self.t_first >= self.config.mission.time_limit_s:
+        # Compared with deadline() itself: t - t_first can round just below the limit at t == deadline(),
+        # and then the RC would wait for a time it already has, freezing the lockstep clock.
+        if not self.ended and t >= self.deadline():
             self.end(t, "time_limit")
             out.ended = True
         return out

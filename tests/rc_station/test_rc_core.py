@@ -226,3 +226,13 @@ def test_remote_detection_of_a_window_with_unreadable_frames():
 
     assert remote_scs(Half(), images) == ([0.5], 0.5)
     assert remote_scs(Half(), []) == ([], 0.0)
+
+
+def test_time_limit_ends_at_the_deadline_whatever_the_rounding():
+    # (start + 60) - start is 59.99999999999999 in floats for this start: the limit must still fire at the
+    # deadline, or the RC waits for a time it already has and the lockstep clock freezes.
+    start = 11.438111063522632
+    rc, _ = core("mission.time_limit_s=60")
+    rc.on_report(report(0, 0, start), start)
+    assert rc.deadline() - start < 60.0
+    assert rc.on_time(rc.deadline()).ended
