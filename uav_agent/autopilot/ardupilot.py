@@ -33,7 +33,6 @@ MAV_MOUNT_MODE_MAVLINK_TARGETING = 2
 RESEND_PERIOD_MS = 500
 # message id -> rate (Hz of the vehicle's clock): what this link reads, at a real autopilot's rates.
 STREAMS = {
-    0: 1.0,      # HEARTBEAT (sent anyway; asking does no harm)
     1: 1.0,      # SYS_STATUS
     24: 2.0,     # GPS_RAW_INT
     30: 20.0,    # ATTITUDE
@@ -42,7 +41,6 @@ STREAMS = {
     132: 10.0,   # DISTANCE_SENSOR
     242: 0.5,    # HOME_POSITION
     245: 1.0,    # EXTENDED_SYS_STATE
-    253: 1.0,    # STATUSTEXT (event-driven; accepted or not, harmless)
     285: 5.0,    # GIMBAL_DEVICE_ATTITUDE_STATUS
     330: 10.0,   # OBSTACLE_DISTANCE
 }
