@@ -155,8 +155,8 @@ class AutopilotLink(abc.ABC):
         udpin = parse_udpin(self.url)
         if udpin is not None:
             # Our own socket under MAVSDK, so that the packets it sends can be counted (lockstep gate).
-            await self._mavsdk.add_any_connection("raw://")
             self._transport = UdpRawTransport(self._mavsdk._mavsdk, *udpin)
+            await self._mavsdk.add_any_connection("raw://")
         else:
             await self._mavsdk.add_any_connection(self.url)
         self._system = await self._find_system(self.connect_timeout_s)
