@@ -18,11 +18,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 
-# 70 s rather than 60: the RC (rc_station/core.py) ends a mission at t - t_first >= limit but waits until
-# t_first + limit, and with this seed's first timestep (t_first = 15.200013... s) the float sum rounds so
-# that at the deadline t - t_first is 59.99999999999999 < 60: the RC then spins without asking for time
-# and the clock stops (d3arc run reports it). 70 s does not round that way.
-MISSION_S = 70.0
+# The 2-robot 60 s mission.
+MISSION_S = 60.0
 
 # The stub detector's SCS is just under 0.5: a CFA threshold of 0.45 makes every first window a call.
 # With both heuristic thresholds at 0 both ratios always clear them, so ch-rbs draws offload or onboard

@@ -181,3 +181,20 @@ def test_ctrl_c_ends_the_mission_with_a_summary_and_no_process_left(tmp_path, st
         except OSError:
             pass
     assert not left, f"processes of the mission still running: {left}"
+
+
+def test_default_mission_with_the_shipped_cnns_sees_the_fire(tmp_path, e2e):
+    """The real path: the committed Full and Quantized weights (no stub), fire site 0, 18 m from base
+    station 0, where the robots take off. The CNNs' confidences are what decide the mission."""
+    overrides = ["mission.fire_site=0", "mission.base_station_site=0", f"mission.time_limit_s={e2e.MISSION_S:g}"]
+    result = e2e.d3arc_run(tmp_path, overrides, {})
+    _ok(result)
+    s = e2e.summary(tmp_path)
+    assert s["end_reason"] in ("time_limit", "success"), s
+    scs = [r["scs"] for r in e2e.records(tmp_path) if r["type"] == "report" and r["task_k"] > 0]
+    # Real CNN outputs vary with the view (the stub scores every window alike), and from 18 m at least
+    # one window of the mission sees the fire clearly.
+    assert len(set(round(v, 6) for v in scs)) > 1, scs
+    assert max(scs) >= 0.5, scs
+    if s["success"]:
+        assert s["false_positive"] is not True
