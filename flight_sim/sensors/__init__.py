@@ -1,0 +1,1 @@
+"""flight_sim.sensors: range sensors (LiDAR) cast against the world."""
