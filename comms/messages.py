@@ -221,6 +221,9 @@ class MotionCommand(Message):
     ``position_m`` is a world ENU target, or an offset (dx east, dy north, dz up) from the robot's
     position when ``position_is_offset``; likewise ``yaw_deg`` is a heading or, with
     ``yaw_is_offset``, a change of heading. ``speed_factor`` multiplies the cruise speed (fv_CFA).
+    ``eta_prev`` (the cooperative SCS eta_{k-1}) and ``timestep_prev_s`` (T(k-1)) are the two parts of the
+    robot state S_k,r that only the RC knows, as it knew them when it issued the command; None where a
+    sender does not know them (the robot then uses its own last SCS and task time).
     """
     robot: int
     timestep: int
@@ -231,6 +234,8 @@ class MotionCommand(Message):
     gimbal_tilt_deg: float
     speed_factor: float = 1.0
     issued_at_s: float = 0.0
+    eta_prev: float | None = None
+    timestep_prev_s: float | None = None
 
 
 @message(2)
@@ -239,7 +244,7 @@ class ReadinessReport(Message):
 
     State: pose (``position_m``, ``yaw_deg``, ``gimbal_tilt_deg``), ``cpu_freq_ratio`` = f / f_max,
     ``distance_to_rc_m``, ``bandwidth_hz``, ``rate_bps``, ``prev_scs`` (eta_{k-1}), ``prev_elapsed_s``
-    (T(k-1)). Then the outcome of step k: ``decision`` (one of DECISIONS), ``scs`` (eta_k,r) and the
+    (T(k-1)), as the robot decided with them: the RC's, from the command, where it carried them. Then the outcome of step k: ``decision`` (one of DECISIONS), ``scs`` (eta_k,r) and the
     modelled times of the step on the mission clock; ``ready_at_s`` is when the robot became ready.
     """
     robot: int

@@ -6,7 +6,8 @@ depends only on what it is given: the same inputs give the same outputs and the 
 Timesteps (paper, System Model): a readiness report that arrives more than ``tl`` after the start
 t_k of the open timestep opens timestep k+1 and closes k (T(k) = t_{k+1} - t_k); a report within ``tl``
 joins k. Each ready robot gets its stage-1 decision at once, from what is known when it arrives
-(eta_{k-1}, T(k-1), its own last SCS), without waiting for the others. When k closes, its record is
+(eta_{k-1}, T(k-1), its own last SCS), without waiting for the others; its command carries eta_{k-1}
+and T(k-1) on, as the robot state needs them and only the RC knows them. When k closes, its record is
 written with R_k, eta_k = max of the SCS the reports of R_k carried (an offloaded window's SCS is the
 RC's own result, so the RC's term of the paper's max is in it), and rr_k:
     P_constr = max(0, eta_min - eta_k) + the bound violations of the commands issued at k,
@@ -304,7 +305,8 @@ class RcCore:
         tr.stats["hovers"] += int(hover)
         cmd = MotionCommand(robot=tr.robot, timestep=ts.k, position_m=tuple(float(v) for v in target),
                             position_is_offset=False, yaw_deg=heading, yaw_is_offset=False,
-                            gimbal_tilt_deg=float(action[4]), speed_factor=1.0, issued_at_s=float(t))
+                            gimbal_tilt_deg=float(action[4]), speed_factor=1.0, issued_at_s=float(t),
+                            eta_prev=float(ts.eta_prev), timestep_prev_s=float(ts.duration_prev_s))
         self.log({"type": "command", "t": t, "k": ts.k, "robot": tr.robot, "kind": "hover" if hover else "move",
                   "rc_state": state.vector().tolist(), "action": [float(a) for a in action],
                   "target": [float(v) for v in target], "heading_deg": heading, "ap": ap, "violation": violation,

@@ -59,6 +59,8 @@ class Task:
     tilt_deg: float
     in_cfa: bool = False
     speed_factor: float = 1.0
+    eta_prev: float | None = None         # the RC's eta_{k-1} and T(k-1), from the command (None: unknown)
+    timestep_prev_s: float | None = None
 
 
 @dataclass
@@ -75,6 +77,18 @@ class Progress:
     cfa_sent: int = 0
     cfa_joined: int = 0
     heard_cfa: set = field(default_factory=set)
+
+
+def previous_step(task: Task, progress: Progress) -> tuple[float, float, bool]:
+    """(eta_{k-1}, T(k-1)) for the robot state of ``task``, and whether they are the RC's.
+
+    The paper's eta_{k-1} is the cooperative SCS and T(k-1) the duration of the RC's previous timestep,
+    which only the RC knows. A command without them (an older or scripted RC) and the robot's own CFA
+    steps (no command at all) leave the robot with its own last SCS and task time.
+    """
+    if task.eta_prev is not None and task.timestep_prev_s is not None:
+        return float(task.eta_prev), float(task.timestep_prev_s), True
+    return progress.scs_prev, progress.elapsed_prev_s, False
 
 
 class Agent:
@@ -109,6 +123,7 @@ class Agent:
         self._end_lock = threading.Lock()
         self.end_reason = ""
         self._last_report: ReadinessReport | None = None
+        self._warned_no_rc_prev = False
         self._token = self._rc_watch = self._control_sub = None
 
     # ------------------------------------------------------------------------------ presence & control
@@ -234,7 +249,8 @@ class Agent:
         # own CFA steps, an RC timestep may not have caught up with them.
         k = max(cmd.timestep, self.progress.last_task + 1)
         return Task(k, tuple(float(v) for v in target), float(yaw), float(cmd.gimbal_tilt_deg),
-                    speed_factor=float(cmd.speed_factor or 1.0))
+                    speed_factor=float(cmd.speed_factor or 1.0), eta_prev=cmd.eta_prev,
+                    timestep_prev_s=cmd.timestep_prev_s)
 
     def _cfa_task(self) -> Task:
         now = self.vehicle.sample()
@@ -263,7 +279,13 @@ class Agent:
         res = draw_resources(cfg, self.robot, task.timestep)
         distance = math.dist(here, self.rc_position_m)
         rate = link_rate_bps(cfg, distance, res)
-        state = robot_state(cfg, res, yaw, tilt, distance, rate, self.progress.scs_prev, self.progress.elapsed_prev_s)
+        eta_prev, timestep_prev_s, from_rc = previous_step(task, self.progress)
+        if not from_rc and not task.in_cfa and not self._warned_no_rc_prev:
+            # Once: every later command from the same RC would say the same.
+            log.warning("command %d carries no eta_{k-1} / T(k-1): the robot state uses this robot's own "
+                        "last SCS and task time instead", task.timestep)
+            self._warned_no_rc_prev = True
+        state = robot_state(cfg, res, yaw, tilt, distance, rate, eta_prev, timestep_prev_s)
         action = choose_detection(self.policy, state, stream(cfg.mission.seed, "robot_choice", self.robot, task.timestep))
 
         # Sense for s (s / fv_CFA in a CFA): the window is what the camera saw over that period.
@@ -304,7 +326,7 @@ class Agent:
         report = self._ready_report(task.timestep, decision=decision, scs=scs, sample=move.final, res=res,
                                     distance=distance, rate=rate, motion_s=move.motion_s, sensing_s=s,
                                     computation_s=computation_s, transmission_s=transmission_s,
-                                    in_cfa=self.cfa_call is not None)
+                                    in_cfa=self.cfa_call is not None, prev=(eta_prev, timestep_prev_s))
         self._report(report)
         p = self.progress
         p.last_task, p.scs_prev, p.elapsed_prev_s = task.timestep, scs, elapsed
@@ -387,20 +409,22 @@ class Agent:
     # ------------------------------------------------------------------------------ reports
     def _ready_report(self, timestep: int, *, decision: str, scs: float, sample=None, res=None, distance=None,
                       rate=0.0, motion_s=0.0, sensing_s=0.0, computation_s=0.0, transmission_s=0.0,
-                      in_cfa=False) -> ReadinessReport:
+                      in_cfa=False, prev: tuple[float, float] | None = None) -> ReadinessReport:
         s = sample or self.vehicle.sample()
         here = self.frame.to_world(*s.position)
         res = res or draw_resources(self.config, self.robot, timestep)
         distance = math.dist(here, self.rc_position_m) if distance is None else distance
         if timestep == 0:
             rate = link_rate_bps(self.config, distance, res)
+        # The report carries the state the robot decided with, so that warm-up samples rebuild it.
+        prev_scs, prev_elapsed_s = prev if prev is not None else (self.progress.scs_prev, self.progress.elapsed_prev_s)
         return ReadinessReport(
             robot=self.robot, timestep=timestep, position_m=tuple(float(c) for c in here),
             yaw_deg=float(s.yaw_deg if math.isfinite(s.yaw_deg) else 0.0),
             gimbal_tilt_deg=float(s.gimbal_tilt_deg if math.isfinite(s.gimbal_tilt_deg) else 0.0),
             cpu_freq_ratio=res.cpu_freq_ratio(self.config), distance_to_rc_m=float(distance),
-            bandwidth_hz=res.bandwidth_hz, rate_bps=float(rate), prev_scs=self.progress.scs_prev,
-            prev_elapsed_s=self.progress.elapsed_prev_s, decision=decision, scs=float(scs),
+            bandwidth_hz=res.bandwidth_hz, rate_bps=float(rate), prev_scs=float(prev_scs),
+            prev_elapsed_s=float(prev_elapsed_s), decision=decision, scs=float(scs),
             motion_s=float(motion_s), sensing_s=float(sensing_s), computation_s=float(computation_s),
             transmission_s=float(transmission_s), ready_at_s=self.clock.now(), in_cfa=bool(in_cfa))
 

@@ -1,6 +1,7 @@
 """Messages: every schema round-trips; malformed, unknown and wrong-version input is dropped, logged
 once and counted, and never raises out of a subscriber callback (also over real Zenoh)."""
 
+import dataclasses
 import logging
 import threading
 
@@ -41,6 +42,18 @@ def clear_counter():
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda x: type(x).__name__)
 def test_round_trip(msg):
     assert m.decode(msg.encode()) == msg
+
+
+def test_motion_command_carries_the_rcs_eta_prev_and_timestep_prev():
+    cmd = m.MotionCommand(robot=0, timestep=7, position_m=(1.0, 2.0, 3.0), position_is_offset=False, yaw_deg=10.0,
+                          yaw_is_offset=False, gimbal_tilt_deg=45.0, eta_prev=0.62, timestep_prev_s=14.25)
+    back = m.decode(cmd.encode())
+    assert back == cmd and (back.eta_prev, back.timestep_prev_s) == (0.62, 14.25)
+    # A sender that does not know them says so with None, and the robot falls back to its own values.
+    assert m.decode(SAMPLES[0].encode()).eta_prev is None and SAMPLES[0].timestep_prev_s is None
+    # A command from a sender that knows them to be zero (k = 1) keeps them apart from "unknown".
+    zero = m.decode(dataclasses.replace(cmd, eta_prev=0.0, timestep_prev_s=0.0).encode())
+    assert zero.eta_prev == 0.0 and zero.timestep_prev_s == 0.0
 
 
 def test_encoding_is_compact():

@@ -46,6 +46,22 @@ def test_timesteps_group_reports_within_tl_and_close_with_their_reward():
     assert cmd2["rc_state"][6:] == [0.0, pytest.approx(10.0)]  # eta_{k-1}, T(k-1)
 
 
+def test_commands_carry_the_cooperative_eta_prev_and_timestep_prev():
+    rc, log = core()
+    first = rc.on_report(report(0, 0, 10.0), 10.0).commands[0]
+    assert (first.eta_prev, first.timestep_prev_s) == (0.0, 0.0)          # k = 1: no previous timestep
+    rc.on_report(report(1, 0, 10.1), 10.1)
+    rc.on_report(report(0, 1, 20.0, scs=0.3), 20.0)                       # k = 2 opens; k = 1 closes
+    rc.on_report(report(1, 1, 20.1, scs=0.5), 20.1)
+    cmd = rc.on_report(report(0, 2, 31.0, scs=0.1), 31.0).commands[0]    # k = 3 opens; k = 2 closes
+    k2 = of_type(log, "timestep")[-1]
+    # Robot 0's own last SCS (0.1) and task time are not what the robot state needs: the cooperative
+    # eta_2 = max(0.3, 0.5) and T(2) = 31.0 - 20.0 are.
+    assert k2["k"] == 2 and cmd.timestep == 3
+    assert cmd.eta_prev == pytest.approx(0.5) and cmd.timestep_prev_s == pytest.approx(11.0)
+    assert of_type(log, "command")[-1]["rc_state"][6:] == [cmd.eta_prev, cmd.timestep_prev_s]
+
+
 def test_commands_stay_in_range_and_geofence_and_are_deterministic():
     def run():
         rc, log = core()
