@@ -244,8 +244,11 @@ class ReadinessReport(Message):
 
     State: pose (``position_m``, ``yaw_deg``, ``gimbal_tilt_deg``), ``cpu_freq_ratio`` = f / f_max,
     ``distance_to_rc_m``, ``bandwidth_hz``, ``rate_bps``, ``prev_scs`` (eta_{k-1}), ``prev_elapsed_s``
-    (T(k-1)), as the robot decided with them: the RC's, from the command, where it carried them. Then the outcome of step k: ``decision`` (one of DECISIONS), ``scs`` (eta_k,r) and the
-    modelled times of the step on the mission clock; ``ready_at_s`` is when the robot became ready.
+    (T(k-1)), as the robot decided with them: the RC's, from the command, where it carried them. Then the
+    outcome of step k: ``decision`` (one of DECISIONS), ``scs`` (eta_k,r) and the modelled times of the step
+    on the mission clock; ``ready_at_s`` is when the robot became ready.
+    ``fire_share_max`` is the largest ground-truth fire share (``Frame.fire_share``) over the window's
+    frames, for evaluation only (false positives); None where there was no window (take-off) or no frame.
     """
     robot: int
     timestep: int
@@ -266,6 +269,7 @@ class ReadinessReport(Message):
     transmission_s: float
     ready_at_s: float
     in_cfa: bool = False
+    fire_share_max: float | None = None
 
 
 @message(3)

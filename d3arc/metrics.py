@@ -9,8 +9,9 @@ Definitions (the paper's metrics table, per mission):
 - ``tufd_s``: time until the first valid detection, from t_1 to the first report with SCS >= eta_min that is
   not known to be a false positive (None if there was none).
 - ``false_positive``: the mission ended in success while the fire was not in the view of the robot whose
-  confidence ended it. Ground truth reaches the RC only with offloaded windows (their frames' fire share);
-  for an onboard window it is unknown and the field is None.
+  confidence ended it. Ground truth is the window's largest fire share: the readiness report carries it for
+  every window (onboard or offloaded), an offloaded window's ``remote_detection`` too (the frames the RC
+  got); where neither has it (an older agent) the field is None.
 - ``mscs``: the mission's stable confidence score, read as the highest cooperative SCS eta_k it reached.
 - ``movement_time_s`` / ``computation_time_s`` / ``transmission_time_s``: summed over every robot's tasks,
   as the robots reported them (modelled computation and transmission, measured movement).
@@ -21,6 +22,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 from typing import Iterable
+
+
+def window_fire_share(frames) -> float | None:
+    """The largest ground-truth fire share over a window's frames (``comms.messages.Frame``), None if empty."""
+    return max((float(f.fire_share) for f in frames), default=None)
+
+
+def fire_in_view(fire_share_max: float | None) -> bool | None:
+    """Whether a window saw the fire at all (any flame pixel in any frame); None where it is unknown."""
+    return None if fire_share_max is None else fire_share_max > 0
 
 
 def read_log(path: str | Path) -> list[dict]:
@@ -37,17 +48,20 @@ def summarise(records: Iterable[dict]) -> dict:
     n_robots = start.get("robots", 0)
     reports = [r for r in records if r["type"] == "report"]
     timesteps = [r for r in records if r["type"] == "timestep"]
-    # Ground truth per (robot, task timestep) from offloaded windows.
+    # Ground truth per (robot, task timestep): the RC's view of an offloaded window, then the robot's own
+    # report, which has it for onboard windows as well (and the same frames for offloaded ones).
     fire_seen = {(r["robot"], r["task_k"]): r.get("fire_share_max") for r in records
                  if r["type"] == "remote_detection"}
+    for r in reports:
+        if r.get("fire_share_max") is not None:
+            fire_seen[(r["robot"], r["task_k"])] = r["fire_share_max"]
 
     t_first = end.get("t_first") if end else (timesteps[0]["t_start"] if timesteps else None)
     t_end = end["t"] if end else (timesteps[-1]["t_end"] if timesteps else None)
     duration = (t_end - t_first) if t_first is not None and t_end is not None else 0.0
 
     def in_view(rep: dict) -> bool | None:
-        share = fire_seen.get((rep["robot"], rep["task_k"]))
-        return None if share is None else share > 0
+        return fire_in_view(fire_seen.get((rep["robot"], rep["task_k"])))
 
     tufd = None
     for rep in reports:

@@ -167,7 +167,8 @@ class RcCore:
                   "cpu_freq_ratio": rep.cpu_freq_ratio, "bandwidth_hz": rep.bandwidth_hz, "rate_bps": rep.rate_bps,
                   "prev_scs": rep.prev_scs, "prev_elapsed_s": rep.prev_elapsed_s,
                   "motion_s": rep.motion_s, "sensing_s": rep.sensing_s, "computation_s": rep.computation_s,
-                  "transmission_s": rep.transmission_s, "ready_at_s": rep.ready_at_s, "in_cfa": tr.in_cfa})
+                  "transmission_s": rep.transmission_s, "ready_at_s": rep.ready_at_s, "in_cfa": tr.in_cfa,
+                  "fire_share_max": rep.fire_share_max})
         return out.extend(self._decide(tr, ts, scs, completed_task, t))
 
     def on_remote_detection(self, robot: int, timestep: int, confidences: Sequence[float], scs: float,

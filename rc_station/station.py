@@ -29,7 +29,7 @@ from comms.link import BROADCAST, Delivery
 from comms.messages import Cfa, LinkNotice, MissionControl, OffloadBatch, ReadinessReport
 from comms.session import declare_presence, watch_presence
 from d3arc.config import Config
-from d3arc.metrics import summarise, write_summary
+from d3arc.metrics import summarise, window_fire_share, write_summary
 
 from .core import Outputs, RcCore, remote_scs
 from .mission_log import MissionLog
@@ -51,8 +51,7 @@ def decode_frames(batch: OffloadBatch) -> tuple[list[np.ndarray], float | None]:
         img = cv2.imdecode(np.frombuffer(f.jpeg, np.uint8), cv2.IMREAD_COLOR)
         if img is not None:
             frames.append(img)
-    share = max((f.fire_share for f in batch.frames), default=None)
-    return frames, share
+    return frames, window_fire_share(batch.frames)
 
 
 class RcStation:

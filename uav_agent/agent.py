@@ -6,7 +6,8 @@ Per task (one motion command of the RC, or one step of its own while it answers 
     -> sense for s (33 frames; s / fv_CFA in a CFA) -> detect onboard (T_computation charged on the
     clock) or offload over the shaped link (T_transmission, the RC's full-CNN result)
     -> SCS (capped for a limited-detection robot) -> CFA broadcast if it is the best so far in
-    [eta_cfa, eta_min) -> readiness report with the state.
+    [eta_cfa, eta_min) -> readiness report with the state (and, for evaluation, the window's ground-truth
+    fire share, so that the RC can tell a false positive on an onboard window too).
 
 Everything the agent waits for, it waits for on the mission clock (lockstep in simulation), so that
 time passes for the others while it flies and senses, and never passes while it computes.
@@ -37,6 +38,7 @@ from d3arc.decision import (Bounds, CfaCall, CfaTracker, RobotAction, cfa_move, 
                             robot_state, should_join, stream, window_frames)
 from d3arc.decision.rng import link_rate_bps
 from d3arc.decision.timing import sensing_period_s
+from d3arc.metrics import window_fire_share
 
 from .geo import LocalFrame
 from .motion import Vehicle, fly, movement_time_limit_s
@@ -326,7 +328,8 @@ class Agent:
         report = self._ready_report(task.timestep, decision=decision, scs=scs, sample=move.final, res=res,
                                     distance=distance, rate=rate, motion_s=move.motion_s, sensing_s=s,
                                     computation_s=computation_s, transmission_s=transmission_s,
-                                    in_cfa=self.cfa_call is not None, prev=(eta_prev, timestep_prev_s))
+                                    in_cfa=self.cfa_call is not None, prev=(eta_prev, timestep_prev_s),
+                                    fire_share_max=window_fire_share(frames))
         self._report(report)
         p = self.progress
         p.last_task, p.scs_prev, p.elapsed_prev_s = task.timestep, scs, elapsed
@@ -409,7 +412,8 @@ class Agent:
     # ------------------------------------------------------------------------------ reports
     def _ready_report(self, timestep: int, *, decision: str, scs: float, sample=None, res=None, distance=None,
                       rate=0.0, motion_s=0.0, sensing_s=0.0, computation_s=0.0, transmission_s=0.0,
-                      in_cfa=False, prev: tuple[float, float] | None = None) -> ReadinessReport:
+                      in_cfa=False, prev: tuple[float, float] | None = None,
+                      fire_share_max: float | None = None) -> ReadinessReport:
         s = sample or self.vehicle.sample()
         here = self.frame.to_world(*s.position)
         res = res or draw_resources(self.config, self.robot, timestep)
@@ -426,7 +430,8 @@ class Agent:
             bandwidth_hz=res.bandwidth_hz, rate_bps=float(rate), prev_scs=float(prev_scs),
             prev_elapsed_s=float(prev_elapsed_s), decision=decision, scs=float(scs),
             motion_s=float(motion_s), sensing_s=float(sensing_s), computation_s=float(computation_s),
-            transmission_s=float(transmission_s), ready_at_s=self.clock.now(), in_cfa=bool(in_cfa))
+            transmission_s=float(transmission_s), ready_at_s=self.clock.now(), in_cfa=bool(in_cfa),
+            fire_share_max=fire_share_max)
 
     def _report(self, report: ReadinessReport) -> None:
         self.clock.send(RC, "state", report, timestep=report.timestep)

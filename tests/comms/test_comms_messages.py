@@ -20,7 +20,7 @@ SAMPLES = [
     m.ReadinessReport(robot=0, timestep=3, position_m=(1.0, 2.0, 3.0), yaw_deg=90.0, gimbal_tilt_deg=30.0,
                       cpu_freq_ratio=0.7, distance_to_rc_m=120.0, bandwidth_hz=2e7, rate_bps=3e7, prev_scs=0.4,
                       prev_elapsed_s=33.0, decision="offload", scs=0.55, motion_s=4.0, sensing_s=3.0,
-                      computation_s=0.0, transmission_s=4.6, ready_at_s=44.6),
+                      computation_s=0.0, transmission_s=4.6, ready_at_s=44.6, fire_share_max=0.012),
     m.Cfa(sender=2, timestep=5, position_m=(100.0, 200.0, 40.0), yaw_deg=180.0, confidence=0.6, sent_at_s=50.0),
     m.OffloadBatch(robot=0, timestep=3, frames=(FRAME, FRAME), charged_bytes=33 * 519_000, sent_at_s=40.0),
     m.DetectionResult(robot=0, timestep=3, source="rc", model="full", confidences=(0.1, 0.9), scs=0.5),
@@ -54,6 +54,13 @@ def test_motion_command_carries_the_rcs_eta_prev_and_timestep_prev():
     # A command from a sender that knows them to be zero (k = 1) keeps them apart from "unknown".
     zero = m.decode(dataclasses.replace(cmd, eta_prev=0.0, timestep_prev_s=0.0).encode())
     assert zero.eta_prev == 0.0 and zero.timestep_prev_s == 0.0
+
+
+def test_readiness_report_carries_the_windows_ground_truth():
+    rep = m.decode(SAMPLES[1].encode())
+    assert rep.fire_share_max == 0.012
+    assert m.decode(dataclasses.replace(rep, fire_share_max=0.0).encode()).fire_share_max == 0.0
+    assert m.decode(dataclasses.replace(rep, fire_share_max=None).encode()).fire_share_max is None  # take-off
 
 
 def test_encoding_is_compact():

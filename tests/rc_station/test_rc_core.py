@@ -1,22 +1,25 @@
 """The RC's mission logic, message by message, without a bus."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from comms.messages import Cfa, ReadinessReport
 from d3arc.config import load
-from d3arc.metrics import summarise
+from d3arc.metrics import fire_in_view, summarise, window_fire_share
 from rc_station.core import RcCore
 from rc_station.mission_log import MissionLog, encode
 
 
-def report(robot, task, t, scs=0.0, pos=(200.0, 200.0, 40.0), in_cfa=False, decision="full"):
+def report(robot, task, t, scs=0.0, pos=(200.0, 200.0, 40.0), in_cfa=False, decision="full", fire_share=None):
     return ReadinessReport(robot=robot, timestep=task, position_m=pos, yaw_deg=0.0, gimbal_tilt_deg=30.0,
                            cpu_freq_ratio=0.6, distance_to_rc_m=80.0, bandwidth_hz=20e6, rate_bps=60e6,
                            prev_scs=0.0, prev_elapsed_s=0.0, decision=decision if task else "", scs=scs,
                            motion_s=4.0 if task else 0.0, sensing_s=3.0 if task else 0.0,
                            computation_s=1.7 if task and decision != "offload" else 0.0,
-                           transmission_s=2.0 if decision == "offload" else 0.0, ready_at_s=t, in_cfa=in_cfa)
+                           transmission_s=2.0 if decision == "offload" else 0.0, ready_at_s=t, in_cfa=in_cfa,
+                           fire_share_max=fire_share)
 
 
 def core(*overrides, robots=2):
@@ -174,6 +177,33 @@ def test_false_positive_from_offloaded_ground_truth():
     s = summarise(log.records)
     assert s["success"] and s["false_positive"] is True and s["tufd_s"] is None
     assert s["transmission_time_s"] == pytest.approx(4.0) and s["robots"]["0"]["offloads"] == 2
+
+
+@pytest.mark.parametrize("deciding_share, false_positive", [(0.004, False), (0.0, True)])
+def test_false_positive_of_an_onboard_window_from_the_reports_ground_truth(deciding_share, false_positive):
+    rc, log = core()
+    rc.on_report(report(0, 0, 0.0), 0.0)
+    rc.on_report(report(0, 1, 10.0, scs=0.8, fire_share=0.02), 10.0)          # hover: the fire was in view
+    rc.on_report(report(0, 2, 20.0, scs=0.9, fire_share=deciding_share), 20.0)  # completes, on board
+    s = summarise(log.records)
+    assert s["success"] and s["false_positive"] is false_positive
+    assert of_type(log, "report")[-1]["fire_share_max"] == deciding_share
+    assert s["tufd_s"] == pytest.approx(10.0)  # the first reliable window saw the fire either way
+
+
+def test_onboard_window_without_the_fire_is_no_valid_first_detection():
+    rc, log = core()
+    rc.on_report(report(0, 0, 0.0), 0.0)
+    rc.on_report(report(0, 1, 10.0, scs=0.8, fire_share=0.0), 10.0)
+    rc.on_report(report(0, 2, 20.0, scs=0.9, fire_share=0.01), 20.0)
+    s = summarise(log.records)
+    assert s["false_positive"] is False and s["tufd_s"] == pytest.approx(20.0)
+
+
+def test_one_rule_for_onboard_and_offloaded_windows():
+    frames = [SimpleNamespace(fire_share=x) for x in (0.0, 0.003, 0.001)]
+    assert window_fire_share(frames) == 0.003 and window_fire_share([]) is None
+    assert (fire_in_view(0.003), fire_in_view(0.0), fire_in_view(None)) == (True, False, None)
 
 
 def test_mission_log_lines_are_canonical(tmp_path):
