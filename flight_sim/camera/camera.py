@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -22,7 +23,30 @@ from flight_sim.world.terrain import remap_points
 from .scene import (HAZE, HAZE_DISTANCE_M, SKY_HORIZON, SKY_ZENITH, TEXEL_M, scene_of, sun_vector)
 
 FAR_M = 3000.0
+LUT_W = 4096  # width of the tree look-up image (cv2.remap needs sides below SHRT_MAX)
 FLAME_PIXEL = 0.35  # a pixel counts as fire when flames make at least this share of its colour
+
+
+try:
+    _set_madvise_hugepage = np._core.multiarray._set_madvise_hugepage
+except AttributeError:  # numpy < 2
+    _set_madvise_hugepage = getattr(np.core.multiarray, "_set_madvise_hugepage", None)
+
+
+@contextmanager
+def _small_pages():
+    """Allocate without numpy's transparent-huge-page hint. A new pose's background is ~60 MB of new
+    memory while the pose cache fills; with the hint the kernel compacts memory to back it with huge
+    pages on first touch, which cost 150..200 ms of system time per full-HD pose (more than the
+    rendering); plain pages cost ~25 ms."""
+    if _set_madvise_hugepage is None:
+        yield
+        return
+    old = _set_madvise_hugepage(False)
+    try:
+        yield
+    finally:
+        _set_madvise_hugepage(old)
 
 
 def _small_matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -159,7 +183,8 @@ class Camera:
         key = (pose.x, pose.y, pose.z, pose.yaw_deg, pose.tilt_deg)
         bg = self._bg_cache.get(key)
         if bg is None:
-            bg = self._render_background(self.check_pose(pose))
+            with _small_pages():
+                bg = self._render_background(self.check_pose(pose))
             self._bg_cache[key] = bg
             if len(self._bg_cache) > 4:
                 self._bg_cache.popitem(last=False)
@@ -210,23 +235,28 @@ class Camera:
         KD = K * np.clip(1.0 - tf * (4.0 / self.fi), 0.0, 1.0)
         # The ground texture is uint8: fold its 1/255 into the gains. (Four-channel images: OpenCV's
         # resize is fastest there, and same-shape arithmetic beats numpy broadcasting several-fold.)
-        g1 = np.dstack([(hit[..., 0] - sc.x0) / TEXEL_M, (hit[..., 1] - sc.y0) / TEXEL_M, tf, KD / 255.0])
-        g2 = np.dstack([K / 255.0] * 3)
-        g1, g2, g3 = g1.astype(np.float32), g2.astype(np.float32), B.astype(np.float32)
+        # Texel coordinates as one two-channel map, which cv2.remap takes as is (splitting a
+        # four-channel full-size image costs more than scaling it up).
+        large = hi * wi > 400_000
+        gm = np.dstack([(hit[..., 0] - sc.x0) / TEXEL_M, (hit[..., 1] - sc.y0) / TEXEL_M]).astype(np.float32)
+        gt = (tf if large else np.dstack([tf, KD / 255.0])).astype(np.float32)
+        g2 = np.dstack([K / 255.0] * 3).astype(np.float32)
+        g3 = B.astype(np.float32)
         if s > 1:
             size = (wc * s, hc * s)
-            g1, g2, g3 = (cv2.resize(g, size, interpolation=cv2.INTER_LINEAR)[:hi, :wi] for g in (g1, g2, g3))
-        MX, MY, T, KD = cv2.split(np.ascontiguousarray(g1))
-        K3, B = np.ascontiguousarray(g2), np.ascontiguousarray(g3)
+            gm, gt, g2, g3 = (np.ascontiguousarray(cv2.resize(g, size, interpolation=cv2.INTER_LINEAR)[:hi, :wi])
+                              for g in (gm, gt, g2, g3))
+        T, KD = (gt, None) if large else cv2.split(gt)
+        K3, B = g2, g3
 
-        ground = self._sample_ground(sc, MX, MY, T)
+        ground = self._sample_ground(sc, gm, T)
         # Detail pattern close up (grain of the ground, needles of the crowns). It is fixed to the
         # image, not the world: the camera hovers while it senses, and a world-space lookup would cost
         # as much as the ground texture itself.
         # Large images leave the ground without it: two full-size passes for detail their 0.5 m
         # texture already has at the distances a full-HD view mostly shows.
         detail, detail3 = self._detail_screen(sc)
-        if MX.size <= 400_000:
+        if not large:
             KD *= detail - np.float32(1.0)
             K3 += cv2.merge([KD, KD, KD])
         colour = cv2.multiply(ground, K3, dtype=cv2.CV_32F)
@@ -234,20 +264,17 @@ class Camera:
         depth = T
         ids, lut, n_drawn = self._draw_trees(pose, sc, T)
         if n_drawn:
-            # lut row 0 is "no tree"; rows are (r, g, b, depth), tree colours carry their own haze. A
-            # tree pixel wins where it is nearer than the terrain. (np.take on 16-byte rows is several
-            # times faster than fancy indexing.)
-            idx = ids + 1
-            td = np.take(lut[:, 3].copy(), idx)
-            front = td < T
-            # Colours gathered as packed 8-bit RGBA words: a quarter of the memory traffic of floats.
-            rgba = np.clip(lut[:, :3] * 255.0 + 0.5, 0, 255).astype(np.uint8)
-            rgba = np.concatenate([rgba, np.zeros((len(rgba), 1), np.uint8)], 1).view(np.uint32).ravel()
-            c8 = np.take(rgba, idx).view(np.uint8).reshape(idx.shape + (4,))
-            rgb = cv2.cvtColor(c8, cv2.COLOR_RGBA2RGB).astype(np.float32)
+            # lut entry 0 is "no tree"; entries are (r, g, b, depth), tree colours carry their own haze.
+            # A tree pixel wins where it is nearer than the terrain. Colours are quantised to 8 bits as
+            # the sprites always were (the detail pattern then varies them per pixel).
+            rows = lut.shape[0] // LUT_W
+            td = cv2.remap(np.ascontiguousarray(lut[:, 3].reshape(rows, LUT_W)), ids, None, cv2.INTER_NEAREST)
+            front = cv2.compare(td, T, cv2.CMP_LT)
+            rgb8 = np.floor(np.clip(lut[:, :3] * 255.0 + 0.5, 0, 255)).astype(np.float32)
+            rgb = cv2.remap(rgb8.reshape(rows, LUT_W, 3), ids, None, cv2.INTER_NEAREST)
             rgb *= detail3
-            cv2.copyTo(rgb, front.view(np.uint8), colour)
-            depth = np.minimum(T, td)
+            cv2.copyTo(rgb, front, colour)
+            depth = cv2.min(T, td)
         return Background(colour, depth, pose, n_drawn)
 
     def _detail_screen(self, sc):
@@ -296,23 +323,26 @@ class Camera:
         r2 = (u[None, :] ** 2 + v[:, None] ** 2) / (self.wi / 2) ** 2
         return 1.0 - 0.12 * r2
 
-    def _sample_ground(self, sc, MX, MY, T) -> np.ndarray:
-        """Ground colour (0..255, uint8 or float) at texel coordinates; mip level by pixel footprint
-        (distance / focal length), blended between the two nearest levels per pixel on small images,
-        one level for the whole view on large ones."""
+    def _sample_ground(self, sc, MXY, T) -> np.ndarray:
+        """Ground colour (0..255, uint8 or float) at texel coordinates (a two-channel map, scaled in
+        place); mip level by pixel footprint (distance / focal length), blended between the two
+        nearest levels per pixel on small images, one level for the whole view on large ones."""
         n_lv = len(sc.levels)
 
         def level_of(t):
             return np.clip(np.log2(np.maximum(t / self.fi, 1e-6) * (1.0 / TEXEL_M)), 0, n_lv - 1.001)
-        if MX.size > 400_000:
+        if T.size > 400_000:
             # Large images: the footprint of the view's nearer part; the far part is hazed and the
             # texture's noise there reads as forest.
             level = int(np.clip(np.floor(np.percentile(level_of(T[::8, ::8]), 30) + 0.5), 0, n_lv - 1))
             if level:
                 scale = np.float32(1.0 / (2 ** level))
-                MX = MX * scale + (0.5 * scale - 0.5)
-                MY = MY * scale + (0.5 * scale - 0.5)
-            return cv2.remap(sc.levels[level], MX, MY, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                MXY *= scale
+                MXY += 0.5 * scale - 0.5
+            # Four-channel texture: OpenCV's remap has a vector path for it, twice as fast as three.
+            g = cv2.remap(sc.rgba_level(level), MXY, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            return cv2.cvtColor(g, cv2.COLOR_RGBA2RGB)
+        MX, MY = MXY[..., 0], MXY[..., 1]
         lv = level_of(T)
         lo = lv.astype(np.int32)
         frac = (lv - lo)[..., None]
@@ -340,7 +370,9 @@ class Camera:
         returns ids, colour and depth look-up tables (index 0 = no tree) and how many were drawn."""
         f = self.world.forest
         hi, wi = T.shape
-        ids = np.full((hi, wi), -1, np.int32)
+        # Ids as (x, y) into a look-up image, int16 pairs: cv2.remap then gathers colours and depths in
+        # one pass each (numpy's take converts every index to int64 first). 0 is "no tree".
+        ids = np.zeros((hi, wi, 2), np.int16)
         none = (ids, None, 0)
         if len(f) == 0:
             return none
@@ -438,29 +470,31 @@ class Camera:
         trunk = (size_px[k] > 1.5) & ~overhead
         g0 = (ground_uv * SH).astype(np.int64).tolist()
         g1 = (base_uv * SH).astype(np.int64).tolist()
+        code = [(i % LUT_W, i // LUT_W) for i in range(1, 3 * n + 1)]
         for j in np.argsort(-dist[k]).tolist():
             if not keep[j]:
                 continue
             tid = 3 * j
             if trunk[j]:
-                cv2.line(ids, g0[j], g1[j], tid + 2, thick[j], cv2.LINE_8, 2)
+                cv2.line(ids, g0[j], g1[j], code[tid + 2], thick[j], cv2.LINE_8, 2)
             if overhead[j]:
-                cv2.fillPoly(ids, [top[j]], tid, cv2.LINE_8, 2)
-                cv2.fillPoly(ids, [top_lit[j]], tid + 1, cv2.LINE_8, 2)
+                cv2.fillPoly(ids, [top[j]], code[tid], cv2.LINE_8, 2)
+                cv2.fillPoly(ids, [top_lit[j]], code[tid + 1], cv2.LINE_8, 2)
             else:
-                cv2.fillPoly(ids, [sil[j]], tid, cv2.LINE_8, 2)
+                cv2.fillPoly(ids, [sil[j]], code[tid], cv2.LINE_8, 2)
                 if has_lit[j]:
-                    cv2.fillPoly(ids, [lit_poly[j]], tid + 1, cv2.LINE_8, 2)
+                    cv2.fillPoly(ids, [lit_poly[j]], code[tid + 1], cv2.LINE_8, 2)
         haze = (1.0 - np.exp(-(dist[k] - 0.5 * R) / HAZE_DISTANCE_M))[:, None]
         rgb = sc.tree_rgb[k]
-        lut = np.zeros((3 * n + 1, 4), np.float32)
+        lut = np.zeros((-(-(3 * n + 1) // LUT_W) * LUT_W, 4), np.float32)
         lut[0, 3] = np.inf
-        lut[1::3, :3] = rgb * 0.75
-        lut[2::3, :3] = rgb * 1.6
-        lut[3::3, :3] = np.array([0.19, 0.13, 0.08], np.float32)
+        e = 3 * n + 1
+        lut[1:e:3, :3] = rgb * 0.75
+        lut[2:e:3, :3] = rgb * 1.6
+        lut[3:e:3, :3] = np.array([0.19, 0.13, 0.08], np.float32)
         for i in (1, 2, 3):
-            lut[i::3, :3] = lut[i::3, :3] * (1.0 - haze) + HAZE * haze
-        lut[1:, 3] = np.repeat(dist[k] - 0.5 * R, 3)
+            lut[i:e:3, :3] = lut[i:e:3, :3] * (1.0 - haze) + HAZE * haze
+        lut[1:e, 3] = np.repeat(dist[k] - 0.5 * R, 3)
         return ids, lut, int(keep.sum())
 
     # -- per frame -----------------------------------------------------------------------------------
@@ -477,6 +511,10 @@ class Camera:
     def render(self, pose: CameraPose, t: float, seed: int | None = None, index: int = 0) -> Frame:
         """One frame from ``pose`` at simulated time ``t``; ``seed`` (default the camera's) drives the
         sensor noise, so the same (pose, t, seed) gives the same image."""
+        with _small_pages():  # the first frame of a pose allocates its output layer and noise levels
+            return self._render(pose, t, seed, index)
+
+    def _render(self, pose: CameraPose, t: float, seed: int | None, index: int) -> Frame:
         bg = self.background(pose)
         seed = self.seed if seed is None else seed
         if bg.out_colour is None:
@@ -532,10 +570,10 @@ class Camera:
             mask[v0:v1, u0:u1] = fl >= FLAME_PIXEL
             share = float(mask.mean())
         gain = self._gain(t, share)
-        noise = self._noise(rng)
+        noise, sign = self._noise(rng, signed=False)
         if bg.sigma is None:
-            bg.sigma = self._sigma(bg.out_colour) * np.float32(self.degradation.noise)
-        out = noise * bg.sigma
+            bg.sigma = self._sigma(bg.out_colour, self.degradation.noise)
+        out = cv2.multiply(noise, bg.sigma, scale=sign)
         out += bg.out_colour
         if fire is not None:
             # The fire's pixels get the background's noise level: cheaper than a second noise model,
@@ -678,7 +716,10 @@ class Camera:
             ph, pw = -(-h // q), -(-w // q)
             pad = np.full((ph * q, pw * q), FAR_M, np.float32)
             pad[:h, :w] = bg.out_depth
-            pooled[q] = pad.reshape(ph, q, pw, q).min(axis=(1, 3))
+            # Rows first, then columns: numpy reduces over a middle axis with contiguous vector
+            # loops, and over the two axes at once element by element (~8x slower at full HD).
+            rows = pad.reshape(ph, q, pw * q).min(axis=1)
+            pooled[q] = rows.reshape(ph, pw, q).min(axis=2)
         return pooled[q]
 
     def _frame_rng(self, seed: int, t: float) -> np.random.Generator:
@@ -708,20 +749,21 @@ class Camera:
             img = img * (1.0 - 0.55 * veil) + veil * np.array([1.0, 0.97, 0.9], np.float32)
         # Sensor noise: read noise plus shot noise that grows with the signal.
         noise = self._noise(rng)
-        sigma = self._sigma(img) * np.float32(deg.noise / max(gain, 1e-3))
+        sigma = self._sigma(img, deg.noise / max(gain, 1e-3))
         noisy = noise * sigma
         noisy += img
         # convertScaleAbs saturates to 0..255; the abs only folds noise below black.
         return cv2.convertScaleAbs(noisy, alpha=255.0 * gain)
 
-    def _sigma(self, img: np.ndarray) -> np.ndarray:
-        """Sensor noise level per pixel and channel: read noise plus shot noise ~ sqrt(signal)."""
-        sq = cv2.sqrt(np.maximum(img, np.float32(0.0)).astype(np.float32, copy=False))
-        sq *= np.float32(0.018)
-        sq += np.float32(0.006)
+    def _sigma(self, img: np.ndarray, k: float = 1.0) -> np.ndarray:
+        """Sensor noise level per pixel and channel, times k: read noise plus shot noise ~ sqrt(signal)."""
+        sq = cv2.max(np.asarray(img, np.float32), 0.0)
+        cv2.sqrt(sq, dst=sq)
+        sq *= np.float32(0.018 * k)
+        sq += np.float32(0.006 * k)
         return sq
 
-    def _noise(self, rng) -> np.ndarray:
+    def _noise(self, rng, signed: bool = True):
         # Crops of a fixed bank of noise at a random offset and sign: drawing 6M normals per frame
         # would cost more than the rest of a full-HD frame.
         if self._noise_bank is None:
@@ -729,4 +771,7 @@ class Camera:
             self._noise_bank = bank_rng.standard_normal((self.height + 32, self.width + 32, 3), dtype=np.float32)
         dx, dy = rng.integers(0, 32, 2)
         n = self._noise_bank[dy:dy + self.height, dx:dx + self.width]
-        return n if rng.random() < 0.5 else -n
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        if not signed:  # the caller folds the sign into its product: no negated full-size copy
+            return n, sign
+        return n if sign > 0 else -n

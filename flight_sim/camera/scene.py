@@ -161,6 +161,14 @@ class Scene:
         fine = cv2.GaussianBlur(np.tile(fine, (3, 3)), (0, 0), 0.8)[256:512, 256:512]
         return (0.78 + 0.28 * up + 0.22 * (fine - 0.5) * 2).astype(np.float32)
 
+    def rgba_level(self, level: int) -> np.ndarray:
+        """A mip level with a fourth (zero) channel, made on first use: remapping four-channel 8-bit
+        images is about twice as fast as three-channel ones in OpenCV."""
+        cache = self.__dict__.setdefault("_rgba", {})
+        if level not in cache:
+            cache[level] = cv2.cvtColor(self.levels[level], cv2.COLOR_RGB2RGBA)
+        return cache[level]
+
     def level_for(self, footprint_m: float) -> int:
         lv = int(max(0, math.floor(math.log2(max(footprint_m, 1e-6) / TEXEL_M) + 0.5)))
         return min(lv, len(self.levels) - 1)
