@@ -270,9 +270,11 @@ class Camera:
             rows = lut.shape[0] // LUT_W
             td = cv2.remap(np.ascontiguousarray(lut[:, 3].reshape(rows, LUT_W)), ids, None, cv2.INTER_NEAREST)
             front = cv2.compare(td, T, cv2.CMP_LT)
-            rgb8 = np.floor(np.clip(lut[:, :3] * 255.0 + 0.5, 0, 255)).astype(np.float32)
-            rgb = cv2.remap(rgb8.reshape(rows, LUT_W, 3), ids, None, cv2.INTER_NEAREST)
-            rgb *= detail3
+            # Gathered as 8-bit RGBA, the fastest remap (a quarter of the memory traffic of floats).
+            rgba = np.zeros((lut.shape[0], 4), np.uint8)
+            rgba[:, :3] = np.clip(lut[:, :3] * 255.0 + 0.5, 0, 255)
+            c8 = cv2.remap(rgba.reshape(rows, LUT_W, 4), ids, None, cv2.INTER_NEAREST)
+            rgb = cv2.multiply(cv2.cvtColor(c8, cv2.COLOR_RGBA2RGB), detail3, dtype=cv2.CV_32F)
             cv2.copyTo(rgb, front, colour)
             depth = cv2.min(T, td)
         return Background(colour, depth, pose, n_drawn)
@@ -712,14 +714,20 @@ class Camera:
     def _pooled_depth(self, bg: Background, q: int) -> np.ndarray:
         pooled = bg.__dict__.setdefault("pooled", {})
         if q not in pooled:
-            h, w = bg.out_depth.shape
+            d = bg.out_depth
+            h, w = d.shape
             ph, pw = -(-h // q), -(-w // q)
-            pad = np.full((ph * q, pw * q), FAR_M, np.float32)
-            pad[:h, :w] = bg.out_depth
-            # Rows first, then columns: numpy reduces over a middle axis with contiguous vector
-            # loops, and over the two axes at once element by element (~8x slower at full HD).
-            rows = pad.reshape(ph, q, pw * q).min(axis=1)
-            pooled[q] = rows.reshape(ph, pw, q).min(axis=2)
+            # Rows first, then columns, as q element-wise minima of strided views: numpy's min over
+            # the block axes of a reshape runs element by element (10..20x slower at full HD). Only
+            # the partial last block is padded, not a full-size copy.
+            rows = np.full((ph, pw * q), FAR_M, np.float32)
+            for i in range(q):
+                r = d[i::q]
+                np.minimum(rows[:len(r), :w], r, out=rows[:len(r), :w])
+            out = rows[:, 0::q].copy()
+            for i in range(1, q):
+                np.minimum(out, rows[:, i::q], out=out)
+            pooled[q] = out
         return pooled[q]
 
     def _frame_rng(self, seed: int, t: float) -> np.random.Generator:
