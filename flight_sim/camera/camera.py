@@ -259,11 +259,12 @@ class Camera:
         if not large:
             KD *= detail - np.float32(1.0)
             K3 += cv2.merge([KD, KD, KD])
-        colour = cv2.multiply(ground, K3, dtype=cv2.CV_32F)
-        colour += B
         depth = T
         ids, lut, n_drawn = self._draw_trees(pose, sc, T)
-        if n_drawn:
+        if not n_drawn:
+            colour = cv2.multiply(ground, K3, dtype=cv2.CV_32F)
+            colour += B
+        else:
             # lut entry 0 is "no tree"; entries are (r, g, b, depth), tree colours carry their own haze.
             # A tree pixel wins where it is nearer than the terrain. Colours are quantised to 8 bits as
             # the sprites always were (the detail pattern then varies them per pixel).
@@ -273,9 +274,14 @@ class Camera:
             # Gathered as 8-bit RGBA, the fastest remap (a quarter of the memory traffic of floats).
             rgba = np.zeros((lut.shape[0], 4), np.uint8)
             rgba[:, :3] = np.clip(lut[:, :3] * 255.0 + 0.5, 0, 255)
-            c8 = cv2.remap(rgba.reshape(rows, LUT_W, 4), ids, None, cv2.INTER_NEAREST)
-            rgb = cv2.multiply(cv2.cvtColor(c8, cv2.COLOR_RGBA2RGB), detail3, dtype=cv2.CV_32F)
-            cv2.copyTo(rgb, front, colour)
+            c8 = cv2.cvtColor(cv2.remap(rgba.reshape(rows, LUT_W, 4), ids, None, cv2.INTER_NEAREST),
+                              cv2.COLOR_RGBA2RGB)
+            # Trees go into the texture and gain images, so that one full-size product makes both
+            # ground and tree colours: a tree pixel is its colour x detail3, with no haze term added.
+            cv2.copyTo(c8 if ground.dtype == np.uint8 else c8.astype(ground.dtype), front, ground)
+            cv2.copyTo(detail3, front, K3)
+            colour = cv2.multiply(ground, K3, dtype=cv2.CV_32F)
+            cv2.add(colour, B, dst=colour, mask=cv2.bitwise_not(front))
             depth = cv2.min(T, td)
         return Background(colour, depth, pose, n_drawn)
 
