@@ -233,10 +233,10 @@ class Camera:
         K = (1.0 - haze) * (1.0 - a) * vig
         B = (HAZE[None, None, :] * (haze * (1.0 - a))[..., None] + skyc * a[..., None]) * vig[..., None]
         KD = K * np.clip(1.0 - tf * (4.0 / self.fi), 0.0, 1.0)
-        # The ground texture is uint8: fold its 1/255 into the gains. (Four-channel images: OpenCV's
-        # resize is fastest there, and same-shape arithmetic beats numpy broadcasting several-fold.)
-        # Texel coordinates as one two-channel map, which cv2.remap takes as is (splitting a
-        # four-channel full-size image costs more than scaling it up).
+        # The ground texture is uint8: fold its 1/255 into the gains, K in three channels (same-shape
+        # arithmetic beats numpy broadcasting several-fold). Texel coordinates as one two-channel
+        # map, which cv2.remap takes as is (splitting a four-channel full-size image costs more than
+        # scaling it up).
         large = hi * wi > 400_000
         gm = np.dstack([(hit[..., 0] - sc.x0) / TEXEL_M, (hit[..., 1] - sc.y0) / TEXEL_M]).astype(np.float32)
         gt = (tf if large else np.dstack([tf, KD / 255.0])).astype(np.float32)
