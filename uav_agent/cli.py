@@ -115,7 +115,7 @@ def run(args, config) -> int:
         node = uav_node(args.id)
         lockstep = args.clock == "lockstep"
         clock = LockstepClock(session, keys, node) if lockstep else WallClock(session, keys, node)
-        vehicle = Vehicle(runner, link, clock)
+        vehicle = Vehicle(runner, link, clock, range_period_s=1.0 / config.sensing.lidar_rate_hz)
         agent = Agent(config, args.id, vehicle, clock, session, ZenohCamera(session, keys, args.id),
                       rc_position_m=args.rc_position, models_dir=args.models, detectors=detectors,
                       lockstep=lockstep)

@@ -114,13 +114,18 @@ class Vehicle:
     arrived last, makes the choice independent of how fast datagrams travel on a loaded machine.
     """
 
-    def __init__(self, runner: LinkRunner, link: AutopilotLink, clock, *, tick_s: float = 0.1):
+    def __init__(self, runner: LinkRunner, link: AutopilotLink, clock, *, tick_s: float = 0.1,
+                 range_period_s: float | None = None):
         self.runner, self.link, self.tick_s = runner, link, tick_s
         self.raw_clock = clock
         self.clock = NotedClock(clock, link)
         self.offset_ms = 0
         self._period_ms = 0
         self._phase_ms = 0
+        # The range sensors' grid: their period (the sensors' rate, from the scenario) and a phase taken
+        # from the first readings (None until some arrive); 0: unknown, the newest readings are used.
+        self._range_period_ms = int(round(range_period_s * 1000.0)) if range_period_s else 0
+        self._range_phase_ms: int | None = None
 
     def call(self, coro, timeout_s: float | None = 300.0):
         """Run a link coroutine to its end, letting mission time pass meanwhile.
@@ -184,12 +189,7 @@ class Vehicle:
 
     def sample(self) -> Telemetry:
         """Telemetry stamped at the current mission time (the last stream instant at or before it)."""
-        now = self.stamp_ms()
-        if self._period_ms:
-            # A few ms of slack: a stamp made by truncating float seconds may land a millisecond early.
-            want = now - (now - self._phase_ms) % self._period_ms - min(STAMP_SLACK_MS, self._period_ms // 2)
-        else:
-            want = now
+        want = self._grid_stamp_ms(self._period_ms, self._phase_ms) if self._period_ms else self.stamp_ms()
         for _ in range(TELEMETRY_TRIES):
             try:
                 return self.runner.call(self.link.telemetry(after_ms=want, timeout_s=TELEMETRY_WALL_S))
@@ -202,8 +202,34 @@ class Vehicle:
                 self.clock.sleep(max(self._period_ms, 1) / 1000.0)
         raise AutopilotTimeout(f"no telemetry stamped at {want} ms (last: {self.link.latest()})")
 
+    def _grid_stamp_ms(self, period_ms: int, phase_ms: int) -> int:
+        """The stamp to wait for: the last instant of a stream's grid at or before the current time,
+        less a few ms of slack (a stamp made by truncating float seconds may land a millisecond early)."""
+        now = self.stamp_ms()
+        return now - (now - phase_ms) % period_ms - min(STAMP_SLACK_MS, period_ms // 2)
+
     def ranges(self) -> ObstacleRanges:
-        return self.link.obstacle_ranges()
+        """The range readings of the last LiDAR instant at or before the current mission time.
+
+        As with :meth:`sample`, the newest readings to arrive would depend on how fast datagrams
+        travel on a loaded machine, and so would which moves the obstacle check suppresses."""
+        if not self._range_period_ms:
+            return self.link.obstacle_ranges()
+        if self._range_phase_ms is None:
+            newest = self.link.obstacle_ranges()
+            if not newest.readings:
+                return newest
+            # Learnt without letting time pass: waiting for a second reading here would make the
+            # number of clock ticks depend on how fast datagrams travel.
+            self._range_phase_ms = newest.time_boot_ms % self._range_period_ms
+            log.info("range sensors every %d ms (phase %d ms)", self._range_period_ms, self._range_phase_ms)
+        want = self._grid_stamp_ms(self._range_period_ms, self._range_phase_ms)
+        try:
+            return self.runner.call(self.link.wait_ranges(after_ms=want, timeout_s=TELEMETRY_WALL_S))
+        except AutopilotTimeout:
+            log.info("no range readings stamped %d ms within %.1f s (wall): using the newest", want,
+                     TELEMETRY_WALL_S)
+            return self.link.obstacle_ranges()
 
 
 @dataclass

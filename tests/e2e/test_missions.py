@@ -47,10 +47,6 @@ def test_cfa_is_called_and_another_robot_joins(cfa_mission, e2e):
     assert "CFA: robot" in result.stdout
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "runs agree up to the first move with an in-flight obstacle suppression (7.90 s in one run, 8.00 s "
-    "in the next): uav_agent/motion.py's in-flight check reads Vehicle.ranges(), the newest range "
-    "readings to arrive, not the ones stamped at the sample's time (link.wait_ranges exists)"))
 def test_same_scenario_and_seed_give_an_identical_mission_log(cfa_mission, tmp_path, stub_env, e2e):
     out, first = cfa_mission
     _ok(first)

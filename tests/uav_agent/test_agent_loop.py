@@ -230,7 +230,8 @@ def _lockstep_mission(tmp_path):
         rc_thread.start()
         clock = LockstepClock(agent_session, keys, "uav/0")
         try:
-            agent = Agent(config, 0, Vehicle(runner, link, clock), clock, agent_session,
+            vehicle = Vehicle(runner, link, clock, range_period_s=1.0 / config.sensing.lidar_rate_hz)
+            agent = Agent(config, 0, vehicle, clock, agent_session,
                           ZenohCamera(agent_session, keys, 0), rc_position_m=base_station,
                           detectors=ScriptedDetectors(), lockstep=True)
             agent.policy = ScriptedPolicy()
