@@ -15,6 +15,8 @@ import signal
 import sys
 import time
 
+from d3arc.config import add_scenario_options
+
 from .sim import Ports, Simulation
 
 log = logging.getLogger("flight_sim")
@@ -23,9 +25,7 @@ log = logging.getLogger("flight_sim")
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flight-sim", description=__doc__.split("\n\n")[0])
     p.add_argument("--vehicles", "-n", type=int, default=1, help="number of vehicles (1..16)")
-    p.add_argument("--scenario", default=None, help="scenario TOML file (d3arc configuration)")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one scenario field (repeatable)")
+    add_scenario_options(p)
     p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4", help="autopilot the vehicles imitate")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
     p.add_argument("--fast", action="store_true", help="run as fast as the CPU allows (benchmarks)")
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s flight-sim %(levelname)s %(message)s", stream=sys.stderr)
     from d3arc.config import ConfigError, load
     try:
-        config = load(args.scenario, args.set)
+        config = load(args.scenario, args.overrides)
     except (ConfigError, OSError) as e:
         print(f"flight-sim: {e}", file=sys.stderr)
         return 2

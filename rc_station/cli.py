@@ -9,7 +9,7 @@ import signal
 import sys
 from pathlib import Path
 
-from d3arc.config import ConfigError, load
+from d3arc.config import ConfigError, add_scenario_options, load
 from d3arc.decision import MissingNetworkError, needs_networks, rc_policy
 
 # The strategy of the default scenario while no trained networks ship (issue 6).
@@ -18,9 +18,7 @@ DEFAULT_STRATEGY_NOTE = "ch-rbs"
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rc-station", description="The D3ARC remote controller (RC) of one mission.")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the paper's values)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one scenario field (repeatable)")
+    add_scenario_options(p)
     p.add_argument("--mission", metavar="NAME", help="mission name (the Zenoh key namespace); overrides mission.name")
     p.add_argument("--out", metavar="DIR", help="where mission.jsonl and summary.json go (default: runs/<mission>)")
     p.add_argument("--models", metavar="DIR", default="models",

@@ -16,7 +16,7 @@ import logging
 import signal
 import sys
 
-from d3arc.config import ConfigError, load
+from d3arc.config import ConfigError, add_scenario_options, load
 
 from .autopilot import FLAVOURS, AutopilotError, default_url, open_link
 
@@ -38,9 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flavour", choices=sorted(FLAVOURS), default="px4", help="autopilot flavour (default px4)")
     p.add_argument("--sysid", type=int, help="MAVLink system id of the autopilot (default I+1 with the default "
                                              "URL, else the first autopilot heard)")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the built-in defaults)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one scenario value (repeatable)")
+    add_scenario_options(p)
     p.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
                    help="mission clock: lockstep with flight-sim's time master (simulation) or the wall clock")
     p.add_argument("--zenoh-port", type=int, default=None, help="Zenoh router port on loopback (default 7447)")

@@ -5,14 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..config import dumps, load
-
-
-def add_scenario_args(parser: argparse.ArgumentParser) -> None:
-    """The scenario file and ``--set`` overrides, shared by every command that takes a scenario."""
-    parser.add_argument("scenario", nargs="?", help="scenario TOML file (default: the built-in defaults)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="override one field, e.g. --set mission.robots=3 (repeatable)")
+from ..config import add_scenario_options, dumps, load
 
 
 def _show(args: argparse.Namespace) -> int:
@@ -25,6 +18,6 @@ def register(sub) -> None:
     config = sub.add_parser("config", help="inspect the scenario configuration")
     config_sub = config.add_subparsers(dest="config_command", required=True, metavar="ACTION")
     show = config_sub.add_parser("show", help="print the resolved configuration as TOML that loads back unchanged")
-    add_scenario_args(show)
+    add_scenario_options(show, flag=None)
     show.add_argument("--bare", action="store_true", help="omit the description comments")
     show.set_defaults(func=_show)

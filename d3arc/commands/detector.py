@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from ..config import load
-from .config import add_scenario_args
+from ..config import add_scenario_options
 
 DEFAULT_DATA = Path("out/detector-data")
 DEFAULT_WORK = Path("out/detector-train")
@@ -78,7 +78,7 @@ def register(sub) -> None:
     det_sub = det.add_subparsers(dest="detector_command", required=True, metavar="ACTION")
 
     ds = det_sub.add_parser("dataset", help="render labelled frames from the world in the D-Fire layout")
-    add_scenario_args(ds)
+    add_scenario_options(ds, flag=None)
     ds.add_argument("--out", default=str(DEFAULT_DATA), help="output folder (train/, val/, test/ inside)")
     ds.add_argument("--train-frames", type=int, default=3000)
     ds.add_argument("--val-frames", type=int, default=300)
@@ -88,7 +88,7 @@ def register(sub) -> None:
     ds.set_defaults(func=_dataset)
 
     tr = det_sub.add_parser("train", help="train the Full CNN, quantize it, write full.pt and quantized.pt")
-    add_scenario_args(tr)
+    add_scenario_options(tr, flag=None)
     tr.add_argument("--data", default=str(DEFAULT_DATA),
                     help="a D-Fire-layout folder (train/[val/] with images/ and labels/): ours or the real one")
     tr.add_argument("--weights", default=str(DEFAULT_WORK / "weights"),
@@ -104,7 +104,7 @@ def register(sub) -> None:
     tr.set_defaults(func=_train)
 
     ev = det_sub.add_parser("eval", help="measure both CNNs on a held-out split")
-    add_scenario_args(ev)
+    add_scenario_options(ev, flag=None)
     ev.add_argument("--data", default=str(DEFAULT_DATA), help="a D-Fire-layout folder")
     ev.add_argument("--split", default="test", help="split folder inside --data (default: test)")
     ev.add_argument("--weights", default=None, help="folder with full.pt and quantized.pt (default: shipped)")

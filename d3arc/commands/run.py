@@ -33,7 +33,7 @@ from pathlib import Path
 
 from ..config import dumps, load
 from ..orchestrator import JsonlFollower, Role, Supervisor
-from .config import add_scenario_args
+from ..config import add_scenario_options
 
 # Wall seconds the roles get to start: flight-sim's router must listen before clients can connect.
 ROUTER_START_S = 60.0
@@ -485,7 +485,7 @@ def _run(args: argparse.Namespace) -> int:
 def register(sub) -> None:
     p = sub.add_parser("run", help="run one mission: flight-sim, rc-station and N uav-agents as processes",
                        description=__doc__.split("\n\n")[0])
-    add_scenario_args(p)
+    add_scenario_options(p, flag=None)
     p.add_argument("--out", metavar="DIR", help="output folder (default: out/<mission name>-<seed>)")
     p.add_argument("--models", metavar="DIR", default="models",
                    help="trained networks for the d3arc/d3ar strategies (default: models)")

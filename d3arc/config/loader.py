@@ -8,6 +8,7 @@ caller gets either a whole valid :class:`Config` or a :class:`ConfigError`.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import tomllib
@@ -181,3 +182,16 @@ def dumps(config: Config, *, comments: bool = True) -> str:
             lines.append(tomli_w.dumps({f.name: getattr(section, f.name)}).rstrip("\n"))
         lines.append("")
     return "\n".join(lines)
+
+
+def add_scenario_options(parser: argparse.ArgumentParser, *, flag: str | None = "--scenario") -> None:
+    """The scenario file and ``--set`` overrides of every command that takes a scenario, parsed into
+    ``args.scenario`` and ``args.overrides`` (the arguments of :func:`load`). ``flag=None`` makes the
+    scenario a positional argument."""
+    help_file = "scenario TOML file (default: the paper's values)"
+    if flag is None:
+        parser.add_argument("scenario", nargs="?", help=help_file)
+    else:
+        parser.add_argument(flag, dest="scenario", metavar="FILE", default=None, help=help_file)
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="override one field, e.g. --set mission.robots=3 (repeatable)")

@@ -16,15 +16,15 @@ import sys
 import cv2
 import numpy as np
 
+from d3arc.config import add_scenario_options
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flight-sim", description="Tools for looking at the flight_sim world.")
     sub = p.add_subparsers(dest="tool", required=True, metavar="TOOL")
 
     def common(sp):
-        sp.add_argument("--config", help="scenario TOML (d3arc configuration); defaults otherwise")
-        sp.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="override one scenario field (repeatable)")
+        add_scenario_options(sp, flag="--config")
         sp.add_argument("--base-station", type=int, default=None, metavar="B",
                         help="base-station site (default: the scenario's mission.base_station_site)")
         sp.add_argument("-o", "--output", required=True, help="PNG file to write")
@@ -70,9 +70,9 @@ def _world(args, site, fire=True):
     from d3arc.config import ConfigError, load
     from flight_sim.world import World
 
-    overrides = list(args.set)
+    overrides = list(args.overrides)
     try:
-        config = load(args.config, overrides)
+        config = load(args.scenario, overrides)
     except ConfigError as exc:
         raise ToolError(str(exc)) from exc
     n_sites, n_bs = config.world.fire_sites, config.world.base_station_sites
@@ -87,7 +87,7 @@ def _world(args, site, fire=True):
         overrides.append(f"mission.base_station_site={args.base_station}")
     if not fire:
         overrides.append("mission.fire_enabled=false")
-    config = load(args.config, overrides)
+    config = load(args.scenario, overrides)
     return config, World.from_config(config)
 
 

@@ -60,6 +60,15 @@ class FireView:
         return self.in_view and self.visible_fraction > 0
 
 
+
+def _pick_site(key: str, index: int, count: int, seed: int, stream: int) -> int:
+    """The scenario's site index, or one drawn from the mission seed (its own stream) when it is -1."""
+    if index < 0:
+        index = int(np.random.default_rng([seed, stream]).integers(count))
+    if index >= count:
+        raise ValueError(f"{key} = {index} is out of range: valid sites are 0..{count - 1} (or -1 to draw one)")
+    return index
+
 class World:
     def __init__(self, terrain: Terrain, forest: Forest, *, size=(530.0, 530.0, 165.0),
                  fire_sites=(), base_station_sites=((10.0, 10.0, 0.0),), base_station_site: int = 0,
@@ -83,18 +92,8 @@ class World:
         w, m = config.world, config.mission
         terrain, forest, bs, sites = _static_world(w.seed, w.size_x_m, w.size_y_m, w.fire_sites,
                                                    w.base_station_sites, w.fire_height_m)
-        fire_site = m.fire_site
-        if fire_site < 0:
-            fire_site = int(np.random.default_rng([m.seed, 101]).integers(len(sites)))
-        if fire_site >= len(sites):
-            raise ValueError(f"mission.fire_site = {fire_site} is out of range: valid sites are "
-                             f"0..{len(sites) - 1} (or -1 to draw one)")
-        bs_site = m.base_station_site
-        if bs_site < 0:
-            bs_site = int(np.random.default_rng([m.seed, 102]).integers(len(bs)))
-        if bs_site >= len(bs):
-            raise ValueError(f"mission.base_station_site = {bs_site} is out of range: valid sites are "
-                             f"0..{len(bs) - 1} (or -1 to draw one)")
+        fire_site = _pick_site("mission.fire_site", m.fire_site, len(sites), m.seed, 101)
+        bs_site = _pick_site("mission.base_station_site", m.base_station_site, len(bs), m.seed, 102)
         fire = None
         if m.fire_enabled:
             fire = make_fire(sites, fire_site, w.fire_height_m, m.seed)
