@@ -47,7 +47,9 @@ def test_show_round_trips_with_overrides(tmp_path):
     assert c.mission.robots == 3 and c.mission.strategy == "h-rbs" and c.mission.name == "ridge"
     assert c.network.bandwidth_max_hz == 2.5e7 and c.d3arc.reward_mu == [1.0, 1.0, 1.0, 1.0]
     assert load(resolved) == load(scenario, ["network.bandwidth_max_hz=2.5e7", "mission.name=ridge"])
-    assert dumps(c, comments=False)  # bare form is TOML too
+    bare = tmp_path / "bare.toml"
+    bare.write_text(dumps(c, comments=False))
+    assert load(bare) == c                            # the form without comments loads back too
 
 
 @pytest.mark.parametrize("body, key, words", [
