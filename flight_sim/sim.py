@@ -144,17 +144,26 @@ class Simulation:
 
     # -- the step loop ---------------------------------------------------------------------------
     def step(self) -> None:
-        for v in self.vehicles:
-            v.step()
-        self.t += self.dt
-        self._frame += 1
-        if self._frame % 4 == 0 and len(self.vehicles) > 1:
-            self._check_collisions()
-        if self.t >= self._next_lidar:
-            self._next_lidar += self._lidar_period
-            if self._next_lidar <= self.t:
-                self._next_lidar = self.t + self._lidar_period
-            self._cast_lidar()
+        # What a frame sends goes out at its end, in order and several packets to a datagram: a
+        # sendto per packet was most of the link's cost. The step returns after all of it has left.
+        endpoints = self.endpoints
+        for ep in endpoints:
+            ep.hold()
+        try:
+            for v in self.vehicles:
+                v.step()
+            self.t += self.dt
+            self._frame += 1
+            if self._frame % 4 == 0 and len(self.vehicles) > 1:
+                self._check_collisions()
+            if self.t >= self._next_lidar:
+                self._next_lidar += self._lidar_period
+                if self._next_lidar <= self.t:
+                    self._next_lidar = self.t + self._lidar_period
+                self._cast_lidar()
+        finally:
+            for ep in endpoints:
+                ep.flush()
 
     def _check_collisions(self) -> None:
         """Two airframes closer than two body radii have hit each other: both crash."""

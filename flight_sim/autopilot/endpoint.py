@@ -137,6 +137,7 @@ class MavlinkEndpoint:
         self._last_hb_wall = time.monotonic()
         self._last_reject_text = 0.0
         self._wlock = threading.Lock()
+        self._holding = False
         self.applied_seq = 0     # packets applied from the companion, as the sender counts them
         self._seq_unwrapped: dict[tuple[int, int], int] = {}
         self.gcs_heartbeat_wall = 0.0
@@ -145,12 +146,26 @@ class MavlinkEndpoint:
     # -- plumbing --------------------------------------------------------------------------------
     def _write(self, buf: bytes) -> None:
         # The keepalive thread may send a heartbeat while the step loop sends: keep each packet's
-        # tlog stamp and bytes together.
+        # tlog stamp and bytes together, and its place in the queue.
         with self._wlock:
-            for link in self.links:
-                link.send(buf)
+            if self._holding:
+                for link in self.links:
+                    link.queue(buf)
+            else:
+                for link in self.links:
+                    link.send(buf)
             if self.tlog is not None:
                 self.tlog.write(self.unix_usec(), buf)
+
+    def hold(self) -> None:
+        """Queue outgoing packets until ``flush``, which sends them in order, several to a datagram."""
+        self._holding = True
+
+    def flush(self) -> None:
+        with self._wlock:
+            self._holding = False
+            for link in self.links:
+                link.flush()
 
     def unix_usec(self) -> int:
         return int((self.epoch_unix + self.v.t) * 1e6)

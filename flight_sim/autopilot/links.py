@@ -3,6 +3,10 @@
 A link binds 127.0.0.1:<bind_port> and sends to 127.0.0.1:<remote_port> (PX4 SITL's convention: the
 vehicle listens on 14580+i and sends to 14540+i) and to whoever else has spoken to it recently.
 Link health is a wall-clock matter; nothing here reads the simulation clock.
+
+Packets can be queued and sent several to a datagram (``queue`` then ``flush``), as ArduPilot SITL and
+MAVProxy do: every MAVLink parser (MAVSDK, pymavlink, QGroundControl) reads a datagram as a byte
+stream, and one sendto per physics frame instead of one per packet is most of what the link costs.
 """
 
 from __future__ import annotations
@@ -13,6 +17,9 @@ import time
 
 LOOPBACK = "127.0.0.1"
 PEER_TIMEOUT_S = 10.0
+# Below a 1500-byte Ethernet MTU less IP and UDP headers, so a link that leaves loopback never
+# fragments; a MAVLink 2 frame is at most 280 bytes, so each datagram still carries several.
+MAX_DATAGRAM = 1400
 
 
 class UdpLink:
@@ -28,6 +35,8 @@ class UdpLink:
         self._targets: list[tuple[str, int]] = [self.remote] if self.remote else []
         self.bytes_in = self.bytes_out = self.errors = 0
         self.last_rx_wall = 0.0
+        self._queued: list[bytes] = []
+        self._queued_len = 0
 
     def recv(self, max_packets: int = 256) -> list[bytes]:
         out = []
@@ -62,6 +71,20 @@ class UdpLink:
                 self.bytes_out += len(buf)
             except OSError:
                 self.errors += 1
+
+    def queue(self, buf: bytes) -> None:
+        """Send ``buf`` with the next ``flush``, after everything queued before it."""
+        if self._queued_len + len(buf) > MAX_DATAGRAM and self._queued:
+            self.flush()
+        self._queued.append(buf)
+        self._queued_len += len(buf)
+
+    def flush(self) -> None:
+        if self._queued:
+            buf = b"".join(self._queued)
+            self._queued.clear()
+            self._queued_len = 0
+            self.send(buf)
 
     def expire_peers(self) -> None:
         if self.peers:
