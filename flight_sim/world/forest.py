@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .geometry import ray_samples
+
 
 @dataclass(frozen=True)
 class Tree:
@@ -82,26 +84,20 @@ class Forest:
         """Indices of the trees whose footprint may touch any of the horizontal segment projections."""
         if len(self) == 0:
             return np.zeros(0, np.int64)
-        pts = []
-        step = self.CELL * 0.5
-        for o, d, L in zip(origins, dirs, lengths):
-            k = int(min(L, 4000.0) // step) + 2
-            s = np.linspace(0.0, min(L, 4000.0), k)
-            pts.append(o[None, :2] + s[:, None] * d[None, :2])
-        p = np.concatenate(pts)
+        ray, _, s = ray_samples(np.minimum(np.asarray(lengths, np.float64), 4000.0), self.CELL * 0.5)
+        p = origins[ray, :2] + s[:, None] * dirs[ray, :2]
         ci = np.floor((p[:, 0] - self._gx0) / self.CELL).astype(np.int64)
         cj = np.floor((p[:, 1] - self._gy0) / self.CELL).astype(np.int64)
-        cells = set()
-        for di in (-1, 0, 1):
-            for dj in (-1, 0, 1):
-                ii, jj = ci + di, cj + dj
-                ok = (ii >= 0) & (ii < self._nx) & (jj >= 0) & (jj < self._ny)
-                cells.update((jj[ok] * self._nx + ii[ok]).tolist())
-        if not cells:
-            return np.zeros(0, np.int64)
-        cells_arr = np.fromiter(cells, np.int64)
-        parts = [self._order[self._start[c]:self._start[c + 1]] for c in cells_arr]
-        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+        off = np.array([-1, 0, 1], np.int64)
+        ii = (ci[:, None] + off[None, :])[:, None, :]
+        jj = (cj[:, None] + off[None, :])[:, :, None]
+        ok = (ii >= 0) & (ii < self._nx) & (jj >= 0) & (jj < self._ny)
+        cells = np.unique((jj * self._nx + ii)[ok])
+        # The trees of those cells: one run of ``_order`` per cell.
+        lo, hi = self._start[cells], self._start[cells + 1]
+        n = hi - lo
+        pos = np.arange(int(n.sum())) + np.repeat(lo - (np.cumsum(n) - n), n)
+        return self._order[pos]
 
     def near_point(self, x: float, y: float, radius: float) -> np.ndarray:
         """Indices of trees with their trunk within ``radius`` of (x, y)."""
@@ -130,20 +126,33 @@ class Forest:
             return out
         # Rays x candidate trees; chunk the candidates so memory stays bounded for long sight lines.
         for s in range(0, idx.size, 4096):
-            k = idx[s:s + 4096]
-            t = self._intersect(o, d, k)
-            t[t > max_t[:, None]] = np.inf
-            out = np.minimum(out, t.min(axis=1))
+            ray, tree = self._pairs(o, d, max_t, idx[s:s + 4096])
+            t = self._intersect(o[ray], d[ray], tree)
+            t[t > max_t[ray]] = np.inf
+            np.minimum.at(out, ray, t)
         return out
 
+    def _pairs(self, o, d, max_t, k):
+        """(ray, tree) index pairs whose horizontal segment passes within the tree's footprint, the
+        only ones that can hit: every surface of a tree lies within max(crown, trunk radius) of its
+        axis. The margin is far above the rounding of the hit distances, so no hit is lost."""
+        dx, dy = d[:, 0:1], d[:, 1:2]
+        px, py = self.x[k][None] - o[:, 0:1], self.y[k][None] - o[:, 1:2]
+        a = dx * dx + dy * dy
+        u = np.clip((px * dx + py * dy) / np.where(a > 1e-12, a, np.inf), 0.0, max_t[:, None])
+        ex, ey = px - u * dx, py - u * dy
+        reach = np.maximum(self.crown_radius[k], self.trunk_radius[k])[None] + 1.0
+        ray, j = np.nonzero(ex * ex + ey * ey <= reach * reach)
+        return ray, k[j]
+
     def _intersect(self, o, d, k) -> np.ndarray:
-        """(rays, trees) matrix of first-hit distances (inf where none)."""
-        ox, oy, oz = (o[:, i:i + 1] for i in range(3))
-        dx, dy, dz = (d[:, i:i + 1] for i in range(3))
-        cx, cy, z0 = self.x[k][None], self.y[k][None], self.z[k][None]
-        H, cb = self.height[k][None], self.crown_base[k][None]
-        R, rt = self.crown_radius[k][None], self.trunk_radius[k][None]
-        best = np.full(np.broadcast_shapes(ox.shape, cx.shape), np.inf)
+        """First-hit distance of ray ``o[i], d[i]`` on tree ``k[i]`` for each i (inf where none)."""
+        ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
+        dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
+        cx, cy, z0 = self.x[k], self.y[k], self.z[k]
+        H, cb = self.height[k], self.crown_base[k]
+        R, rt = self.crown_radius[k], self.trunk_radius[k]
+        best = np.full(len(k), np.inf)
 
         def take(t, ok):
             nonlocal best

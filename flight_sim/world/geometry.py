@@ -1,4 +1,5 @@
-"""Camera pose geometry shared by the world's ground truth and the camera renderer.
+"""Camera pose geometry shared by the world's ground truth and the camera renderer, and the samples
+along rays that the terrain and the forest bound their ray casts with.
 
 A camera pose is a world position (ENU metres), the body yaw as NED heading in degrees (0 = north,
 clockwise) and the gimbal tilt below the horizon in degrees (0 = horizon, 90 = straight down). The
@@ -69,3 +70,15 @@ def pixel_rays(pose: CameraPose, width: int, height: int, hfov_deg: float, step:
     b = pose.basis()
     d = uu[..., None] * b[0] + vv[..., None] * b[1] + b[2]
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def ray_samples(lengths: np.ndarray, step: float):
+    """Distances ``s`` of points at most ``step`` apart from 0 to each length (what np.linspace(0, L,
+    L // step + 2) gives per ray, for all rays at once), with ``ray`` the ray of each sample and
+    ``first`` the index of each ray's first sample."""
+    k = (lengths // step).astype(np.int64) + 2
+    ray = np.repeat(np.arange(len(lengths)), k)
+    first = np.cumsum(k) - k
+    s = (np.arange(ray.size) - first[ray]) * (lengths / (k - 1))[ray]
+    s[first + k - 1] = lengths
+    return ray, first, s

@@ -12,6 +12,8 @@ import math
 import cv2
 import numpy as np
 
+from .geometry import ray_samples
+
 
 def _smooth_noise(rng: np.random.Generator, n: int, cell: int) -> np.ndarray:
     """Value noise in [0, 1] with features about ``cell`` grid steps wide (bicubic-upsampled lattice)."""
@@ -103,6 +105,9 @@ class Terrain:
         # so the bilinear blend of neighbouring bounds the marcher samples stays an upper bound.
         self._slope_blocks = cv2.dilate(g, np.ones((5, 5), np.uint8), borderType=cv2.BORDER_REPLICATE)
         self._block_m = B * self.spacing
+        # Highest ground of each block and its 8 neighbours: an upper bound near any point of the block.
+        top = pad(h).reshape(by, B, bx, B).max(axis=(1, 3))
+        self._block_top = cv2.dilate(top, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
         up = np.repeat(np.repeat(self._slope_blocks, B, axis=0), B, axis=1)[:ny, :nx]
         self._height_slope = np.ascontiguousarray(np.dstack([self.heights, up]).astype(np.float32))
 
@@ -180,6 +185,9 @@ class Terrain:
         result = np.full(n, np.inf)
         t_prev = t0.copy()
         t_last = t0.copy()
+        short = np.nonzero(max_t <= self.CLEAR_CHECK_M)[0]
+        if short.size:
+            never[short] |= self._clear_above(o[short], d[short], max_t[short])
         idx = np.nonzero(~never & (t0 <= max_t))[0]
         # Working state in grid units (x, y) and metres (z), compacted as rays finish.
         inv = 1.0 / self.spacing
@@ -243,6 +251,21 @@ class Terrain:
             result[cross] = hi
         result[result > max_t] = np.inf
         return result
+
+    # Rays up to this long (LiDAR beams) are first checked for clearing all ground near them; longer
+    # ones (camera sight lines) seldom do and would cost more to check than to march.
+    CLEAR_CHECK_M = 200.0
+
+    def _clear_above(self, o, d, L) -> np.ndarray:
+        """Rays whose whole segment stays a metre or more above the highest ground near it (level
+        beams over the canopy): the marcher could not find a hit on them, so they skip it. Samples
+        every half block, each bounded by its block's 3 x 3 neighbourhood, cover the segment."""
+        ray, first, s = ray_samples(L, 0.5 * self._block_m)
+        nby, nbx = self._block_top.shape
+        bx = np.clip((o[ray, 0] + s * d[ray, 0] - self.x0) // self._block_m, 0, nbx - 1).astype(np.int64)
+        by = np.clip((o[ray, 1] + s * d[ray, 1] - self.y0) // self._block_m, 0, nby - 1).astype(np.int64)
+        top = np.maximum.reduceat(self._block_top[by, bx], first)
+        return np.minimum(o[:, 2], o[:, 2] + L * d[:, 2]) > top + 1.0
 
     def _finish_by_sampling(self, o, d, t, t_prev, max_t, active, result, step) -> None:
         """Rays the marcher did not settle (grazing a cliff): dense samples from where they stopped."""
