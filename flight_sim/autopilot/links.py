@@ -11,6 +11,7 @@ stream, and one sendto per physics frame instead of one per packet is most of wh
 
 from __future__ import annotations
 
+import select
 import socket
 import struct
 import time
@@ -30,6 +31,8 @@ class UdpLink:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
         self.sock.bind((LOOPBACK, bind_port))
         self.sock.setblocking(False)
+        self._poll = select.poll()
+        self._poll.register(self.sock, select.POLLIN)
         self.remote = (LOOPBACK, remote_port) if remote_port else None
         self.peers: dict[tuple[str, int], float] = {}
         self._targets: list[tuple[str, int]] = [self.remote] if self.remote else []
@@ -39,6 +42,9 @@ class UdpLink:
         self._queued_len = 0
 
     def recv(self, max_packets: int = 256) -> list[bytes]:
+        # Mostly nothing is waiting: asking costs a fraction of a failed recvfrom of a 64 KiB buffer.
+        if not self._poll.poll(0):
+            return []
         out = []
         for _ in range(max_packets):
             try:
