@@ -92,7 +92,9 @@ class Forest:
         ii = (ci[:, None] + off[None, :])[:, None, :]
         jj = (cj[:, None] + off[None, :])[:, :, None]
         ok = (ii >= 0) & (ii < self._nx) & (jj >= 0) & (jj < self._ny)
-        cells = np.unique((jj * self._nx + ii)[ok])
+        hit = np.zeros(self._nx * self._ny, bool)
+        hit[(jj * self._nx + ii)[ok]] = True
+        cells = np.flatnonzero(hit)
         # The trees of those cells: one run of ``_order`` per cell.
         lo, hi = self._start[cells], self._start[cells + 1]
         n = hi - lo

@@ -129,6 +129,8 @@ class Terrain:
 
     def height(self, x, y):
         """Bilinear height at world (x, y); beyond the grid the border height is held."""
+        if type(x) is float and type(y) is float and math.isfinite(x + y):
+            return self._height_at(x, y)
         gx, gy = self._grid(x, y)
         ny, nx = self.heights.shape
         gx = np.clip(gx, 0.0, nx - 1.000001)
@@ -141,6 +143,19 @@ class Terrain:
         bot = h[j + 1, i] * (1 - fx) + h[j + 1, i + 1] * fx
         out = top * (1 - fy) + bot * fy
         return float(out) if out.ndim == 0 else out
+
+    def _height_at(self, x: float, y: float) -> float:
+        """``height`` of one point in plain floats, the same arithmetic without numpy's per-call cost
+        (the physics asks for the ground under each vehicle every frame)."""
+        ny, nx = self.heights.shape
+        gx = min(max((x - self.x0) / self.spacing, 0.0), nx - 1.000001)
+        gy = min(max((y - self.y0) / self.spacing, 0.0), ny - 1.000001)
+        i, j = int(gx), int(gy)
+        fx, fy = gx - i, gy - j
+        h = self.heights.item
+        top = h(j, i) * (1 - fx) + h(j, i + 1) * fx
+        bot = h(j + 1, i) * (1 - fx) + h(j + 1, i + 1) * fx
+        return top * (1 - fy) + bot * fy
 
     def lookup32(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Fast float32 bilinear height for the ray marcher (OpenCV remap on a 1 x N map)."""
