@@ -61,13 +61,18 @@ class RateControl:
                integrate: bool = True) -> tuple[float, float, float]:
         ix, iy, iz = self.inertia
         p, q, r = rates
-        out = []
-        for k in range(3):
-            err = sp[k] - rates[k]
-            d = (rates[k] - self._prev[k]) / dt
-            if integrate:
-                self.integ[k] = max(-3.0, min(3.0, self.integ[k] + self.ki[k] * err * dt))
-            out.append(self.kp[k] * err + self.integ[k] - self.kd[k] * d)
+        # The three axes written out: this runs every physics frame, where a loop over lists costs
+        # more than the arithmetic.
+        kp, ki, kd, integ = self.kp, self.ki, self.kd, self.integ
+        pp, pq, pr = self._prev
+        ep, eq, er = sp[0] - p, sp[1] - q, sp[2] - r
+        if integrate:
+            integ[0] = max(-3.0, min(3.0, integ[0] + ki[0] * ep * dt))
+            integ[1] = max(-3.0, min(3.0, integ[1] + ki[1] * eq * dt))
+            integ[2] = max(-3.0, min(3.0, integ[2] + ki[2] * er * dt))
+        ux = kp[0] * ep + integ[0] - kd[0] * ((p - pp) / dt)
+        uy = kp[1] * eq + integ[1] - kd[1] * ((q - pq) / dt)
+        uz = kp[2] * er + integ[2] - kd[2] * ((r - pr) / dt)
         self._prev = rates
         # Gyroscopic term w x I w keeps fast yawing from coupling into roll/pitch.
-        return (ix * out[0] + (iz - iy) * q * r, iy * out[1] + (ix - iz) * p * r, iz * out[2] + (iy - ix) * p * q)
+        return (ix * ux + (iz - iy) * q * r, iy * uy + (ix - iz) * p * r, iz * uz + (iy - ix) * p * q)
