@@ -204,6 +204,8 @@ class Terrain:
         if short.size:
             never[short] |= self._clear_above(o[short], d[short], max_t[short])
         idx = np.nonzero(~never & (t0 <= max_t))[0]
+        if idx.size == 0:
+            return result
         # Working state in grid units (x, y) and metres (z), compacted as rays finish.
         inv = 1.0 / self.spacing
         gx = ((o[idx, 0] - self.x0) * inv).astype(np.float32)
