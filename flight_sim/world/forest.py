@@ -37,6 +37,8 @@ class Forest:
         self.crown_base = np.asarray(crown_base, np.float64).ravel()
         self.crown_radius = np.asarray(crown_radius, np.float64).ravel()
         self.trunk_radius = np.asarray(trunk_radius, np.float64).ravel()
+        # Highest point of each tree: the crown's apex, or the trunk's top where it pokes into the crown.
+        self._top = self.z + np.maximum(self.height, self.crown_base + 0.5)
         if len(self) and self.crown_radius.max() > self.CELL:
             raise ValueError(f"crown radius {self.crown_radius.max():.1f} m exceeds the grid cell {self.CELL} m")
         self._build_index()
@@ -126,12 +128,20 @@ class Forest:
         idx = self.near_segments(o, d, max_t)
         if idx.size == 0:
             return out
+        # Rays that stay above the highest tree top near any of them (LiDAR over the canopy) meet
+        # nothing; the margin is far above the rounding of the hit heights.
+        with np.errstate(invalid="ignore"):       # an endless level ray: inf * 0, not taken
+            low = np.where(d[:, 2] < 0.0, o[:, 2] + max_t * d[:, 2], o[:, 2])
+        live = np.nonzero(low <= self._top[idx].max() + 1.0)[0]
+        if live.size == 0:
+            return out
+        o, d, max_t = o[live], d[live], max_t[live]
         # Rays x candidate trees; chunk the candidates so memory stays bounded for long sight lines.
         for s in range(0, idx.size, 4096):
             ray, tree = self._pairs(o, d, max_t, idx[s:s + 4096])
             t = self._intersect(o[ray], d[ray], tree)
             t[t > max_t[ray]] = np.inf
-            np.minimum.at(out, ray, t)
+            np.minimum.at(out, live[ray], t)
         return out
 
     def _pairs(self, o, d, max_t, k):

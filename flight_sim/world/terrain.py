@@ -189,6 +189,12 @@ class Terrain:
         d = np.asarray(dirs, np.float64).reshape(-1, 3)
         n = len(o)
         max_t = np.broadcast_to(np.asarray(max_t, np.float64), (n,)).copy()
+        clear = np.zeros(n, bool)
+        short = np.nonzero(max_t <= self.CLEAR_CHECK_M)[0]
+        if short.size:
+            clear[short] = self._clear_above(o[short], d[short], max_t[short])
+            if clear.all():
+                return np.full(n, np.inf)
         above = o[:, 2] > self.h_max
         down = d[:, 2] < -1e-12
         # Start where the ray enters the slab below the highest peak.
@@ -197,15 +203,11 @@ class Terrain:
             t0 = np.maximum(t0, np.asarray(t_start, np.float64))
         a_all = np.hypot(d[:, 0], d[:, 1])
         never = (above & ~down) | (self.lipschitz * a_all - d[:, 2] <= 0) & (o[:, 2] > self.height(o[:, 0], o[:, 1]))
+        never |= clear
         result = np.full(n, np.inf)
         t_prev = t0.copy()
         t_last = t0.copy()
-        short = np.nonzero(max_t <= self.CLEAR_CHECK_M)[0]
-        if short.size:
-            never[short] |= self._clear_above(o[short], d[short], max_t[short])
         idx = np.nonzero(~never & (t0 <= max_t))[0]
-        if idx.size == 0:
-            return result
         # Working state in grid units (x, y) and metres (z), compacted as rays finish.
         inv = 1.0 / self.spacing
         gx = ((o[idx, 0] - self.x0) * inv).astype(np.float32)
