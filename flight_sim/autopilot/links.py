@@ -4,9 +4,9 @@ A link binds 127.0.0.1:<bind_port> and sends to 127.0.0.1:<remote_port> (PX4 SIT
 vehicle listens on 14580+i and sends to 14540+i) and to whoever else has spoken to it recently.
 Link health is a wall-clock matter; nothing here reads the simulation clock.
 
-Packets can be queued and sent several to a datagram (``queue`` then ``flush``), as ArduPilot SITL and
-MAVProxy do: every MAVLink parser (MAVSDK, pymavlink, QGroundControl) reads a datagram as a byte
-stream, and one sendto per physics frame instead of one per packet is most of what the link costs.
+Packets can be queued and sent several to a datagram (``queue`` then ``flush``): MAVLink parsers
+(MAVSDK, pymavlink, QGroundControl) read a datagram as a byte stream, and one sendto per physics frame
+instead of one per packet saves most of what the link costs.
 """
 
 from __future__ import annotations
