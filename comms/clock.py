@@ -94,15 +94,19 @@ class Clock:
         self.sleep_until(self.now() + max(0.0, float(dt)))
 
     def wait_for(self, predicate: Callable[[Delivery], bool] | type | None = None,
-                 timeout_s: float | None = None) -> Delivery | None:
+                 timeout_s: float | None = None, *, until_s: float | None = None) -> Delivery | None:
         """The oldest unread delivery that ``predicate`` accepts (a callable, or a message type), waiting
-        up to ``timeout_s`` on this clock (None: for ever); None at the timeout."""
+        up to ``timeout_s`` on this clock (None: for ever), or until the instant ``until_s`` (given as
+        an instant, it is the same float in every process); None at the timeout."""
         if self.inbox is None:
             raise RuntimeError("this clock has no inbox: create it with a session and a node id")
         if isinstance(predicate, type):
             kind = predicate
             predicate = lambda d: isinstance(d.msg, kind)  # noqa: E731
-        deadline = math.inf if timeout_s is None else self.now() + max(0.0, float(timeout_s))
+        if until_s is not None:
+            deadline = float(until_s)
+        else:
+            deadline = math.inf if timeout_s is None else self.now() + max(0.0, float(timeout_s))
         return self._run(deadline, predicate, True)
 
     def call_at(self, t: float, callback: Callable[[], None]) -> Timer:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import warnings
 from pathlib import Path
 from typing import Sequence
@@ -84,7 +85,13 @@ class Detector:
     def __init__(self, kind: str, net: torch.nn.Module, spec: ModelSpec, float_net: FireNet, meta: dict):
         self.kind, self.net, self.spec, self.meta = kind, net.eval(), spec, meta
         self.params = count_params(float_net)
-        self.flops_per_frame = count_flops(float_net, spec)
+        self._float_net = float_net
+
+    @functools.cached_property
+    def flops_per_frame(self) -> int:
+        # Counted when asked, not at load: FlopCounterMode pulls in torch._dynamo, over a second of
+        # start-up for every agent and RC that only needs the predictions.
+        return count_flops(self._float_net, self.spec)
 
     @property
     def gflops(self) -> float:

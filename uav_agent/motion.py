@@ -39,8 +39,20 @@ STAMP_SLACK_MS = 3
 IMMEDIATE_WALL_S = 0.2  # wall seconds a link call may take before it is taken to wait for the vehicle
 REQUEST_WALL_S = 5.0    # wall seconds a started request may take to leave MAVSDK
 ANSWER_WALL_S = 0.3     # wall seconds after a step for an answer to reach the link (under MAVSDK's 0.5 s retry)
-POLL_SETTLE_WALL_S = 0.012  # wall seconds for a link call to move on after a step (two of the link's polls)
+INPUT_WALL_S = 1.0      # wall seconds a step's MAVLink may take to get through MAVSDK before it is given up
 BRAKE_M_S2 = 3.0        # horizontal braking the in-flight guard counts on (PX4's MPC_ACC_HOR default)
+
+
+def next_grid_time(now_s: float, period_s: float) -> float:
+    """The first instant of the mission-wide grid of ``period_s`` strictly after ``now_s``.
+
+    Every agent ticks on the same grid (k * period), not on its own phase: the lockstep master then
+    grants one step for all the robots that tick, where agents ticking at their own phases would cut
+    every tick into one grant per robot and make each wait for the others in turn. Rounded to the
+    microsecond so that every process computes the very same float for the same instant.
+    """
+    k = math.floor(now_s / period_s + 1e-6) + 1
+    return round(k * period_s, 6)
 
 
 class NotedClock:
@@ -49,20 +61,23 @@ class NotedClock:
     Before every time request it releases what the link held back, and notes how many MAVLink
     packets have gone to the vehicle (``mavlink_seq``): the master starts no step before the vehicle
     has applied them. While the request stands (time may pass) the link holds what MAVSDK sends, so
-    that nothing reaches the vehicle in the middle of a step. Long waits are cut into slices of
-    ``slice_s`` so that the held PX4 setpoint stream still reaches the vehicle several times per
-    simulated second (PX4's offboard rule wants more than 2 Hz). On the wall clock, or with a link that
-    cannot count its packets, it is the clock itself.
+    that nothing reaches the vehicle in the middle of a step. Long waits (sensing, computing, waiting
+    for the RC) are cut into slices of ``slice_s`` on the agents' common grid, so that the held PX4
+    setpoint stream still reaches the vehicle faster than PX4's offboard rule (more than 2 Hz; the
+    loss failsafe trips after COM_OF_LOSS_T = 1 s). No shorter: every slice is a round trip through
+    the lockstep for this agent. On the wall clock, or with a link that cannot count its packets, it
+    is the clock itself.
     """
 
-    def __init__(self, clock, link: AutopilotLink, slice_s: float = 0.1):
+    def __init__(self, clock, link: AutopilotLink, slice_s: float = 0.4):
         self._clock, self._link, self.slice_s = clock, link, slice_s
 
     def __getattr__(self, name):
         return getattr(self._clock, name)
 
     @property
-    def _gated(self) -> bool:
+    def gated(self) -> bool:
+        """Whether mission time passes only as this agent asks for it (lockstep with a counting link)."""
         return self._link.transport is not None and hasattr(self._clock, "set_note")
 
     def _request(self, call, until: float):
@@ -80,23 +95,23 @@ class NotedClock:
             transport.release()
 
     def sleep(self, dt: float) -> None:
-        if not self._gated:
+        if not self.gated:
             return self._clock.sleep(dt)
         self.sleep_until(self._clock.now() + max(0.0, float(dt)))
 
     def sleep_until(self, t: float) -> None:
-        if not self._gated:
+        if not self.gated:
             return self._clock.sleep_until(t)
         while self._clock.now() < t - 1e-9:
-            self._request(self._clock.sleep_until, min(t, self._clock.now() + self.slice_s))
+            self._request(self._clock.sleep_until, min(t, next_grid_time(self._clock.now(), self.slice_s)))
 
     def wait_for(self, predicate=None, timeout_s: float | None = None):
-        if not self._gated:
+        if not self.gated:
             return self._clock.wait_for(predicate, timeout_s)
         deadline = math.inf if timeout_s is None else self._clock.now() + max(0.0, float(timeout_s))
         while True:
-            step = min(self.slice_s, deadline - self._clock.now())
-            got = self._request(lambda _until: self._clock.wait_for(predicate, max(0.0, step)), deadline)
+            until = min(next_grid_time(self._clock.now(), self.slice_s), deadline)
+            got = self._request(lambda _until: self._clock.wait_for(predicate, until_s=until), deadline)
             if got is not None or self._clock.now() >= deadline - 1e-9:
                 return got
 
@@ -133,13 +148,24 @@ class Vehicle:
         The vehicle answers commands only as its simulation steps, and it steps only while every
         participant sits in the clock: so the agent waits in the clock, one tick at a time.
         """
+        # The call starts from everything the vehicle said up to now, not from what happens to have
+        # got through MAVSDK yet.
+        self.take_in()
         future = asyncio.run_coroutine_threadsafe(coro, self.runner.loop)
         started = time.monotonic()
-        try:
-            # What needs no reply (a setpoint) is done at once: no mission time may pass for it.
-            return future.result(IMMEDIATE_WALL_S)
-        except concurrent.futures.TimeoutError:
-            pass
+        # What needs no reply (a setpoint) is done at once: no mission time may pass for it. A call
+        # that has started a request waits for the vehicle's answer, which comes only as time passes:
+        # it starts ticking at once rather than holding every participant's clock for the whole wait.
+        pending_before = self.link.requests_unanswered()
+        while not future.done() and time.monotonic() - started < IMMEDIATE_WALL_S:
+            if not pending_before and self.link.requests_unanswered():
+                break
+            try:
+                return future.result(0.001)
+            except concurrent.futures.TimeoutError:
+                pass
+        if future.done():
+            return future.result()
         while True:
             if timeout_s is not None and time.monotonic() - started > timeout_s:
                 future.cancel()
@@ -149,24 +175,45 @@ class Vehicle:
             wire_deadline = time.monotonic() + REQUEST_WALL_S
             while not self.link.requests_on_the_wire() and not future.done() and time.monotonic() < wire_deadline:
                 time.sleep(0.001)
-            self.clock.sleep(self.tick_s)
-            # What the vehicle answered during that tick must reach the link before more time is
-            # asked for, so that the number of ticks a call takes depends on the vehicle's clock, not
-            # on how fast this machine is. The vehicle sends its answers before the telemetry that
-            # ends the step, on the same socket: once that sample is in, only local hand-over is left.
-            if self._period_ms:
-                self.sample()
-            # The vehicle answers a request in the step that applied it (the gate applies it at the
-            # step's start), and the answer comes through MAVSDK's threads: wait for it, however
-            # long this machine takes; what follows from telemetry or a heartbeat is then seen by
-            # the link's 5 ms polls.
+            # tick() takes in all the vehicle said during the step (answers included) before the call
+            # is looked at again, so that the number of ticks a call takes depends on the vehicle's
+            # clock, not on how fast this machine is.
+            self.tick()
+            # The answer to a request goes through MAVSDK's own threads to the call: wait for it,
+            # however long this machine takes.
             answer_deadline = time.monotonic() + ANSWER_WALL_S
             while self.link.requests_unanswered() and not future.done() and time.monotonic() < answer_deadline:
                 time.sleep(0.001)
-            try:
-                return future.result(POLL_SETTLE_WALL_S)
-            except concurrent.futures.TimeoutError:
-                pass
+            # The link's waits are event-driven: once the loop has run what this step's messages woke,
+            # the call has either ended, started its next request, or waits for a later step.
+            self.runner.settle()
+            if future.done():
+                return future.result()
+
+    def tick(self) -> None:
+        """Let mission time pass to the next instant of the agents' common grid of ``tick_s``, and take
+        in everything the vehicle sent meanwhile (so that what the link does on it, such as the PX4
+        setpoint stream, is done before the next time request, whatever this machine's speed)."""
+        self.clock.sleep_until(next_grid_time(self.clock.now(), self.tick_s))
+        self.take_in()
+
+    def take_in(self) -> None:
+        """Return once all the vehicle has sent so far went through MAVSDK and the link's loop acted on it.
+
+        In lockstep the step's datagrams are in the link's socket before its grant arrives, so this
+        waits for this machine, never for the vehicle (``AutopilotLink.input_taken_in``). On the wall
+        clock the vehicle goes on without us, and there is no "everything so far" to wait for."""
+        if not self.clock.gated:
+            return
+        deadline = time.monotonic() + INPUT_WALL_S
+        while not self.link.input_taken_in():
+            if time.monotonic() > deadline:
+                short = self.link.forget_untaken_input()
+                log.warning("MAVLink messages %s handed to MAVSDK never reached the link within %.1f s (wall): "
+                            "taken as dropped", short, INPUT_WALL_S)
+                break
+            time.sleep(0.0002)
+        self.runner.settle()
 
     def call_now(self, coro, timeout_s: float = 10.0):
         """Run a link coroutine that needs no reply from the vehicle (no mission time passes)."""
@@ -174,7 +221,8 @@ class Vehicle:
 
     def calibrate(self, same_clock: bool) -> None:
         """Learn the stream's period and phase, and (unless ``same_clock``) the offset of ``time_boot_ms``."""
-        first = self.call(self.link.telemetry(timeout_s=60.0))
+        self.take_in()
+        first = self.link.latest() or self.call(self.link.telemetry(timeout_s=60.0))
         second = self.call(self.link.telemetry(after_ms=first.time_boot_ms + 1, timeout_s=60.0))
         self._period_ms = max(1, second.time_boot_ms - first.time_boot_ms)
         self._phase_ms = second.time_boot_ms % self._period_ms
@@ -190,6 +238,9 @@ class Vehicle:
     def sample(self) -> Telemetry:
         """Telemetry stamped at the current mission time (the last stream instant at or before it)."""
         want = self._grid_stamp_ms(self._period_ms, self._phase_ms) if self._period_ms else self.stamp_ms()
+        arrived = self.link.sample_stamped(want)
+        if arrived is not None:
+            return arrived
         for _ in range(TELEMETRY_TRIES):
             try:
                 return self.runner.call(self.link.telemetry(after_ms=want, timeout_s=TELEMETRY_WALL_S))
@@ -224,6 +275,9 @@ class Vehicle:
             self._range_phase_ms = newest.time_boot_ms % self._range_period_ms
             log.info("range sensors every %d ms (phase %d ms)", self._range_period_ms, self._range_phase_ms)
         want = self._grid_stamp_ms(self._range_period_ms, self._range_phase_ms)
+        current = self.link.obstacle_ranges()
+        if current.readings and current.time_boot_ms >= want:
+            return current
         try:
             return self.runner.call(self.link.wait_ranges(after_ms=want, timeout_s=TELEMETRY_WALL_S))
         except AutopilotTimeout:
@@ -311,11 +365,13 @@ def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float
     if first.suppressed:
         log.info("obstacle within %.1f m: %.1f m of the commanded move suppressed (sensors %s)",
                  safety_distance_m, first.suppressed_m, [r.sensor_id for r in first.blocking])
-    vehicle.call(vehicle.link.set_gimbal(tilt_deg))
+    # The gimbal's ack is awaited only the first time (it says the manager took us as its controller);
+    # after that the tilt goes out with the setpoint, and the move starts at once.
+    vehicle.call(vehicle.link.set_gimbal(tilt_deg, wait=False))
     vehicle.call(vehicle.link.set_position_ned(*goal, yaw_deg))
     reached, sample = False, s0
     while True:
-        clock.sleep(vehicle.tick_s)
+        vehicle.tick()
         sample = vehicle.sample()
         speed = math.sqrt(sample.v_north_m_s ** 2 + sample.v_east_m_s ** 2 + sample.v_down_m_s ** 2)
         yaw_ok = not math.isfinite(sample.yaw_deg) or yaw_error_deg(sample.yaw_deg, yaw_deg) <= arrive_yaw_deg

@@ -13,6 +13,16 @@ import threading
 from typing import Any, Coroutine
 
 
+# Enough rounds for a waiter woken through asyncio.wait_for (event -> inner task -> outer task) to
+# take its next step; each round costs microseconds.
+LOOP_TURNS = 8
+
+
+async def _turns(n: int) -> None:
+    for _ in range(n):
+        await asyncio.sleep(0)
+
+
 class LinkRunner:
     def __init__(self, name: str = "autopilot-link"):
         self.loop = asyncio.new_event_loop()
@@ -22,6 +32,11 @@ class LinkRunner:
     def call(self, coro: Coroutine[Any, Any, Any], timeout_s: float | None = None) -> Any:
         """Run ``coro`` on the link's loop and wait (wall clock) for its result."""
         return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout_s)
+
+    def settle(self, turns: int = LOOP_TURNS) -> None:
+        """Let the loop run ``turns`` rounds of what is ready, and return: a coroutine woken by what has
+        arrived (a sample, a heartbeat) then reacts to it before the caller goes on."""
+        self.call(_turns(turns), 10.0)
 
     def call_soon(self, fn, *args) -> None:
         self.loop.call_soon_threadsafe(fn, *args)

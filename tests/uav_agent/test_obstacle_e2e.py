@@ -35,6 +35,9 @@ class ScaledClock:
     def sleep(self, dt: float) -> None:
         time.sleep(max(0.0, dt) / self.speed)
 
+    def sleep_until(self, t: float) -> None:
+        self.sleep(t - self.now())
+
 
 def test_in_flight_obstacle_check_stops_short_of_a_tree(tmp_path):
     from d3arc.config import load

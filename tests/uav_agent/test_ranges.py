@@ -68,7 +68,7 @@ def test_obstacle_distance_north_aligned_uses_yaw_and_integer_increment():
     assert [r.bearing_deg for r in rs] == [280.0, 325.0]
 
 
-def test_outgoing_packet_headers_for_the_lockstep_count():
+def test_packet_headers_for_the_lockstep_counts():
     from pymavlink.dialects.v20 import common as mavlink2
 
     from uav_agent.autopilot.transport import packet_headers
@@ -80,5 +80,9 @@ def test_outgoing_packet_headers_for_the_lockstep_count():
         buf += mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
     mav.seq = 1
     hb = mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav)
-    assert packet_headers(buf) == [(254, 76), (255, 76), (0, 76)]
-    assert packet_headers(hb) == [(1, 0)]
+    assert packet_headers(buf) == [(254, 245, 76), (255, 245, 76), (0, 245, 76)]
+    assert packet_headers(hb) == [(1, 245, 0)]
+    from pymavlink.dialects.v10 import common as mavlink1
+    v1 = mavlink1.MAVLink(None, srcSystem=3, srcComponent=1)
+    v1.seq = 7
+    assert packet_headers(hb + v1.heartbeat_encode(2, 12, 0, 0, 4).pack(v1)) == [(1, 245, 0), (7, 3, 0)]

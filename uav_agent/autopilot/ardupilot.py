@@ -14,12 +14,9 @@ What ArduPilot does differently from PX4, and why this link does what it does:
 
 from __future__ import annotations
 
-import asyncio
 import math
-import time
 
-from .link import (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_LOCAL_NED, POLL_S,
-                   MAV_RESULT, AutopilotLink, log, yaw_error_deg)
+from .link import (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_LOCAL_NED, MAV_RESULT, AutopilotLink, log, yaw_error_deg)
 from .types import AutopilotError, AutopilotTimeout, Telemetry
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -102,12 +99,7 @@ class ArduPilotLink(AutopilotLink):
             # local position is the estimate to go by.
             return self.latest() is not None and (self._gps_fix < 0 or self._gps_fix >= 3)
 
-        deadline = time.monotonic() + timeout_s
-        while not has_estimate():
-            if time.monotonic() > deadline:
-                raise AutopilotTimeout(f"autopilot {self.sysid}: no position estimate within {timeout_s:.0f} s "
-                                       f"(gps fix {self._gps_fix})" + self._recent_status())
-            await asyncio.sleep(POLL_S)
+        await self.until_state(has_estimate, timeout_s, "no position estimate (gps fix and local position)")
 
     async def _try_arm(self) -> str | None:
         # GUIDED first: ArduPilot checks the position estimate for GUIDED at arming, which is the

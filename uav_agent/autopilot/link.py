@@ -20,6 +20,7 @@ import collections
 import json
 import logging
 import math
+import threading
 import time
 from typing import Any, Callable
 
@@ -34,7 +35,15 @@ from .types import AutopilotError, AutopilotTimeout, ObstacleRanges, RangeReadin
 
 log = logging.getLogger("uav_agent.autopilot")
 
-MESSAGE_IDS = {"SET_POSITION_TARGET_LOCAL_NED": 84, "COMMAND_LONG": 76, "REQUEST_DATA_STREAM": 66}
+MESSAGE_IDS = {"SET_POSITION_TARGET_LOCAL_NED": 84, "COMMAND_LONG": 76, "REQUEST_DATA_STREAM": 66,
+               "PARAM_REQUEST_READ": 20, "PARAM_SET": 23}
+MAV_PARAM_TYPE_REAL32 = 9
+PARAM_WALL_S = 3.0     # wall seconds for one parameter answer before the request is sent again
+PARAM_TRIES = 3
+# What the link takes in through MavlinkDirect, with the ids the transport counts them by.
+SUBSCRIBED = {"HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30, "LOCAL_POSITION_NED": 32,
+              "DISTANCE_SENSOR": 132, "HOME_POSITION": 242, "EXTENDED_SYS_STATE": 245, "STATUSTEXT": 253,
+              "GIMBAL_DEVICE_ATTITUDE_STATUS": 285, "OBSTACLE_DISTANCE": 330, "PARAM_VALUE": 22}
 MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
               5: "IN_PROGRESS", 6: "CANCELLED"}
 MAV_FRAME_LOCAL_NED = 1
@@ -126,7 +135,15 @@ class AutopilotLink(abc.ABC):
         self._own_sysid = 245
         self._own_compid = 190
         self._history: collections.deque[Telemetry] = collections.deque(maxlen=_HISTORY)
+        # The agent's thread reads the history directly (sample_stamped) while the loop appends to it.
+        self._history_lock = threading.Lock()
+        self._incoming: list[tuple[str, int, int, str]] = []
+        self._incoming_lock = threading.Lock()
+        self._drain_scheduled = False
+        # Subscribed messages MAVSDK passed on, by (system id, message id).
+        self._heard: collections.Counter = collections.Counter()
         self._new_sample: asyncio.Event | None = None
+        self._dispatched: asyncio.Event | None = None
         self._new_ranges: asyncio.Event | None = None
         self._yaw_deg = math.nan
         self._gimbal_tilt_deg = math.nan
@@ -136,6 +153,10 @@ class AutopilotLink(abc.ABC):
         self._autopilot_type = -1
         self._landed_state = 0
         self._gps_fix = -1
+        self._params: dict[str, float] = {}
+        self._param_answers: collections.Counter = collections.Counter()   # PARAM_VALUEs heard, by name
+        self._sensors_present = 0
+        self._sensors_health = 0
         self._home: tuple[float, float, float] | None = None
         self._gimbal_control = False
         self._speed_baseline: dict[str, float] | None = None
@@ -151,6 +172,7 @@ class AutopilotLink(abc.ABC):
         self._loop = asyncio.get_running_loop()
         self._new_sample = asyncio.Event()
         self._new_ranges = asyncio.Event()
+        self._dispatched = asyncio.Event()
         self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         udpin = parse_udpin(self.url)
         if udpin is not None:
@@ -164,10 +186,10 @@ class AutopilotLink(abc.ABC):
         self._direct = MavlinkDirect(self._system._system)
         self.telemetry_plugin = TelemetryAsync(self._system)
         self.action = ActionAsync(self._system)
-        for name in ("LOCAL_POSITION_NED", "ATTITUDE", "HEARTBEAT", "EXTENDED_SYS_STATE", "DISTANCE_SENSOR",
-                     "OBSTACLE_DISTANCE", "GIMBAL_DEVICE_ATTITUDE_STATUS", "STATUSTEXT", "GPS_RAW_INT",
-                     "HOME_POSITION"):
+        for name in SUBSCRIBED:
             self._subscribe(name)
+        # What went through MAVSDK before the subscriptions existed never reaches them: count from here.
+        self.forget_untaken_input()
         deadline = time.monotonic() + self.connect_timeout_s
         while self._heartbeat_wall == 0.0:
             if time.monotonic() > deadline:
@@ -222,13 +244,28 @@ class AutopilotLink(abc.ABC):
 
     # ------------------------------------------------------------------ incoming messages
     def _subscribe(self, name: str) -> None:
-        loop = self._loop
+        msgid = SUBSCRIBED[name]
 
         def callback(msg: MavlinkMessage, _user_data) -> None:
-            # MAVSDK's receive thread: hand the message to the event loop untouched.
-            loop.call_soon_threadsafe(self._dispatch, name, msg.system_id, msg.component_id, msg.fields_json)
+            # MAVSDK's receive thread: queue the message for the event loop untouched. One wake-up of
+            # the loop takes in all that queued meanwhile (a step's worth of telemetry comes in a burst),
+            # in arrival order. Counted once its drain is scheduled (input_taken_in relies on that).
+            with self._incoming_lock:
+                self._incoming.append((name, msg.system_id, msg.component_id, msg.fields_json))
+                schedule, self._drain_scheduled = not self._drain_scheduled, True
+            if schedule:
+                self._loop.call_soon_threadsafe(self._drain)
+            with self._incoming_lock:
+                self._heard[msg.system_id, msgid] += 1
 
         self._subscriptions.append(self._direct.subscribe_message(name, callback))
+
+    def _drain(self) -> None:
+        with self._incoming_lock:
+            batch, self._incoming = self._incoming, []
+            self._drain_scheduled = False
+        for item in batch:
+            self._dispatch(*item)
 
     def _dispatch(self, name: str, sysid: int, compid: int, fields_json: str) -> None:
         if sysid != self._sysid:
@@ -241,6 +278,29 @@ class AutopilotLink(abc.ABC):
         handler = getattr(self, f"_on_{name.lower()}", None)
         if handler is not None:
             handler(compid, fields)
+        self._dispatched.set()
+        self._dispatched = asyncio.Event()
+
+    async def until_state(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """Return once ``condition()`` holds, looking again after every message from the vehicle.
+
+        Event-driven rather than polled on the wall clock: a lockstep agent that lets the loop run
+        after each step (``motion.Vehicle.call``) then sees the change in the step that made it, on a
+        loaded machine as on an idle one. ``timeout_s`` is a wall-clock guard on the link."""
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise AutopilotTimeout(f"autopilot {self._sysid}: {what} within {timeout_s:.0f} s"
+                                       + self._recent_status())
+            await self.next_message(min(remaining, 1.0))
+
+    async def next_message(self, timeout_s: float) -> None:
+        """Wait for the next message the link dispatches (or ``timeout_s`` wall seconds)."""
+        try:
+            await asyncio.wait_for(self._dispatched.wait(), timeout_s)
+        except asyncio.TimeoutError:
+            pass
 
     def _on_heartbeat(self, compid: int, f: dict) -> None:
         if compid != 1:  # the gimbal or a camera may send their own heartbeats
@@ -256,6 +316,49 @@ class AutopilotLink(abc.ABC):
 
     def _on_extended_sys_state(self, _compid: int, f: dict) -> None:
         self._landed_state = int(f.get("landed_state", 0))
+
+    def _on_sys_status(self, compid: int, f: dict) -> None:
+        if compid != 1:
+            return
+        self._sensors_present = int(f.get("onboard_control_sensors_present", 0))
+        self._sensors_health = int(f.get("onboard_control_sensors_health", 0))
+
+    def sensor_healthy(self, bit: int) -> bool:
+        """Whether SYS_STATUS says the sensor or check ``bit`` (MAV_SYS_STATUS_SENSOR) is present and healthy."""
+        return bool(self._sensors_present & bit and self._sensors_health & bit)
+
+    def _on_param_value(self, compid: int, f: dict) -> None:
+        if compid != 1:
+            return
+        name = str(f.get("param_id", "")).rstrip("\x00")
+        self._params[name] = float(f.get("param_value", math.nan))
+        self._param_answers[name] += 1
+
+    async def _param_exchange(self, name: str, message: str, fields: dict) -> float:
+        """Send a parameter request and wait for the vehicle's PARAM_VALUE for ``name`` (sent again,
+        as MAVLink's parameter protocol does, when no answer comes)."""
+        for _ in range(PARAM_TRIES):
+            heard = self._param_answers[name]
+            self.expect_request()
+            try:
+                self.send_message(message, fields)
+                await self.until_state(lambda: self._param_answers[name] > heard, PARAM_WALL_S,
+                                       f"no PARAM_VALUE for {name}")
+                return self._params[name]
+            except AutopilotTimeout:
+                continue
+            finally:
+                self.request_answered()
+        raise AutopilotTimeout(f"autopilot {self._sysid}: parameter {name} not answered after {PARAM_TRIES} tries")
+
+    async def get_param(self, name: str) -> float:
+        """The vehicle's value of parameter ``name`` (PARAM_REQUEST_READ -> PARAM_VALUE)."""
+        return await self._param_exchange(name, "PARAM_REQUEST_READ", {"param_id": name, "param_index": -1})
+
+    async def set_param(self, name: str, value: float) -> float:
+        """Set a REAL32 parameter (PARAM_SET); returns the value the vehicle echoes."""
+        return await self._param_exchange(name, "PARAM_SET", {"param_id": name, "param_value": float(value),
+                                                              "param_type": MAV_PARAM_TYPE_REAL32})
 
     def _on_gps_raw_int(self, _compid: int, f: dict) -> None:
         self._gps_fix = int(f.get("fix_type", 0))
@@ -285,10 +388,12 @@ class AutopilotLink(abc.ABC):
         if self._history and stamp < self._history[-1].time_boot_ms:
             log.warning("autopilot %d clock went back from %d to %d ms: its history is dropped",
                         self._sysid, self._history[-1].time_boot_ms, stamp)
-            self._history.clear()
+            with self._history_lock:
+                self._history.clear()
         sample = Telemetry(stamp, *values, yaw_deg=self._yaw_deg, gimbal_tilt_deg=self._gimbal_tilt_deg,
                            armed=self._armed, custom_mode=self._custom_mode, landed_state=self._landed_state)
-        self._history.append(sample)
+        with self._history_lock:
+            self._history.append(sample)
         for hook in self._on_sample:
             hook(sample)
         self._new_sample.set()
@@ -362,6 +467,32 @@ class AutopilotLink(abc.ABC):
         return (self.requests_on_the_wire()
                 and all(handed[m] >= n for m, n in self._messages_started.items() if m not in REQUEST_IDS))
 
+    def input_taken_in(self) -> bool:
+        """Whether every datagram that reached the link's socket has gone through MAVSDK and every
+        subscribed message in it is queued for the loop (True without a counting transport, where
+        this cannot be known). After that, ``LinkRunner.settle`` lets the loop act on all of it."""
+        transport = self._transport
+        if transport is None:
+            return True
+        if transport.input_pending():
+            return False
+        with self._incoming_lock:
+            return all(self._heard[self._sysid, m] >= transport.received[self._sysid, m] for m in SUBSCRIBED.values())
+
+    def forget_untaken_input(self) -> list[int]:
+        """Take the input counts as equal again (after packets MAVSDK dropped, e.g. a bad checksum, so
+        that later steps do not wait for them); returns the ids that were short."""
+        transport = self._transport
+        if transport is None:
+            return []
+        short = []
+        with self._incoming_lock:
+            for m in SUBSCRIBED.values():
+                if self._heard[self._sysid, m] < transport.received[self._sysid, m]:
+                    short.append(m)
+                    self._heard[self._sysid, m] = transport.received[self._sysid, m]
+        return short
+
     def requests_on_the_wire(self) -> bool:
         """Whether every request started so far has left MAVSDK (always True without a counting transport)."""
         return self._transport is None or self._transport.requests_handed >= self._requests_started
@@ -385,6 +516,17 @@ class AutopilotLink(abc.ABC):
         """The newest telemetry sample, without waiting (not a method to act on in lockstep)."""
         return self._history[-1] if self._history else None
 
+    def sample_stamped(self, after_ms: int) -> Telemetry | None:
+        """The first sample stamped at or after ``after_ms`` if it has arrived, else None; without
+        waiting, and callable from any thread."""
+        found = None
+        with self._history_lock:
+            for sample in reversed(self._history):
+                if sample.time_boot_ms < after_ms:
+                    break
+                found = sample
+        return found
+
     async def telemetry(self, after_ms: int | None = None, timeout_s: float = 10.0) -> Telemetry:
         """The first sample stamped at or after ``after_ms``; with None, the next sample to arrive.
 
@@ -392,9 +534,9 @@ class AutopilotLink(abc.ABC):
         """
         deadline = time.monotonic() + timeout_s
         if after_ms is not None:
-            for sample in self._history:
-                if sample.time_boot_ms >= after_ms:
-                    return sample
+            sample = self.sample_stamped(after_ms)
+            if sample is not None:
+                return sample
         while True:
             event = self._new_sample
             remaining = deadline - time.monotonic()
@@ -405,27 +547,35 @@ class AutopilotLink(abc.ABC):
                 await asyncio.wait_for(event.wait(), remaining)
             except asyncio.TimeoutError:
                 continue
-            sample = self._history[-1]
-            if after_ms is None or sample.time_boot_ms >= after_ms:
+            if after_ms is None:
+                return self._history[-1]
+            sample = self.sample_stamped(after_ms)   # the first at or after it, not the newest
+            if sample is not None:
                 return sample
 
     async def wait_until(self, predicate: Callable[[Telemetry], bool], timeout_s: float,
                          what: str) -> Telemetry:
-        """The first new sample for which ``predicate`` holds (wall-clock guard ``timeout_s``)."""
+        """The first sample, from the newest one on, for which ``predicate`` holds (wall-clock guard
+        ``timeout_s``). Samples are taken in stamp order, none skipped, so the one found does not depend
+        on how many arrived together."""
         deadline = time.monotonic() + timeout_s
+        newest = self.latest()
+        after = newest.time_boot_ms if newest is not None else None
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 last = self.latest()
                 raise AutopilotTimeout(f"autopilot {self._sysid}: {what} not reached within {timeout_s:.0f} s "
                                        f"(last sample: {last})")
-            sample = await self.telemetry(timeout_s=remaining)
+            sample = await self.telemetry(after_ms=after, timeout_s=remaining)
             if predicate(sample):
                 return sample
+            after = sample.time_boot_ms + 1
 
     def obstacle_ranges(self) -> ObstacleRanges:
         """The newest reading of every range sensor heard so far."""
-        readings = tuple(sorted(self._ranges.values(), key=lambda r: r.sensor_id))
+        # tuple() first: the agent's thread may call this while the loop updates the readings.
+        readings = tuple(sorted(tuple(self._ranges.values()), key=lambda r: r.sensor_id))
         stamp = min((r.time_boot_ms for r in readings), default=0)
         return ObstacleRanges(stamp, readings)
 
@@ -495,12 +645,8 @@ class AutopilotLink(abc.ABC):
         """DO_SET_MODE and wait (wall clock) until the heartbeat shows ``custom_mode``."""
         p2 = float(main_mode if main_mode is not None else custom_mode)
         await self.command_long(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, float(sub_mode))
-        deadline = time.monotonic() + timeout_s
-        while self._custom_mode != custom_mode:
-            if time.monotonic() > deadline:
-                raise AutopilotTimeout(f"autopilot {self._sysid}: mode {custom_mode} accepted but the heartbeat "
-                                       f"still shows {self._custom_mode}" + self._recent_status())
-            await asyncio.sleep(POLL_S)
+        await self.until_state(lambda: self._custom_mode == custom_mode, timeout_s,
+                               f"mode {custom_mode} accepted but the heartbeat does not show it")
 
     # The parameters that cap the speed in the position-following mode, per flavour (see set_speed_factor).
     SPEED_PARAMS: tuple[str, ...] = ()
@@ -513,17 +659,18 @@ class AutopilotLink(abc.ABC):
         """
         if not self.SPEED_PARAMS:
             return False
-        from mavsdk.asyncio.plugins.param import ParamAsync
-
-        params = ParamAsync(self._system)
+        # The parameter protocol on the link's own messages, not MAVSDK's param plugin: its answers
+        # are then taken in like all telemetry, in the step that carries them (lockstep).
         try:
             if self._speed_baseline is None:
                 self._speed_baseline = {}
                 for name in self.SPEED_PARAMS:
-                    self._speed_baseline[name] = await self.answered(params.get_param_float(name))
+                    self._speed_baseline[name] = await self.get_param(name)
             for name, base in self._speed_baseline.items():
-                await self.answered(params.set_param_float(name, float(base * factor)))
-        except Exception as exc:  # ParamError: unknown parameter or no answer
+                value = await self.set_param(name, base * factor)
+                if not math.isclose(value, base * factor, rel_tol=1e-5):
+                    raise AutopilotError(f"{name} is {value} after asking for {base * factor}")
+        except AutopilotError as exc:  # AutopilotTimeout included: unknown parameter or no answer
             log.warning("autopilot %d: speed factor %.2f refused (%s)", self._sysid, factor, exc)
             return False
         return True
@@ -573,10 +720,8 @@ class AutopilotLink(abc.ABC):
                                      + self._recent_status())
             log.info("arming refused (%s); retrying", reason)
             await asyncio.sleep(1.0)
-        while not self._armed:
-            if time.monotonic() > deadline:
-                raise AutopilotTimeout(f"autopilot {self._sysid}: arm accepted but the heartbeat shows disarmed")
-            await asyncio.sleep(POLL_S)
+        await self.until_state(lambda: self._armed, max(0.0, deadline - time.monotonic()),
+                               "arm accepted but the heartbeat does not show armed")
 
     @abc.abstractmethod
     async def _try_arm(self) -> str | None:

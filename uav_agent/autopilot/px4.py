@@ -11,20 +11,20 @@ should (a paused simulation needs no setpoints; a real autopilot's clock never p
 
 from __future__ import annotations
 
-import asyncio
 import math
-import time
 
 from mavsdk.asyncio.plugins.action import ActionError
 
-from .link import MAV_FRAME_LOCAL_NED, POLL_S, AutopilotLink, log
+from .link import MAV_FRAME_LOCAL_NED, AutopilotLink
 from .types import AutopilotError, AutopilotTimeout, Telemetry
 
 MAV_AUTOPILOT_PX4 = 12
 PX4_OFFBOARD = 6 << 16
 SETPOINT_PERIOD_MS = 50           # 20 Hz of the vehicle's clock, as MAVSDK's offboard plugin
 OFFBOARD_PRESTREAM_MS = 1000      # PX4 wants about a second of setpoints before OFFBOARD
-TYPE_MASK_POSITION_YAW = 2552     # x, y, z and yaw used; velocity, acceleration and yaw rate ignored
+TYPE_MASK_POSITION_YAW = 2552
+MAV_SYS_STATUS_SENSOR_GPS = 32
+MAV_SYS_STATUS_PREARM_CHECK = 1 << 28     # x, y, z and yaw used; velocity, acceleration and yaw rate ignored
 
 
 class Px4Link(AutopilotLink):
@@ -56,16 +56,18 @@ class Px4Link(AutopilotLink):
             "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": yaw, "yaw_rate": 0.0})
 
     async def wait_healthy(self, timeout_s: float = 60.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        health = None
-        while time.monotonic() < deadline:
-            health = await self.telemetry_plugin.health()
-            if (health.is_global_position_ok and health.is_local_position_ok and health.is_home_position_ok
-                    and health.is_armable and self.latest() is not None):
-                return
-            await asyncio.sleep(POLL_S)
-        raise AutopilotTimeout(f"autopilot {self.sysid}: not healthy within {timeout_s:.0f} s "
-                               f"(health: {vars(health) if health else None})" + self._recent_status())
+        # The checks of MAVSDK's health (global position, home, armable), made on the messages this link
+        # dispatches rather than asked of MAVSDK: its own view is updated on its threads, a moment
+        # apart from ours, and a lockstep agent must see the vehicle healthy in the very step it is.
+        def healthy() -> bool:
+            return (self.sensor_healthy(MAV_SYS_STATUS_SENSOR_GPS) and self.sensor_healthy(MAV_SYS_STATUS_PREARM_CHECK)
+                    and self.home is not None and self.latest() is not None)
+
+        try:
+            await self.until_state(healthy, timeout_s, "not healthy (GPS, pre-arm checks, home, local position)")
+        except AutopilotTimeout as exc:
+            raise AutopilotTimeout(f"{exc} (SYS_STATUS health bits {self._sensors_health:#x} of "
+                                   f"{self._sensors_present:#x} present, home {self.home})") from None
 
     async def _try_arm(self) -> str | None:
         try:
@@ -85,7 +87,9 @@ class Px4Link(AutopilotLink):
 
     async def _start_offboard(self, n: float, e: float, d: float, yaw_deg: float, timeout_s: float) -> None:
         self._setpoint = (n, e, d, math.radians(yaw_deg))
-        first = await self.telemetry()
+        # The newest sample (the one at the present step), not the next to arrive: which one that is
+        # would depend on how fast this machine hands samples over.
+        first = self.latest() or await self.telemetry()
         self._send_setpoint(first.time_boot_ms)
         await self.telemetry(after_ms=first.time_boot_ms + OFFBOARD_PRESTREAM_MS, timeout_s=timeout_s)
         await self.set_mode(PX4_OFFBOARD, main_mode=6, sub_mode=0)

@@ -14,15 +14,26 @@ retries, heartbeats, the PX4 setpoint stream) and lets it go at the next step bo
 the agent's next time request counts it (:meth:`hold` / :meth:`release`, driven by
 ``motion.NotedClock``). Outside lockstep nothing is held.
 
+The other way, the transport counts what it hands to MAVSDK (packets by message id) and says whether
+any datagram is still waiting in the socket (:meth:`input_pending`). In lockstep the vehicle has put
+a step's datagrams into this socket before the step's grant goes out (loopback UDP is delivered
+within ``sendto``), so once the socket is empty and the link has heard of every packet handed over,
+the agent has seen everything the vehicle said up to the present: no wall-clock wait, however
+loaded the machine (``motion.Vehicle.call``).
+
 Semantics are those of MAVSDK's ``udpin://HOST:PORT``: bind, take datagrams from anyone, send to
 whoever spoke last.
 """
 
 from __future__ import annotations
 
+import array
 import collections
+import fcntl
 import logging
+import select
 import socket
+import termios
 import threading
 
 log = logging.getLogger("uav_agent.autopilot")
@@ -45,16 +56,16 @@ def parse_udpin(url: str) -> tuple[str, int] | None:
 REQUEST_IDS = frozenset({75, 76, 20, 23})
 
 
-def packet_headers(data: bytes) -> list[tuple[int, int]]:
-    """(sequence number, message id) of each MAVLink packet in one outgoing buffer (v1 and v2 frames)."""
+def packet_headers(data: bytes) -> list[tuple[int, int, int]]:
+    """(sequence number, system id, message id) of each MAVLink packet in one buffer (v1 and v2 frames)."""
     out, i = [], 0
     while i + 6 <= len(data):
         stx, length = data[i], data[i + 1]
         if stx == MAVLINK_V2_STX and i + 10 <= len(data):
-            out.append((data[i + 4], data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16))
+            out.append((data[i + 4], data[i + 5], data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16))
             i += 12 + length + (13 if data[i + 2] & 0x01 else 0)
         elif stx == MAVLINK_V1_STX:
-            out.append((data[i + 2], data[i + 5]))
+            out.append((data[i + 2], data[i + 3], data[i + 5]))
             i += 8 + length
         else:
             i += 1  # not a frame start: MAVSDK hands whole frames, so this is only defensive
@@ -67,7 +78,7 @@ class UdpRawTransport:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind((host, port))
-        self.sock.settimeout(0.2)
+        self.sock.setblocking(False)
         self.peer: tuple[str, int] | None = None
         self._lock = threading.Lock()
         self._last_seq: int | None = None
@@ -75,6 +86,9 @@ class UdpRawTransport:
         self._held: list[bytes] | None = None
         self.requests_handed = 0   # REQUEST_IDS packets MAVSDK has handed over (held or sent)
         self.handed = collections.Counter()  # every packet MAVSDK has handed over, by message id
+        self.received = collections.Counter()  # every packet handed to MAVSDK, by (system id, message id)
+        # Held while a datagram is between the socket and MAVSDK, so that input_pending sees it.
+        self._rx_lock = threading.Lock()
         self._closed = False
         self._handle = mavsdk_raw.subscribe_raw_bytes_to_be_sent(self._outgoing)
         self._thread = threading.Thread(target=self._incoming, name=f"mavlink-udp-{port}", daemon=True)
@@ -102,7 +116,7 @@ class UdpRawTransport:
 
     def _outgoing(self, data: bytes) -> None:
         with self._lock:
-            ids = [m for _, m in packet_headers(data)]
+            ids = [m for _, _, m in packet_headers(data)]
             self.handed.update(ids)
             self.requests_handed += sum(1 for m in ids if m in REQUEST_IDS)
             if self._held is not None:
@@ -116,7 +130,7 @@ class UdpRawTransport:
             return  # nobody has spoken yet: like udpin, nothing goes out, and nothing is counted
         # Unwrapped from the first packet that went out, as the receiver unwraps from the first it
         # got: both counts are "last sequence + 1".
-        for seq, _ in packet_headers(data):
+        for seq, _, _ in packet_headers(data):
             self._sent = seq + 1 if self._last_seq is None else self._sent + ((seq - self._last_seq) & 0xFF)
             self._last_seq = seq
         try:
@@ -124,18 +138,38 @@ class UdpRawTransport:
         except OSError as exc:
             log.debug("MAVLink send to %s failed: %s", peer, exc)
 
+    def input_pending(self) -> bool:
+        """Whether a datagram is waiting in the socket or on its way into MAVSDK."""
+        with self._rx_lock:
+            waiting = array.array("i", [0])
+            try:
+                fcntl.ioctl(self.sock.fileno(), termios.FIONREAD, waiting, True)
+            except OSError:
+                return False
+            return waiting[0] > 0
+
     def _incoming(self) -> None:
         while not self._closed:
             try:
-                data, addr = self.sock.recvfrom(65535)
-            except socket.timeout:
-                continue
-            except OSError:
+                readable, _, _ = select.select([self.sock], [], [], 0.2)
+            except (OSError, ValueError):
                 if self._closed:
                     return
                 continue
-            self.peer = addr
-            self._mavsdk.pass_received_raw_bytes(data)
+            if not readable:
+                continue
+            with self._rx_lock:
+                try:
+                    data, addr = self.sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    continue
+                except OSError:
+                    if self._closed:
+                        return
+                    continue
+                self.peer = addr
+                self.received.update((sysid, m) for _, sysid, m in packet_headers(data))
+                self._mavsdk.pass_received_raw_bytes(data)
 
     def close(self) -> None:
         self._closed = True

@@ -1,0 +1,117 @@
+"""The pieces that make an agent's view of its vehicle independent of this machine's speed in lockstep:
+the common tick grid, the transport's input accounting, and stamp-ordered waits on telemetry."""
+
+import asyncio
+import socket
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+
+def test_every_agent_ticks_on_one_grid():
+    from uav_agent.motion import next_grid_time
+
+    # Two agents at different phases ask for the same next instant, as the same float.
+    assert next_grid_time(17.23, 0.1) == next_grid_time(17.2999, 0.1) == 17.3
+    # Strictly after now, also when now is itself a grid instant (float noise included).
+    assert next_grid_time(0.30000000000000004, 0.1) == 0.4
+    assert next_grid_time(0.0, 0.4) == 0.4
+    assert next_grid_time(15.2, 0.4) == 15.6
+
+
+class RecordingMavsdk:
+    """Stands in for MAVSDK's raw connection: records what the transport hands over."""
+
+    def __init__(self):
+        self.passed: list[bytes] = []
+
+    def subscribe_raw_bytes_to_be_sent(self, _callback):
+        return object()
+
+    def unsubscribe_raw_bytes_to_be_sent(self, _handle):
+        pass
+
+    def pass_received_raw_bytes(self, data: bytes) -> None:
+        time.sleep(0.01)   # as if MAVSDK took a while: input_pending must cover it
+        self.passed.append(data)
+
+
+def test_transport_counts_what_it_hands_to_mavsdk_and_says_when_the_socket_is_empty():
+    from uav_agent.autopilot.transport import UdpRawTransport
+
+    sink = RecordingMavsdk()
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    transport = UdpRawTransport(sink, "127.0.0.1", port)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        step = b"".join(mav.local_position_ned_encode(100 * k, 0, 0, 0, 0, 0, 0).pack(mav) for k in range(3))
+        for _ in range(4):
+            vehicle.sendto(step + mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav), ("127.0.0.1", port))
+        # Loopback delivers within sendto: the datagrams are waiting, or being handed over, now.
+        assert transport.input_pending()
+        deadline = time.monotonic() + 5.0
+        while transport.input_pending() and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert not transport.input_pending()
+        assert len(sink.passed) == 4
+        assert transport.received[(1, 32)] == 12 and transport.received[(1, 0)] == 4
+    finally:
+        vehicle.close()
+        transport.close()
+
+
+def _sample(link, stamp_ms: int, altitude_m: float) -> None:
+    link._dispatch("LOCAL_POSITION_NED", link.sysid, 1, (
+        f'{{"time_boot_ms": {stamp_ms}, "x": 0.0, "y": 0.0, "z": {-altitude_m}, "vx": 0.0, "vy": 0.0, "vz": 0.0}}'))
+
+
+def test_wait_until_takes_samples_in_stamp_order_however_many_arrived_together():
+    from uav_agent.autopilot.px4 import Px4Link
+
+    async def scenario():
+        link = Px4Link("udpin://127.0.0.1:1")
+        link._sysid = 1
+        link._loop = asyncio.get_running_loop()
+        link._new_sample, link._new_ranges, link._dispatched = asyncio.Event(), asyncio.Event(), asyncio.Event()
+        _sample(link, 1000, 5.0)
+        waiter = asyncio.ensure_future(link.wait_until(lambda s: s.altitude_m >= 9.5, 5.0, "climb"))
+        await asyncio.sleep(0)
+        # Three samples in one burst (a loaded machine): the first that qualifies is the answer,
+        # not the newest.
+        for stamp, alt in ((1100, 9.6), (1200, 9.8), (1300, 10.0)):
+            _sample(link, stamp, alt)
+        return await asyncio.wait_for(waiter, 5.0)
+
+    reached = asyncio.run(scenario())
+    assert reached.time_boot_ms == 1100
+
+
+def test_state_waits_wake_on_the_message_that_changes_the_state():
+    from uav_agent.autopilot.px4 import Px4Link
+
+    async def scenario():
+        link = Px4Link("udpin://127.0.0.1:1")
+        link._sysid = 1
+        link._loop = asyncio.get_running_loop()
+        link._new_sample, link._new_ranges, link._dispatched = asyncio.Event(), asyncio.Event(), asyncio.Event()
+        waiter = asyncio.ensure_future(link.until_state(lambda: link.armed, 5.0, "armed"))
+        await asyncio.sleep(0)
+        assert not waiter.done()
+        link._dispatch("HEARTBEAT", 1, 1, '{"autopilot": 12, "base_mode": 128, "custom_mode": 0}')
+        for _ in range(8):
+            await asyncio.sleep(0)
+        return waiter.done()
+
+    assert asyncio.run(scenario())
+    with pytest.raises(Exception, match="never"):
+        async def never():
+            link = Px4Link("udpin://127.0.0.1:1")
+            link._loop = asyncio.get_running_loop()
+            link._dispatched = asyncio.Event()
+            await link.until_state(lambda: False, 0.05, "never")
+        asyncio.run(never())
