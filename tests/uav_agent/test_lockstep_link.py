@@ -65,19 +65,25 @@ def test_transport_counts_what_it_hands_to_mavsdk_and_says_when_the_socket_is_em
         transport.close()
 
 
+def _offline_link():
+    """A PX4 link that has not connected, with its loop-side state as connect() leaves it."""
+    from uav_agent.autopilot.px4 import Px4Link
+
+    link = Px4Link("udpin://127.0.0.1:1")
+    link._sysid = 1
+    link._loop = asyncio.get_running_loop()
+    link._new_sample, link._new_ranges, link._dispatched = asyncio.Event(), asyncio.Event(), asyncio.Event()
+    return link
+
+
 def _sample(link, stamp_ms: int, altitude_m: float) -> None:
     link._dispatch("LOCAL_POSITION_NED", link.sysid, 1, (
         f'{{"time_boot_ms": {stamp_ms}, "x": 0.0, "y": 0.0, "z": {-altitude_m}, "vx": 0.0, "vy": 0.0, "vz": 0.0}}'))
 
 
 def test_wait_until_takes_samples_in_stamp_order_however_many_arrived_together():
-    from uav_agent.autopilot.px4 import Px4Link
-
     async def scenario():
-        link = Px4Link("udpin://127.0.0.1:1")
-        link._sysid = 1
-        link._loop = asyncio.get_running_loop()
-        link._new_sample, link._new_ranges, link._dispatched = asyncio.Event(), asyncio.Event(), asyncio.Event()
+        link = _offline_link()
         _sample(link, 1000, 5.0)
         waiter = asyncio.ensure_future(link.wait_until(lambda s: s.altitude_m >= 9.5, 5.0, "climb"))
         await asyncio.sleep(0)
@@ -92,13 +98,8 @@ def test_wait_until_takes_samples_in_stamp_order_however_many_arrived_together()
 
 
 def test_state_waits_wake_on_the_message_that_changes_the_state():
-    from uav_agent.autopilot.px4 import Px4Link
-
     async def scenario():
-        link = Px4Link("udpin://127.0.0.1:1")
-        link._sysid = 1
-        link._loop = asyncio.get_running_loop()
-        link._new_sample, link._new_ranges, link._dispatched = asyncio.Event(), asyncio.Event(), asyncio.Event()
+        link = _offline_link()
         waiter = asyncio.ensure_future(link.until_state(lambda: link.armed, 5.0, "armed"))
         await asyncio.sleep(0)
         assert not waiter.done()
@@ -108,10 +109,9 @@ def test_state_waits_wake_on_the_message_that_changes_the_state():
         return waiter.done()
 
     assert asyncio.run(scenario())
-    with pytest.raises(Exception, match="never"):
-        async def never():
-            link = Px4Link("udpin://127.0.0.1:1")
-            link._loop = asyncio.get_running_loop()
-            link._dispatched = asyncio.Event()
-            await link.until_state(lambda: False, 0.05, "never")
+    async def never():
+        await _offline_link().until_state(lambda: False, 0.05, "never armed")
+
+    from uav_agent.autopilot import AutopilotTimeout
+    with pytest.raises(AutopilotTimeout, match="never armed"):
         asyncio.run(never())
