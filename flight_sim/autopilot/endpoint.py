@@ -96,7 +96,15 @@ class MavlinkEndpoint:
         self.uid = ((0xD3A2C << 20) ^ (uid_salt & 0xFFFFF)) << 8 | (self.sysid & 0xFF)
         base = PX4_RATES if vehicle.flavour.name == "px4" else ARDUPILOT_RATES
         self.default_rates = dict(base)
-        self.streams: dict[int, list] = {}
+        # One stream table per link, as PX4 keeps one per MAVLink instance: SET_MESSAGE_INTERVAL and
+        # REQUEST_DATA_STREAM change the streams of the link they came in on, so a companion computer
+        # can stop what it does not use without a ground station losing it.
+        # (one table also without links: the streams then still go to the tlog)
+        self.link_streams: list[dict[int, list]] = [{} for _ in range(max(1, len(links)))]
+        self._rx_link: int | None = None       # the link whose input is being handled
+        # The links the stream message being packed goes to (None: all). Per thread: the keepalive
+        # thread's heartbeat, sent meanwhile, goes to every link.
+        self._sending = threading.local()
         lidar_hz = vehicle.config.sensing.lidar_rate_hz
         self._lidar_hz = lidar_hz
         for mid, hz in base.items():
@@ -148,11 +156,13 @@ class MavlinkEndpoint:
         # The keepalive thread may send a heartbeat while the step loop sends: keep each packet's
         # tlog stamp and bytes together, and its place in the queue.
         with self._wlock:
+            targets = getattr(self._sending, "targets", None)
+            links = self.links if targets is None else [self.links[i] for i in targets]
             if self._holding:
-                for link in self.links:
+                for link in links:
                     link.queue(buf)
             else:
-                for link in self.links:
+                for link in links:
                     link.send(buf)
             if self.tlog is not None:
                 self.tlog.write(self.unix_usec(), buf)
@@ -173,12 +183,21 @@ class MavlinkEndpoint:
     def boot_ms(self) -> int:
         return int(self.v.t * 1000.0) & 0xFFFFFFFF
 
-    def _set_rate(self, mid: int, hz: float) -> None:
-        if hz > 0:
-            # Slower than one message in 1000 s is as good as off, and keeps intervals in int32 µs.
-            self.streams[mid] = [1.0 / max(hz, 1e-3), self.v.t]
-        else:
-            self.streams.pop(mid, None)
+    @property
+    def streams(self) -> dict[int, list]:
+        """The API link's streams: message id -> [interval s, next due s]."""
+        return self.link_streams[0]
+
+    def _set_rate(self, mid: int, hz: float, link: int | None = None) -> None:
+        """Stream ``mid`` at ``hz`` (0: off) on ``link`` (None: every link)."""
+        for i, table in enumerate(self.link_streams):
+            if link is not None and i != link:
+                continue
+            if hz > 0:
+                # Slower than one message in 1000 s is as good as off, and keeps intervals in int32 µs.
+                table[mid] = [1.0 / max(hz, 1e-3), self.v.t]
+            else:
+                table.pop(mid, None)
 
     def close(self) -> None:
         for link in self.links:
@@ -188,7 +207,8 @@ class MavlinkEndpoint:
 
     # -- per slow tick ---------------------------------------------------------------------------
     def poll(self, t: float) -> None:
-        for link, parser in zip(self.links, self.parsers):
+        for index, (link, parser) in enumerate(zip(self.links, self.parsers)):
+            self._rx_link = index
             for data in link.recv():
                 try:
                     msgs = parser.parse_buffer(data)
@@ -206,6 +226,7 @@ class MavlinkEndpoint:
                     self._handle(m)
                     if link is self.links[0]:
                         self._count_applied(m)
+        self._rx_link = None
         self.check_upload_timeout()
         if self._param_queue:
             batch, self._param_queue = self._param_queue[:25], self._param_queue[25:]
@@ -229,19 +250,29 @@ class MavlinkEndpoint:
             self.applied_seq = n + 1
 
     def stream(self, t: float) -> None:
-        for mid, st in self.streams.items():
-            if t + 1e-9 >= st[1]:
-                interval = st[0]
-                st[1] = st[1] + interval if t - st[1] < interval else t + interval
-                fn = self._senders.get(mid)
-                if fn is not None:
-                    try:
-                        fn()
-                    except (struct.error, OverflowError, ValueError, TypeError) as e:
-                        # A value that does not fit its field must cost one message, not the simulator.
-                        self.tx_errors += 1
-                        if self.tx_errors < 5:
-                            log.warning("vehicle %d: could not send message %d: %s", self.sysid, mid, e)
+        # Each due message is packed once and goes to the links it is due on.
+        due: dict[int, list[int]] = {}
+        for i, table in enumerate(self.link_streams):
+            for mid, st in table.items():
+                if t + 1e-9 >= st[1]:
+                    interval = st[0]
+                    st[1] = st[1] + interval if t - st[1] < interval else t + interval
+                    due.setdefault(mid, []).append(i)
+        every_table = len(self.link_streams)
+        for mid, targets in due.items():
+            fn = self._senders.get(mid)
+            if fn is None:
+                continue
+            self._sending.targets = None if len(targets) == every_table else targets
+            try:
+                fn()
+            except (struct.error, OverflowError, ValueError, TypeError) as e:
+                # A value that does not fit its field must cost one message, not the simulator.
+                self.tx_errors += 1
+                if self.tx_errors < 5:
+                    log.warning("vehicle %d: could not send message %d: %s", self.sysid, mid, e)
+            finally:
+                self._sending.targets = None
         w = time.monotonic()
         if w - self._last_flush > 1.0:
             self._last_flush = w
@@ -472,13 +503,14 @@ class MavlinkEndpoint:
         if mid not in self._senders or mid in (AUTOPILOT_VERSION, GIMBAL_MANAGER_INFORMATION,
                                               GIMBAL_DEVICE_INFORMATION, GPS_GLOBAL_ORIGIN):
             return UNSUPPORTED
+        link = self._rx_link
         if us == -1:
-            self._set_rate(mid, 0.0)
+            self._set_rate(mid, 0.0, link)
         elif us == 0:
             hz = self.default_rates.get(mid, 0.0)
-            self._set_rate(mid, self._lidar_hz if hz < 0 else hz)
+            self._set_rate(mid, self._lidar_hz if hz < 0 else hz, link)
         elif us > 0:
-            self._set_rate(mid, min(50.0, 1e6 / us))   # telemetry runs at 50 Hz of simulated time
+            self._set_rate(mid, min(50.0, 1e6 / us), link)   # telemetry runs at 50 Hz of simulated time
         else:
             return DENIED
         return ACCEPTED
@@ -487,7 +519,7 @@ class MavlinkEndpoint:
         if not _finite(p[0]) or not 0 <= p[0] <= 65535:
             return DENIED
         mid = int(p[0])
-        st = self.streams.get(mid)
+        st = self.link_streams[self._rx_link or 0].get(mid)
         us = int(st[0] * 1e6) if st else (-1 if mid in self._senders else 0)
         self.mav.message_interval_send(message_id=mid & 0xFFFF, interval_us=us)
         return ACCEPTED
@@ -851,7 +883,7 @@ class MavlinkEndpoint:
         groups = DATA_STREAM_GROUPS.keys() if m.req_stream_id == 0 else [m.req_stream_id]
         for g in groups:
             for mid in DATA_STREAM_GROUPS.get(g, ()):
-                self._set_rate(mid, min(50.0, hz))
+                self._set_rate(mid, min(50.0, hz), self._rx_link)
 
     def _on_gimbal_set_attitude(self, m) -> None:
         g = self.v.gimbal

@@ -449,3 +449,36 @@ def test_offboard_attitude_target(px4):
         th.join()
     # the stream stopped: fail-safe hold, level again
     wait_until(lambda: v.commander.mode == "HOLD", 5, "hold")
+
+
+def test_message_intervals_are_per_link_as_px4s_mavlink_instances(tmp_path):
+    """A companion that stops a stream on its link does not take it from the ground station's."""
+    import time
+
+    from d3arc.config import Config
+    from flight_sim.sim import Ports, Simulation
+
+    api_port, gcs_port = PORT + 300, PORT + 310
+    sim = Simulation(Config(), 1, "px4", world=FlatWorld(0.0),
+                     ports=Ports(api_port, api_port + 40, gcs_port, gcs_port + 20), tlog_dir=tmp_path)
+    api, gcs = Client(api_port), Client(gcs_port)
+    try:
+        sim.step_until(0.5)
+        for client in (api, gcs):                   # each has heard the vehicle, so it can answer it
+            client.wait("HEARTBEAT", 3)
+        api.mav.command_long_send(1, 1, 511, 0, 30, -1, 0, 0, 0, 0, 0)   # ATTITUDE off, on the API link
+        time.sleep(0.05)
+        sim.step_until(0.6)
+        assert api.wait("COMMAND_ACK", 3, lambda a: a.command == 511).result == 0
+        assert 30 not in sim.endpoints[0].link_streams[0] and 30 in sim.endpoints[0].link_streams[1]
+        api.drain()
+        gcs.drain()
+        sim.step_until(2.0)
+        api_types = {m.get_type() for m in iter(lambda: api.m.recv_match(blocking=False), None)}
+        gcs_types = {m.get_type() for m in iter(lambda: gcs.m.recv_match(blocking=False), None)}
+        assert "LOCAL_POSITION_NED" in api_types and "ATTITUDE" not in api_types
+        assert {"LOCAL_POSITION_NED", "ATTITUDE"} <= gcs_types
+    finally:
+        api.close()
+        gcs.close()
+        sim.close()

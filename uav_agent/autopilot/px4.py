@@ -15,7 +15,7 @@ import math
 
 from mavsdk.asyncio.plugins.action import ActionError
 
-from .link import MAV_FRAME_LOCAL_NED, AutopilotLink
+from .link import MAV_FRAME_LOCAL_NED, AutopilotLink, log
 from .types import AutopilotError, AutopilotTimeout, Telemetry
 
 MAV_AUTOPILOT_PX4 = 12
@@ -24,6 +24,9 @@ SETPOINT_PERIOD_MS = 50           # 20 Hz of the vehicle's clock, as MAVSDK's of
 OFFBOARD_PRESTREAM_MS = 1000      # PX4 wants about a second of setpoints before OFFBOARD
 TYPE_MASK_POSITION_YAW = 2552
 MAV_SYS_STATUS_SENSOR_GPS = 32
+# SYSTEM_TIME, ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, MISSION_CURRENT, VFR_HUD, ALTITUDE,
+# GIMBAL_MANAGER_STATUS: the agent reads LOCAL_POSITION_NED, ATTITUDE and the gimbal's attitude instead.
+UNUSED_STREAMS = (2, 31, 33, 42, 74, 141, 281)
 MAV_SYS_STATUS_PREARM_CHECK = 1 << 28     # x, y, z and yaw used; velocity, acceleration and yaw rate ignored
 
 
@@ -36,6 +39,16 @@ class Px4Link(AutopilotLink):
         self._setpoint: tuple[float, float, float, float] | None = None  # n, e, d (m), yaw (rad)
         self._last_setpoint_ms = -10**9
         self._on_sample.append(self._stream_setpoint)
+
+    async def _after_connect(self) -> None:
+        # PX4 streams to a companion link what a ground station shows; these the agent never reads.
+        # Stopped on this link only (PX4's intervals are per MAVLink instance): every message costs
+        # MAVSDK's parsing in each agent, per simulated second, however fast the simulation runs.
+        for message_id in UNUSED_STREAMS:
+            try:
+                await self.set_message_interval(message_id, 0.0)
+            except AutopilotTimeout:
+                log.info("autopilot %d: no answer to stopping stream %d; it goes on", self.sysid, message_id)
 
     def _check_flavour(self) -> None:
         if self._autopilot_type not in (MAV_AUTOPILOT_PX4, -1):
