@@ -275,9 +275,9 @@ class Vehicle:
             self._range_phase_ms = newest.time_boot_ms % self._range_period_ms
             log.info("range sensors every %d ms (phase %d ms)", self._range_period_ms, self._range_phase_ms)
         want = self._grid_stamp_ms(self._range_period_ms, self._range_phase_ms)
-        current = self.link.obstacle_ranges()
-        if current.readings and current.time_boot_ms >= want:
-            return current
+        arrived = self.link.ranges_stamped(want)
+        if arrived is not None:
+            return arrived
         try:
             return self.runner.call(self.link.wait_ranges(after_ms=want, timeout_s=TELEMETRY_WALL_S))
         except AutopilotTimeout:

@@ -75,6 +75,26 @@ class Client:
             pass
 
 
+@contextlib.contextmanager
+def streaming(send, period_s: float = 0.05):
+    """Call ``send()`` every ``period_s`` wall seconds on a thread while the block runs (a setpoint
+    stream, as an offboard client keeps one going)."""
+    stop = threading.Event()
+
+    def loop():
+        while not stop.is_set():
+            send()
+            stop.wait(period_s)
+
+    th = threading.Thread(target=loop, daemon=True)
+    th.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        th.join()
+
+
 def wait_until(fn, timeout: float, what: str = "condition", period: float = 0.05):
     end = time.monotonic() + timeout
     while time.monotonic() < end:

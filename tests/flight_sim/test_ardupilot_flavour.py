@@ -5,10 +5,9 @@ request, disarm on landing), flown the way pymavlink/MAVProxy users fly ArduPilo
 from __future__ import annotations
 
 import math
-import threading
 
 from .conftest import FlatWorld
-from .harness import Client, running_sim, wait_until
+from .harness import Client, running_sim, streaming, wait_until
 
 PORT = 26140
 GUIDED, LOITER, RTL, LAND = 4, 5, 6, 9
@@ -45,19 +44,9 @@ def test_ardupilot_guided_flight():
             wait_until(lambda: math.dist(v.world_to_local(*v.position())[:2], (n0 + 10, e0 - 5)) < 0.5, 20, "goto")
             # velocity mask 3527 for a second: moves east
             x0 = v.position()[0]
-            stop = threading.Event()
-
-            def stream():
-                while not stop.is_set():
-                    c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 3527, 0, 0, 0, 0.0, 2.0, 0.0, 0, 0, 0, 0, 0)
-                    stop.wait(0.05)
-            th = threading.Thread(target=stream, daemon=True)
-            th.start()
-            try:
+            with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 3527, 0, 0, 0, 0.0, 2.0, 0.0,
+                                                                            0, 0, 0, 0, 0)):
                 wait_until(lambda: v.position()[0] - x0 > 3.0, 10, "velocity")
-            finally:
-                stop.set()
-                th.join()
             # LAND: lands and disarms on touchdown
             c.drain()
             c.mav.command_long_send(1, 1, 176, 0, 1, LAND, 0, 0, 0, 0, 0)

@@ -9,7 +9,7 @@ import struct
 import pytest
 
 from .conftest import FlatWorld
-from .harness import Client, running_sim, wait_until
+from .harness import Client, running_sim, streaming, wait_until
 
 PORT = 25540
 
@@ -244,22 +244,10 @@ def test_geofence_holds_at_the_world_box(px4):
     v = _airborne(sim, c, 5.0)
     n, e, _ = v.world_to_local(*v.position())
     # stream a velocity setpoint west, towards x = 0 (the world's western wall)
-    import threading
-    stop = threading.Event()
-
-    def stream():
-        while not stop.is_set():
-            c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 0.0, -5.0, 0.0,
-                                                     0, 0, 0, 0, 0)
-            stop.wait(0.05)
-    th = threading.Thread(target=stream, daemon=True)
-    th.start()
-    try:
+    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 0.0, -5.0,
+                                                                    0.0, 0, 0, 0, 0, 0)):
         wait_until(lambda: v.commander.mode == "OFFBOARD" or c.command(176, 1, 6, 0) == 0, 3, "offboard")
         wait_until(lambda: v.commander.failsafe == "geofence", 30, "fence")
-    finally:
-        stop.set()
-        th.join()
     x, y, z = v.position()
     assert v.commander.mode == "HOLD" and x > -0.5
 
@@ -381,21 +369,9 @@ def test_body_ned_velocity_and_takeoff_param7(px4):
     assert c.command(176, 1, 6, 0) == 0
     wait_until(lambda: abs(math.degrees(v.body.state.yaw) % 360 - 90) < 3, 10, "yaw east")
     x0, y0, _ = v.position()
-    import threading
-    stop = threading.Event()
-
-    def stream():
-        while not stop.is_set():
-            c.mav.set_position_target_local_ned_send(0, 1, 1, 8, 0b110111000111, 0, 0, 0, 2.0, 0, 0,
-                                                     0, 0, 0, 0, 0)
-            stop.wait(0.05)
-    th = threading.Thread(target=stream, daemon=True)
-    th.start()
-    try:
+    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, 8, 0b110111000111, 0, 0, 0, 2.0, 0, 0,
+                                                                    0, 0, 0, 0, 0)):
         wait_until(lambda: v.position()[0] - x0 > 4.0, 10, "forward = east")
-    finally:
-        stop.set()
-        th.join()
     assert abs(v.position()[1] - y0) < 1.0
 
 
@@ -428,25 +404,13 @@ def test_offboard_attitude_target(px4):
     v = _airborne(sim, c, 6.0)
     hover = v.hover_thrust_n() / (v.qp.max_thrust_n * 4)
     from flight_sim.control.mathutil import quat_from_euler
-    import threading
-    stop = threading.Event()
     q = {"q": quat_from_euler(0.0, 0.0, 0.0), "thrust": hover}
-
-    def stream():
-        while not stop.is_set():
-            c.mav.set_attitude_target_send(0, 1, 1, 0b00000111, list(q["q"]), 0, 0, 0, q["thrust"])
-            stop.wait(0.05)
-    th = threading.Thread(target=stream, daemon=True)
-    th.start()
-    try:
+    with streaming(lambda: c.mav.set_attitude_target_send(0, 1, 1, 0b00000111, list(q["q"]), 0, 0, 0, q["thrust"])):
         wait_until(lambda: v.commander.set_mode("OFFBOARD", v.t) == 0 or v.commander.mode == "OFFBOARD", 3, "ofb")
         y0 = v.position()[1]
         q["q"], q["thrust"] = quat_from_euler(0.0, math.radians(-8.0), 0.0), hover * 1.02
         wait_until(lambda: v.position()[1] - y0 > 3.0, 10, "pitching forward flies north")
         assert abs(math.degrees(v.body.state.pitch) + 8.0) < 2.0
-    finally:
-        stop.set()
-        th.join()
     # the stream stopped: fail-safe hold, level again
     wait_until(lambda: v.commander.mode == "HOLD", 5, "hold")
 

@@ -579,12 +579,18 @@ class AutopilotLink(abc.ABC):
         stamp = min((r.time_boot_ms for r in readings), default=0)
         return ObstacleRanges(stamp, readings)
 
+    def ranges_stamped(self, after_ms: int) -> ObstacleRanges | None:
+        """Ranges whose every reading is stamped at or after ``after_ms`` if they have arrived, else None;
+        without waiting, and callable from any thread."""
+        current = self.obstacle_ranges()
+        return current if current.readings and current.time_boot_ms >= after_ms else None
+
     async def wait_ranges(self, after_ms: int = 0, timeout_s: float = 10.0) -> ObstacleRanges:
         """Ranges whose every reading is stamped at or after ``after_ms``."""
         deadline = time.monotonic() + timeout_s
         while True:
-            current = self.obstacle_ranges()
-            if current.readings and current.time_boot_ms >= after_ms:
+            current = self.ranges_stamped(after_ms)
+            if current is not None:
                 return current
             remaining = deadline - time.monotonic()
             if remaining <= 0:

@@ -22,12 +22,12 @@ MAV_AUTOPILOT_PX4 = 12
 PX4_OFFBOARD = 6 << 16
 SETPOINT_PERIOD_MS = 50           # 20 Hz of the vehicle's clock, as MAVSDK's offboard plugin
 OFFBOARD_PRESTREAM_MS = 1000      # PX4 wants about a second of setpoints before OFFBOARD
-TYPE_MASK_POSITION_YAW = 2552
+TYPE_MASK_POSITION_YAW = 2552     # x, y, z and yaw used; velocity, acceleration and yaw rate ignored
 MAV_SYS_STATUS_SENSOR_GPS = 32
+MAV_SYS_STATUS_PREARM_CHECK = 1 << 28
 # SYSTEM_TIME, ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, MISSION_CURRENT, VFR_HUD, ALTITUDE,
 # GIMBAL_MANAGER_STATUS: the agent reads LOCAL_POSITION_NED, ATTITUDE and the gimbal's attitude instead.
 UNUSED_STREAMS = (2, 31, 33, 42, 74, 141, 281)
-MAV_SYS_STATUS_PREARM_CHECK = 1 << 28     # x, y, z and yaw used; velocity, acceleration and yaw rate ignored
 
 
 class Px4Link(AutopilotLink):
