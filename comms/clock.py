@@ -51,6 +51,18 @@ RESEND_AFTER_S = 1.0     # wall seconds before a participant repeats an unanswer
 PRESENCE_GRACE_S = 1.0   # wall seconds a participant's token may be gone before it counts as dead
 
 
+def _release(*closers: Callable[[], None]) -> None:
+    """Run every closer; re-raise the first failure after all have run."""
+    first: BaseException | None = None
+    for close in closers:
+        try:
+            close()
+        except Exception as e:  # noqa: BLE001 - re-raised below
+            first = first or e
+    if first is not None:
+        raise first
+
+
 class ClockStopped(RuntimeError):
     """The time master stopped the mission clock (or it was closed) while this process waited on it."""
 
@@ -134,9 +146,7 @@ class Clock:
         self.inbox.on(what, handler)
 
     def close(self) -> None:
-        for part in (self.radio, self.inbox):
-            if part is not None:
-                part.close()
+        _release(*(part.close for part in (self.radio, self.inbox) if part is not None))
 
     # -- inside ----------------------------------------------------------------------------------
     def _add_timer(self, timer: Timer) -> Timer:
@@ -213,6 +223,9 @@ class LockstepClock(Clock):
         self._stopped = False
         self._grant: TimeGrant | None = None
         self._cond = threading.Condition()
+        # A Zenoh publisher may not be undeclared while another thread puts on it (zenoh-python raises
+        # "Already borrowed"): every put and the undeclare go under this lock.
+        self._pub_lock = threading.Lock()
         self._req_pub = _publisher(session, keys.clock_request(participant))
         self._grant_sub = session.declare_subscriber(keys.clock(), guarded(self._on_grant, TimeGrant))
         self.inbox = Inbox(session, keys, participant, on_arrival=self._arrived, on_time=self._delivery_time)
@@ -250,8 +263,17 @@ class LockstepClock(Clock):
     def _request(self, until: float, wake: bool, leave: bool = False) -> TimeRequest:
         req = TimeRequest(participant=self.participant, epoch=self.epoch, until_s=until, wake_on_message=wake,
                           sent=self.radio.sent, received=self.inbox.received, notes=dict(self.notes), leave=leave)
-        self._req_pub.put(req.encode())
+        self._put_request(req, leave)
         return req
+
+    def _put_request(self, req: TimeRequest, leave: bool = False) -> None:
+        with self._pub_lock:
+            if self._stopped and not leave:
+                raise ClockStopped(f"{self.participant}: the clock was closed at {self._t:.6f} s")
+            try:
+                self._req_pub.put(req.encode())
+            except zenoh.ZError as e:
+                raise ClockStopped(f"{self.participant}: cannot ask for time ({e})") from e
 
     def _wait(self, until: float, wake_on_message: bool) -> None:
         req = self._request(until, wake_on_message)
@@ -273,7 +295,7 @@ class LockstepClock(Clock):
                 wall = time.monotonic()
                 if wall - sent_at >= RESEND_AFTER_S and not self._stopped:
                     # The master may have started after us and missed the request; it is idempotent.
-                    self._req_pub.put(req.encode())
+                    self._put_request(req)
                     sent_at = wall
                 if wall - last_warn >= WARN_EVERY_S:
                     log.warning("%s: waiting %.0f s (wall) for a grant past epoch %d (until %.6f)",
@@ -290,10 +312,15 @@ class LockstepClock(Clock):
             if not was_stopped:
                 self._request(math.inf, False, leave=True)
         finally:
-            self._grant_sub.undeclare()
+            # Each release is attempted even if one before it fails, so nothing is left declared.
+            # Only the publisher's undeclare goes under its lock: a subscriber's undeclare may wait for a
+            # running callback, which may itself wait for a thread that waits for this lock.
+            _release(self._grant_sub.undeclare, self._undeclare_request_publisher, self._presence.undeclare,
+                     super().close)
+
+    def _undeclare_request_publisher(self) -> None:
+        with self._pub_lock:
             self._req_pub.undeclare()
-            self._presence.undeclare()
-            super().close()
 
 
 class TimeMaster:

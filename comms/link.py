@@ -84,7 +84,8 @@ class Radio:
         self.now, self.direct = now, direct
         self.sent = 0
         self.timestep = 0
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()   # also keeps close() from undeclaring a publisher mid-put
+        self._closed = False
         self._tx = None if direct else _publisher(session, keys.radio_tx(node))
         self._direct_pubs: dict[str, zenoh.Publisher] = {}
 
@@ -101,6 +102,8 @@ class Radio:
         payload = msg.encode()
         charged_bytes = charged_bytes or getattr(msg, "charged_bytes", 0)
         with self._lock:
+            if self._closed:
+                raise RuntimeError(f"{self.node}: send({topic!r}) on a closed radio")
             self.sent += 1
             env = RadioEnvelope(src=self.node, dest=dest, seq=self.sent, topic=topic, payload=payload,
                                 sent_at_s=float(self.now()),
@@ -118,9 +121,13 @@ class Radio:
             return env.seq
 
     def close(self) -> None:
-        for p in [self._tx, *self._direct_pubs.values()]:
-            if p is not None:
-                p.undeclare()
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            for p in [self._tx, *self._direct_pubs.values()]:
+                if p is not None:
+                    p.undeclare()
 
 
 Handler = Callable[[Delivery], None]

@@ -14,13 +14,17 @@ and access control come from a json5 file named by ``D3ARC_ZENOH_CONFIG`` (see R
 from __future__ import annotations
 
 import json
+import logging
 import os
+import threading
 from dataclasses import dataclass, field
 
 import zenoh
 
 DEFAULT_PORT = 7447
 LOOPBACK = "127.0.0.1"
+
+log = logging.getLogger("comms.session")
 
 
 def loopback_endpoint(port: int = DEFAULT_PORT) -> str:
@@ -72,8 +76,38 @@ def client_spec(port: int = DEFAULT_PORT, **extra) -> SessionSpec:
     return SessionSpec(mode="client", connect=tuple(connect), extra=extra)
 
 
+_open_sessions: list[zenoh.Session] = []
+_open_sessions_lock = threading.Lock()
+
+
+def _close_open_sessions() -> None:
+    with _open_sessions_lock:
+        sessions, _open_sessions[:] = list(_open_sessions), []
+    for session in sessions:
+        try:
+            session.close()
+        except Exception:  # noqa: BLE001 - exiting anyway; say what failed
+            log.exception("closing a Zenoh session at exit failed")
+
+
+threading._register_atexit(_close_open_sessions)
+
+
 def open_session(spec: SessionSpec) -> zenoh.Session:
-    return zenoh.open(spec.to_config())
+    """Open a session that is closed when the interpreter exits, if its owner has not closed it.
+
+    zenoh-python runs each callback subscriber's callbacks on a non-daemon Python thread that lives
+    until the subscriber is undeclared (eclipse-zenoh/zenoh-python#434). A process that exits, or
+    crashes, with one still declared would hang in ``threading._shutdown`` forever, so the session is
+    closed just before Python joins its threads (``threading._register_atexit``, the hook
+    concurrent.futures uses; ``atexit`` runs only after the join).
+    """
+    session = zenoh.open(spec.to_config())
+    with _open_sessions_lock:
+        # Sessions the owner already closed are dropped here, so a long-lived process keeps none.
+        _open_sessions[:] = [s for s in _open_sessions if not s.is_closed()]
+        _open_sessions.append(session)
+    return session
 
 
 def open_router(port: int = DEFAULT_PORT) -> zenoh.Session:

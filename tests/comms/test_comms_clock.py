@@ -1,6 +1,7 @@
 """Clock details: timers, physics ticks, real-time pacing, a master that starts after its participants,
 and the wall clock."""
 
+import os
 import threading
 import time
 
@@ -78,3 +79,80 @@ def test_wall_clock_timers_and_sleep():
     clock.sleep(0.1)
     assert clock.now() - t0 >= 0.1
     assert len(fired) == 1 and fired[0] >= t0 + 0.05
+
+
+class SlowPuts:
+    """The clock's real request publisher, with each put from a thread other than the main one held open
+    for a while: it widens the window in which ``close`` (on the main thread) could undeclare the
+    publisher under a put still running on the loop's thread."""
+
+    def __init__(self, publisher, hold_s: float):
+        self.publisher, self.hold_s = publisher, hold_s
+
+    def put(self, payload):
+        if threading.current_thread() is not threading.main_thread():
+            time.sleep(self.hold_s)
+        self.publisher.put(payload)
+
+    def undeclare(self):
+        self.publisher.undeclare()
+
+
+def test_close_while_another_thread_is_asking_for_time(zenoh_net):
+    """The RC's clock being closed while its own loop thread asks for time: the loop gets
+    ``ClockStopped`` and ``close`` returns. A publisher undeclared mid-put made zenoh-python raise
+    "Already borrowed" in ``close``, and the half-closed clock then hung the test process at exit."""
+    router, client = zenoh_net
+    keys = Keys("closerace")
+    master = TimeMaster(router, keys, ["rc"])
+    master.start()
+    session = client()
+    for i in range(10):
+        rc = LockstepClock(session, keys, "rc")
+        rc._req_pub = SlowPuts(rc._req_pub, hold_s=0.05)
+        outcome = []
+
+        def loop():
+            try:
+                while True:
+                    rc.sleep(0.1)
+            except ClockStopped:
+                outcome.append("stopped")
+            except Exception as e:  # noqa: BLE001 - the assertion below names it
+                outcome.append(e)
+
+        t = threading.Thread(target=loop)
+        t.start()
+        time.sleep(0.011 * i)
+        rc.close()
+        t.join(10)
+        assert outcome == ["stopped"] and not t.is_alive()
+        master.add_participant("rc")     # the next round's clock joins afresh
+    master.close()
+
+
+EXIT_WITH_OPEN_SUBSCRIBER = """
+import sys, threading
+from comms.session import open_client
+session = open_client(int(sys.argv[1]))
+session.declare_subscriber("exit/test", lambda sample: None)
+threading.Thread(target=lambda: threading.Event().wait(), daemon=True).start()
+if sys.argv[2] == "crash":
+    raise RuntimeError("an agent that crashes must still exit")
+"""
+
+
+@pytest.mark.parametrize("how", ["return", "crash"])
+def test_a_process_with_an_open_subscriber_exits(zenoh_net, port, how):
+    """zenoh-python keeps a callback subscriber's thread alive until it is undeclared, so a process that
+    forgot (or crashed before) closing its session used to hang at exit; ``open_session`` closes it."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.run([sys.executable, "-c", EXIT_WITH_OPEN_SUBSCRIBER, str(port), how], cwd=root,
+                          env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True,
+                          text=True, timeout=30)
+    assert proc.returncode == (0 if how == "return" else 1), proc.stderr
+    assert ("must still exit" in proc.stderr) == (how == "crash")
