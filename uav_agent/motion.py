@@ -38,7 +38,7 @@ TELEMETRY_TRIES = 20
 STAMP_SLACK_MS = 3
 IMMEDIATE_WALL_S = 0.2  # wall seconds a link call may take before it is taken to wait for the vehicle
 REQUEST_WALL_S = 5.0    # wall seconds a started request may take to leave MAVSDK
-ANSWER_WALL_S = 0.3     # wall seconds after a step for an answer to reach the link (under MAVSDK's 0.5 s retry)
+ANSWER_WALL_S = 0.3     # wall seconds after a step for an answer that step carried to reach the call
 INPUT_WALL_S = 1.0      # wall seconds a step's MAVLink may take to get through MAVSDK before it is given up
 BRAKE_M_S2 = 3.0        # horizontal braking the in-flight guard counts on (PX4's MPC_ACC_HOR default)
 

@@ -8,7 +8,6 @@ clock, hold, land. Ports 34540+/34580+ keep it away from other engineers' simula
 from __future__ import annotations
 
 import asyncio
-import math
 
 import pytest
 

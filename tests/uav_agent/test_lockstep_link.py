@@ -115,3 +115,68 @@ def test_state_waits_wake_on_the_message_that_changes_the_state():
     from uav_agent.autopilot import AutopilotTimeout
     with pytest.raises(AutopilotTimeout, match="never armed"):
         asyncio.run(never())
+
+
+def _attitude(link, stamp_ms: int) -> None:
+    link._dispatch("ATTITUDE", link.sysid, 1, f'{{"time_boot_ms": {stamp_ms}, "yaw": 0.0}}')
+
+
+def _ack(link, command: int, result: int, target_system: int = 245) -> None:
+    link._dispatch("COMMAND_ACK", link.sysid, 1,
+                   f'{{"command": {command}, "result": {result}, "target_system": {target_system}}}')
+
+
+async def _turns(n: int = 8) -> None:
+    for _ in range(n):
+        await asyncio.sleep(0)
+
+
+def test_a_command_is_repeated_on_the_vehicles_clock_not_the_wall_clock():
+    """A lockstep vehicle answers only as it steps; however long this machine takes for a step, the
+    command goes out once until the vehicle's own clock has run a second without an answer (MAVSDK's
+    sender repeated it after 0.5 s of the wall clock: a second NAV_TAKEOFF in a loaded run)."""
+    from uav_agent.autopilot.link import MAV_CMD_NAV_TAKEOFF, RETRY_VEHICLE_MS
+
+    async def scenario():
+        link = _offline_link()
+        sent = []
+        link.send_message = lambda name, fields: sent.append((name, fields))
+        _attitude(link, 5000)
+        call = asyncio.ensure_future(link.command_long(MAV_CMD_NAV_TAKEOFF, *([float("nan")] * 7)))
+        await _turns()
+        assert [f["confirmation"] for _, f in sent] == [0] and sent[0][1]["param7"] is None
+        await asyncio.sleep(0.7)                       # the wall clock runs, the vehicle's does not
+        _attitude(link, 5000 + RETRY_VEHICLE_MS - 1)
+        _ack(link, MAV_CMD_NAV_TAKEOFF, 0, target_system=200)   # another ground station's answer
+        await _turns()
+        assert len(sent) == 1 and not call.done()
+        _attitude(link, 5000 + RETRY_VEHICLE_MS)      # a whole second of the vehicle's clock: lost
+        await _turns()
+        assert [f["confirmation"] for _, f in sent] == [0, 1]
+        _ack(link, MAV_CMD_NAV_TAKEOFF, 0)
+        result = await asyncio.wait_for(call, 2.0)
+        return result, link.requests_unanswered()
+
+    assert asyncio.run(scenario()) == (0, False)
+
+
+def test_a_command_in_progress_is_not_repeated_and_its_final_answer_counts():
+    from uav_agent.autopilot import AutopilotError
+    from uav_agent.autopilot.link import MAV_CMD_COMPONENT_ARM_DISARM
+
+    async def scenario():
+        link = _offline_link()
+        sent = []
+        link.send_message = lambda name, fields: sent.append(fields)
+        _attitude(link, 0)
+        call = asyncio.ensure_future(link.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+        await _turns()
+        _ack(link, MAV_CMD_COMPONENT_ARM_DISARM, 5)   # IN_PROGRESS
+        _attitude(link, 3000)
+        await _turns()
+        assert len(sent) == 1 and not call.done()
+        _ack(link, MAV_CMD_COMPONENT_ARM_DISARM, 1)   # TEMPORARILY_REJECTED, final
+        await asyncio.wait_for(call, 2.0)
+
+    with pytest.raises(AutopilotError, match="TEMPORARILY_REJECTED"):
+        asyncio.run(scenario())

@@ -8,7 +8,6 @@ move, and the vehicle must come to rest in the air, uncrashed, about sd_min from
 
 from __future__ import annotations
 
-import math
 import time
 
 import pytest

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from .link import (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_LOCAL_NED, MAV_RESULT, AutopilotLink, log, yaw_error_deg)
+from .link import (MAV_CMD_NAV_TAKEOFF, MAV_FRAME_LOCAL_NED, MAV_RESULT, AutopilotLink, log, yaw_error_deg)
 from .types import AutopilotError, AutopilotTimeout, Telemetry
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -106,10 +106,9 @@ class ArduPilotLink(AutopilotLink):
         # check that matters, instead of arming in STABILIZE and failing later.
         try:
             await self.set_mode(COPTER_GUIDED, timeout_s=5.0)
-            result = await self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 1.0, check=False)
+            return await self._command_arm()
         except AutopilotError as exc:
             return str(exc)
-        return None if result == 0 else MAV_RESULT.get(result, str(result))
 
     async def _command_takeoff(self, altitude_m: float) -> None:
         await self.command_long(MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, altitude_m)

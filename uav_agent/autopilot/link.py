@@ -1,10 +1,12 @@
 """The autopilot link: one interface (:class:`AutopilotLink`) and the MAVSDK machinery both flavours share.
 
-Everything goes through one MAVSDK 4.x connection. MAVSDK's plugins give connection, health and the
-standard actions; its MavlinkDirect plugin gives what the plugins hide or do on their own wall-clock
-timers: telemetry with its ``time_boot_ms`` stamp (the agent must act on telemetry stamped at the
-current simulated time, and MAVSDK's Telemetry structs drop the stamp), DISTANCE_SENSOR and
-OBSTACLE_DISTANCE, position setpoints sent when the vehicle's clock says so, and plain COMMAND_LONGs.
+Everything goes through one MAVSDK 4.x connection. MAVSDK gives the connection and finds the system;
+its MavlinkDirect plugin carries the rest, because MAVSDK's plugins hide it or do it on their own
+wall-clock timers: telemetry with its ``time_boot_ms`` stamp (the agent must act on telemetry stamped at
+the current simulated time, and MAVSDK's Telemetry structs drop the stamp), DISTANCE_SENSOR and
+OBSTACLE_DISTANCE, position setpoints sent when the vehicle's clock says so, and the command and
+parameter protocols, answered and repeated on the vehicle's clock (MAVSDK's action plugin repeats a
+command after 0.5 s of the wall clock: on a loaded machine a lockstep vehicle got a second take-off).
 A second MAVLink library on the same UDP port is not an option: the vehicle sends to one port, and
 one socket gets each datagram.
 
@@ -25,12 +27,10 @@ import time
 from typing import Any, Callable
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 
 from . import ranges as ranges_mod
-from .transport import REQUEST_IDS, UdpRawTransport, parse_udpin
+from .transport import UdpRawTransport, parse_udpin
 from .types import AutopilotError, AutopilotTimeout, ObstacleRanges, RangeReading, Telemetry
 
 log = logging.getLogger("uav_agent.autopilot")
@@ -38,12 +38,21 @@ log = logging.getLogger("uav_agent.autopilot")
 MESSAGE_IDS = {"SET_POSITION_TARGET_LOCAL_NED": 84, "COMMAND_LONG": 76, "REQUEST_DATA_STREAM": 66,
                "PARAM_REQUEST_READ": 20, "PARAM_SET": 23}
 MAV_PARAM_TYPE_REAL32 = 9
-PARAM_WALL_S = 3.0     # wall seconds for one parameter answer before the request is sent again
+# Requests (commands, parameters) are sent again when the vehicle's clock has moved on this far without
+# an answer: in lockstep a vehicle that stepped a whole second without answering has lost the request,
+# so whether it is repeated depends on simulated time only, never on how loaded this machine is (MAVSDK's
+# own command sender repeats after 0.5 s of the wall clock, which put duplicate take-offs into a run).
+RETRY_VEHICLE_MS = 1000
+RETRY_WALL_S = 1.0         # the same while the vehicle's clock is not known yet
+REQUEST_GUARD_WALL_S = 10.0  # wall seconds one try may wait while the vehicle's clock stands still
+COMMAND_TRIES = 5
 PARAM_TRIES = 3
 # What the link takes in through MavlinkDirect, with the ids the transport counts them by.
 SUBSCRIBED = {"HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30, "LOCAL_POSITION_NED": 32,
               "DISTANCE_SENSOR": 132, "HOME_POSITION": 242, "EXTENDED_SYS_STATE": 245, "STATUSTEXT": 253,
-              "GIMBAL_DEVICE_ATTITUDE_STATUS": 285, "OBSTACLE_DISTANCE": 330, "PARAM_VALUE": 22}
+              "GIMBAL_DEVICE_ATTITUDE_STATUS": 285, "OBSTACLE_DISTANCE": 330, "PARAM_VALUE": 22,
+              "COMMAND_ACK": 77}
+MAV_RESULT_IN_PROGRESS = 5
 MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
               5: "IN_PROGRESS", 6: "CANCELLED"}
 MAV_FRAME_LOCAL_NED = 1
@@ -100,6 +109,12 @@ def wrap_yaw_deg(yaw_deg: float) -> float:
     return y
 
 
+def _command_fields(command: int, params) -> dict:
+    p = [float(v) for v in params] + [0.0] * (7 - len(params))
+    # MAVLink's "unset" parameter is NaN; JSON has none, and MavlinkDirect reads null as NaN.
+    return {"command": command, **{f"param{i + 1}": (v if math.isfinite(v) else None) for i, v in enumerate(p)}}
+
+
 def yaw_error_deg(a_deg: float, b_deg: float) -> float:
     return abs(wrap_yaw_deg(a_deg - b_deg))
 
@@ -128,8 +143,6 @@ class AutopilotLink(abc.ABC):
         self._system = None
         self._direct: MavlinkDirect | None = None
         self._subscriptions: list[Any] = []
-        self.telemetry_plugin: TelemetryAsync | None = None
-        self.action: ActionAsync | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._sysid = 0
         self._own_sysid = 245
@@ -155,6 +168,10 @@ class AutopilotLink(abc.ABC):
         self._gps_fix = -1
         self._params: dict[str, float] = {}
         self._param_answers: collections.Counter = collections.Counter()   # PARAM_VALUEs heard, by name
+        self._acks: collections.Counter = collections.Counter()            # final COMMAND_ACKs, by command
+        self._acks_in_progress: collections.Counter = collections.Counter()
+        self._ack_results: dict[int, int] = {}
+        self._vehicle_ms: int | None = None   # the vehicle's clock (time_boot_ms) in its newest message
         self._sensors_present = 0
         self._sensors_health = 0
         self._home: tuple[float, float, float] | None = None
@@ -184,8 +201,6 @@ class AutopilotLink(abc.ABC):
         self._system = await self._find_system(self.connect_timeout_s)
         self._sysid = await self._system.get_system_id()
         self._direct = MavlinkDirect(self._system._system)
-        self.telemetry_plugin = TelemetryAsync(self._system)
-        self.action = ActionAsync(self._system)
         for name in SUBSCRIBED:
             self._subscribe(name)
         # What went through MAVSDK before the subscriptions existed never reaches them: count from here.
@@ -311,8 +326,20 @@ class AutopilotLink(abc.ABC):
         self._armed = bool(self._base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
         self._custom_mode = int(f.get("custom_mode", 0))
 
-    def _on_attitude(self, _compid: int, f: dict) -> None:
+    def _on_attitude(self, compid: int, f: dict) -> None:
         self._yaw_deg = wrap_yaw_deg(math.degrees(float(f.get("yaw", math.nan))))
+        if compid == 1:
+            self._vehicle_ms = int(f.get("time_boot_ms", 0))
+
+    def _on_command_ack(self, compid: int, f: dict) -> None:
+        if compid != 1 or int(f.get("target_system", 0)) not in (0, self._own_sysid):
+            return   # another component's answer, or an answer to another ground station
+        command, result = int(f.get("command", -1)), int(f.get("result", -1))
+        if result == MAV_RESULT_IN_PROGRESS:
+            self._acks_in_progress[command] += 1
+            return
+        self._ack_results[command] = result
+        self._acks[command] += 1
 
     def _on_extended_sys_state(self, _compid: int, f: dict) -> None:
         self._landed_state = int(f.get("landed_state", 0))
@@ -334,22 +361,54 @@ class AutopilotLink(abc.ABC):
         self._params[name] = float(f.get("param_value", math.nan))
         self._param_answers[name] += 1
 
-    async def _param_exchange(self, name: str, message: str, fields: dict) -> float:
-        """Send a parameter request and wait for the vehicle's PARAM_VALUE for ``name`` (sent again,
-        as MAVLink's parameter protocol does, when no answer comes)."""
-        for _ in range(PARAM_TRIES):
-            heard = self._param_answers[name]
+    async def _exchange(self, send: Callable[[int], None], answered: Callable[[], bool], what: str, tries: int,
+                        in_progress: Callable[[], bool] = lambda: False) -> None:
+        """Send a request (``send(attempt)``) and wait until ``answered()``, sending it again after
+        ``RETRY_VEHICLE_MS`` of the vehicle's clock without an answer (never once ``in_progress()``: the
+        vehicle said it is working on it), ``tries`` times in all."""
+        for attempt in range(tries):
+            sent_ms, sent_wall = self._vehicle_ms, time.monotonic()
+
+            def answered_or_lost() -> bool:
+                if answered():
+                    return True
+                if in_progress():
+                    return False
+                if sent_ms is None or self._vehicle_ms is None:
+                    return time.monotonic() - sent_wall >= RETRY_WALL_S
+                return self._vehicle_ms - sent_ms >= RETRY_VEHICLE_MS
+
             self.expect_request()
             try:
-                self.send_message(message, fields)
-                await self.until_state(lambda: self._param_answers[name] > heard, PARAM_WALL_S,
-                                       f"no PARAM_VALUE for {name}")
-                return self._params[name]
+                send(attempt)
+                await self.until_state(answered_or_lost, REQUEST_GUARD_WALL_S, f"{what}: no answer")
             except AutopilotTimeout:
                 continue
             finally:
                 self.request_answered()
-        raise AutopilotTimeout(f"autopilot {self._sysid}: parameter {name} not answered after {PARAM_TRIES} tries")
+            if answered():
+                return
+        raise AutopilotTimeout(f"autopilot {self._sysid}: {what} not answered after {tries} tries"
+                               + self._recent_status())
+
+    async def after_vehicle_ms(self, ms: int) -> None:
+        """Return once the vehicle's clock has moved on by ``ms`` (the wall clock while it is unknown)."""
+        start_ms, start_wall = self._vehicle_ms, time.monotonic()
+
+        def passed() -> bool:
+            if start_ms is None or self._vehicle_ms is None:
+                return time.monotonic() - start_wall >= ms / 1000.0
+            return self._vehicle_ms - start_ms >= ms
+
+        await self.until_state(passed, REQUEST_GUARD_WALL_S + ms / 1000.0, f"{ms} ms of the vehicle's clock")
+
+    async def _param_exchange(self, name: str, message: str, fields: dict) -> float:
+        """Send a parameter request and wait for the vehicle's PARAM_VALUE for ``name`` (sent again,
+        as MAVLink's parameter protocol does, when no answer comes)."""
+        heard = self._param_answers[name]
+        await self._exchange(lambda _attempt: self.send_message(message, fields),
+                             lambda: self._param_answers[name] > heard, f"parameter {name}", PARAM_TRIES)
+        return self._params[name]
 
     async def get_param(self, name: str) -> float:
         """The vehicle's value of parameter ``name`` (PARAM_REQUEST_READ -> PARAM_VALUE)."""
@@ -385,6 +444,7 @@ class AutopilotLink(abc.ABC):
         if not all(math.isfinite(v) for v in values[:3]):
             return
         stamp = int(f.get("time_boot_ms", 0))
+        self._vehicle_ms = stamp
         if self._history and stamp < self._history[-1].time_boot_ms:
             log.warning("autopilot %d clock went back from %d to %d ms: its history is dropped",
                         self._sysid, self._history[-1].time_boot_ms, stamp)
@@ -443,14 +503,6 @@ class AutopilotLink(abc.ABC):
         be handed to MAVSDK; :meth:`requests_on_the_wire` then tells when it has really gone out."""
         self._requests_started += count
 
-    async def answered(self, request):
-        """Await a MAVSDK call that sends one request and waits for the vehicle's answer, counted."""
-        self.expect_request()
-        try:
-            return await request
-        finally:
-            self.request_answered()
-
     def request_answered(self, count: int = 1) -> None:
         self._requests_answered += count
 
@@ -464,8 +516,7 @@ class AutopilotLink(abc.ABC):
         if self._transport is None:
             return True
         handed = self._transport.handed
-        return (self.requests_on_the_wire()
-                and all(handed[m] >= n for m, n in self._messages_started.items() if m not in REQUEST_IDS))
+        return self.requests_on_the_wire() and all(handed[m] >= n for m, n in self._messages_started.items())
 
     def input_taken_in(self) -> bool:
         """Whether every datagram that reached the link's socket has gone through MAVSDK and every
@@ -613,25 +664,19 @@ class AutopilotLink(abc.ABC):
                                                  json.dumps(body)))
 
     async def command_long(self, command: int, *params: float, check: bool = True) -> int:
-        """COMMAND_LONG with up to 7 params; returns MAV_RESULT (MAVSDK retries on its own ack timeout).
+        """COMMAND_LONG with up to 7 params, and its final COMMAND_ACK; returns MAV_RESULT.
 
+        The command protocol on the link's own messages rather than MAVSDK's command sender: the ack is
+        taken in like all telemetry, in the step that carries it, and a lost command is repeated on the
+        vehicle's clock (``_exchange``), with ``confirmation`` counting the tries as MAVLink asks.
         With ``check`` a result other than ACCEPTED raises :class:`AutopilotError`.
         """
-        p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        # MAVLink's "unset" parameter is NaN; JSON has none, and MavlinkDirect reads null as NaN.
-        body = {"target_system": self._sysid, "target_component": 1, "command": command, "confirmation": 0,
-                **{f"param{i + 1}": (v if math.isfinite(v) else None) for i, v in enumerate(p)}}
-        text = json.dumps(body)
-        message = MavlinkMessage("COMMAND_LONG", self._own_sysid, self._own_compid, self._sysid, 1, text)
-        loop = asyncio.get_running_loop()
-        self.expect_request()
-        try:
-            ack = await loop.run_in_executor(None, self._direct.send_command, message)
-        except Exception as exc:  # MavlinkDirectError: no final ack
-            raise AutopilotTimeout(f"autopilot {self._sysid}: command {command} got no ack ({exc})") from exc
-        finally:
-            self.request_answered()
-        result = int(json.loads(ack.fields_json).get("result", -1))
+        fields = _command_fields(command, params)
+        acks, in_progress = self._acks[command], self._acks_in_progress[command]
+        await self._exchange(lambda attempt: self.send_message("COMMAND_LONG", {**fields, "confirmation": attempt}),
+                             lambda: self._acks[command] > acks, f"command {command}", COMMAND_TRIES,
+                             in_progress=lambda: self._acks_in_progress[command] > in_progress)
+        result = self._ack_results[command]
         if check and result != 0:
             raise AutopilotError(f"autopilot {self._sysid}: command {command} {MAV_RESULT.get(result, result)}"
                                  + self._recent_status())
@@ -684,10 +729,12 @@ class AutopilotLink(abc.ABC):
     def command_nowait(self, command: int, *params: float) -> None:
         """COMMAND_LONG sent once, its ack not waited for: for a command the vehicle has accepted before,
         so that asking for it again costs no round trip (and, in lockstep, no tick of mission time)."""
-        p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        self.send_message("COMMAND_LONG", {"command": command, "confirmation": 0,
-                                           **{f"param{i + 1}": (v if math.isfinite(v) else None)
-                                              for i, v in enumerate(p)}})
+        self.send_message("COMMAND_LONG", {**_command_fields(command, params), "confirmation": 0})
+
+    async def _command_arm(self) -> str | None:
+        """One COMPONENT_ARM_DISARM(1): None when accepted, else the autopilot's answer."""
+        result = await self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 1.0, check=False)
+        return None if result == 0 else MAV_RESULT.get(result, str(result)) + self._recent_status()
 
     def _gimbal_params(self, tilt_deg: float) -> tuple[float, ...]:
         tilt = max(0.0, min(90.0, float(tilt_deg)))
@@ -725,7 +772,7 @@ class AutopilotLink(abc.ABC):
                 raise AutopilotError(f"autopilot {self._sysid}: arming refused for {timeout_s:.0f} s: {reason}"
                                      + self._recent_status())
             log.info("arming refused (%s); retrying", reason)
-            await asyncio.sleep(1.0)
+            await self.after_vehicle_ms(1000)
         await self.until_state(lambda: self._armed, max(0.0, deadline - time.monotonic()),
                                "arm accepted but the heartbeat does not show armed")
 

@@ -1,4 +1,5 @@
-"""PX4 flavour: MAVSDK's action plugin for arm/takeoff/land, OFFBOARD for position + yaw.
+"""PX4 flavour: COMPONENT_ARM_DISARM, NAV_TAKEOFF at MIS_TAKEOFF_ALT and NAV_LAND (as MAVSDK's action
+plugin sends them, on the link's own command protocol), OFFBOARD for position + yaw.
 
 PX4's offboard rule: setpoints must already stream (faster than 2 Hz, for about a second) before
 OFFBOARD is accepted, and must keep streaming or the vehicle fails safe. MAVSDK's offboard plugin
@@ -13,9 +14,7 @@ from __future__ import annotations
 
 import math
 
-from mavsdk.asyncio.plugins.action import ActionError
-
-from .link import MAV_FRAME_LOCAL_NED, AutopilotLink, log
+from .link import MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_LOCAL_NED, AutopilotLink, log
 from .types import AutopilotError, AutopilotTimeout, Telemetry
 
 MAV_AUTOPILOT_PX4 = 12
@@ -83,15 +82,12 @@ class Px4Link(AutopilotLink):
                                    f"{self._sensors_present:#x} present, home {self.home})") from None
 
     async def _try_arm(self) -> str | None:
-        try:
-            await self.answered(self.action.arm())
-        except ActionError as exc:
-            return str(exc)
-        return None
+        return await self._command_arm()
 
     async def _command_takeoff(self, altitude_m: float) -> None:
-        await self.answered(self.action.set_takeoff_altitude(altitude_m))
-        await self.answered(self.action.takeoff())
+        # PX4 climbs to MIS_TAKEOFF_ALT above home when NAV_TAKEOFF's param7 (an AMSL altitude) is unset.
+        await self.set_param("MIS_TAKEOFF_ALT", altitude_m)
+        await self.command_long(MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7))
 
     async def _hover_after_takeoff(self, start: Telemetry, reached: Telemetry, altitude_m: float,
                                    timeout_s: float) -> None:
@@ -117,5 +113,6 @@ class Px4Link(AutopilotLink):
 
     async def land(self, timeout_s: float = 120.0) -> None:
         self._setpoint = None
-        await self.answered(self.action.land())
+        # Unset yaw and position: land where it is, facing as it does.
+        await self.command_long(MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, *([math.nan] * 4))
         await self.wait_until(lambda s: s.landed_state == 1 or not s.armed, timeout_s, "landed")
