@@ -294,7 +294,7 @@ class Agent:
         n = window_frames(cfg, task.in_cfa)
         s = sensing_period_s(cfg, task.in_cfa)
         t_sense = self.clock.now()
-        self.clock.sleep_until(t_sense + s)
+        self.clock.sleep_until(t_sense + s, stop=self.ended.is_set)
         if self.ended.is_set():
             return
         frames = self.camera.window(t_sense, n, cfg.sensing.camera_fps)
@@ -315,8 +315,10 @@ class Agent:
             detection = self.detectors.detect(action.model, frames)
             computation_s, _ = detection_times(cfg, action, res, rate, task.in_cfa)
             # The CNN above ran at this machine's speed; the robot is charged its modelled time.
-            self.clock.sleep(computation_s)
+            self.clock.sleep(computation_s, stop=self.ended.is_set)
             self.progress.onboard += 1
+        if self.ended.is_set():
+            return  # nobody is left to read the report
 
         scs = detection.scs
         if self.mech.cfa and self.cfa_tracker.observe(scs):
@@ -353,7 +355,8 @@ class Agent:
                                       (task.yaw_deg - (now.yaw_deg if math.isfinite(now.yaw_deg) else 0.0)))
         try:
             return fly(v, goal_ned, task.yaw_deg, task.tilt_deg, safety_distance_m=cfg.sensing.safety_distance_m,
-                       time_limit_s=limit, sector_half_fov_deg=180.0 / cfg.sensing.lidar_count)
+                       time_limit_s=limit, sector_half_fov_deg=180.0 / cfg.sensing.lidar_count,
+                       stop=self.ended.is_set)
         finally:
             if task.speed_factor != 1.0:
                 v.call(v.link.set_speed_factor(1.0))
@@ -372,7 +375,7 @@ class Agent:
             return ((isinstance(m, DetectionResult) and m.robot == self.robot and m.timestep == task.timestep)
                     or (isinstance(m, LinkNotice) and m.seq == seq))
 
-        d = self.clock.wait_for(answer, OFFLOAD_RESULT_S)
+        d = self.clock.wait_for(answer, OFFLOAD_RESULT_S, stop=self.ended.is_set)
         if d is None or isinstance(d.msg, LinkNotice):
             log.warning("offload of timestep %d: %s", task.timestep,
                         d.msg.reason if d is not None else f"no result within {OFFLOAD_RESULT_S:.0f} s")

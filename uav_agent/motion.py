@@ -25,6 +25,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 from .autopilot import AutopilotLink, AutopilotTimeout, ObstacleRanges, Telemetry
 from .autopilot.link import yaw_error_deg
@@ -94,25 +95,32 @@ class NotedClock:
         finally:
             transport.release()
 
-    def sleep(self, dt: float) -> None:
-        if not self.gated:
-            return self._clock.sleep(dt)
-        self.sleep_until(self._clock.now() + max(0.0, float(dt)))
+    # ``stop`` (sleep, sleep_until, wait_for): looked at between slices; once it is true the wait ends
+    # early. The agent passes "the mission has ended", so that it does not fly, sense or wait out a
+    # task nobody will read while every other participant's clock waits for it.
+    def sleep(self, dt: float, stop: Callable[[], bool] | None = None) -> None:
+        self.sleep_until(self._clock.now() + max(0.0, float(dt)), stop)
 
-    def sleep_until(self, t: float) -> None:
-        if not self.gated:
+    def sleep_until(self, t: float, stop: Callable[[], bool] | None = None) -> None:
+        if not self.gated and stop is None:
             return self._clock.sleep_until(t)
-        while self._clock.now() < t - 1e-9:
-            self._request(self._clock.sleep_until, min(t, next_grid_time(self._clock.now(), self.slice_s)))
+        while self._clock.now() < t - 1e-9 and not (stop is not None and stop()):
+            until = min(t, next_grid_time(self._clock.now(), self.slice_s))
+            if self.gated:
+                self._request(self._clock.sleep_until, until)
+            else:
+                self._clock.sleep_until(until)
 
-    def wait_for(self, predicate=None, timeout_s: float | None = None):
-        if not self.gated:
+    def wait_for(self, predicate=None, timeout_s: float | None = None, stop: Callable[[], bool] | None = None):
+        if not self.gated and stop is None:
             return self._clock.wait_for(predicate, timeout_s)
         deadline = math.inf if timeout_s is None else self._clock.now() + max(0.0, float(timeout_s))
         while True:
             until = min(next_grid_time(self._clock.now(), self.slice_s), deadline)
-            got = self._request(lambda _until: self._clock.wait_for(predicate, until_s=until), deadline)
-            if got is not None or self._clock.now() >= deadline - 1e-9:
+            def wait(_until, until=until):
+                return self._clock.wait_for(predicate, until_s=until)
+            got = self._request(wait, deadline) if self.gated else wait(deadline)
+            if got is not None or self._clock.now() >= deadline - 1e-9 or (stop is not None and stop()):
                 return got
 
 
@@ -347,12 +355,13 @@ def stopping_distance_m(speed_m_s: float, brake_m_s2: float, latency_s: float) -
 def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float, tilt_deg: float, *,
         safety_distance_m: float, time_limit_s: float, sector_half_fov_deg: float = 0.0, arrive_m: float = 0.5,
         arrive_yaw_deg: float = 5.0, settle_speed_m_s: float = 0.5, brake_m_s2: float = BRAKE_M_S2,
-        lidar_period_s: float = 0.1) -> MoveOutcome:
+        lidar_period_s: float = 0.1, stop: Callable[[], bool] | None = None) -> MoveOutcome:
     """Fly to ``target_ned`` (local NED m) with heading ``yaw_deg`` and gimbal ``tilt_deg``.
 
     ``time_limit_s`` (mission clock) bounds the move: past it the vehicle holds where it is and the
     outcome says it did not reach its goal. ``sector_half_fov_deg`` widens each range reading to the
-    sector its sensor guards (180 / number of LiDARs).
+    sector its sensor guards (180 / number of LiDARs). Once ``stop()`` is true (looked at every tick)
+    the vehicle holds where it is and the outcome says it did not reach its goal.
     """
     clock = vehicle.clock
     start_s = clock.now()
@@ -377,6 +386,9 @@ def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float
         yaw_ok = not math.isfinite(sample.yaw_deg) or yaw_error_deg(sample.yaw_deg, yaw_deg) <= arrive_yaw_deg
         if sample.distance_to(*goal) <= arrive_m and yaw_ok and speed <= settle_speed_m_s:
             reached = True
+            break
+        if stop is not None and stop():
+            vehicle.call(vehicle.link.hold())
             break
         if clock.now() - start_s > time_limit_s:
             log.warning("move not settled after %.1f s (%.1f m from its goal): holding where it is",
