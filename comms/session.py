@@ -71,8 +71,15 @@ def router_spec(port: int = DEFAULT_PORT, **extra) -> SessionSpec:
     return SessionSpec(mode="router", listen=tuple(listen), extra=extra)
 
 
+# A client started before its router (every role that ``d3arc run`` starts next to flight-sim, or one
+# started by hand first) keeps trying for this long, every 0.1-0.5 s, instead of failing at once.
+CLIENT_CONNECT_WAIT_S = 30.0
+CLIENT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
+
+
 def client_spec(port: int = DEFAULT_PORT, **extra) -> SessionSpec:
     connect = _env_endpoints("D3ARC_ZENOH_CONNECT") or [loopback_endpoint(port)]
+    extra = {"connect/timeout_ms": int(CLIENT_CONNECT_WAIT_S * 1000), "connect/retry": CLIENT_RETRY, **extra}
     return SessionSpec(mode="client", connect=tuple(connect), extra=extra)
 
 
@@ -116,8 +123,14 @@ def open_router(port: int = DEFAULT_PORT) -> zenoh.Session:
 
 
 def open_client(port: int = DEFAULT_PORT) -> zenoh.Session:
-    """A client session of the router on ``port`` (loopback unless ``D3ARC_ZENOH_CONNECT`` says otherwise)."""
-    return open_session(client_spec(port))
+    """A client session of the router on ``port`` (loopback unless ``D3ARC_ZENOH_CONNECT`` says otherwise),
+    waiting up to ``CLIENT_CONNECT_WAIT_S`` for the router to come up."""
+    spec = client_spec(port)
+    try:
+        return open_session(spec)
+    except zenoh.ZError as exc:
+        raise ConnectionError(f"no Zenoh router at {', '.join(spec.connect)} within {CLIENT_CONNECT_WAIT_S:g} s "
+                              f"(is flight-sim, or `d3arc router`, running?): {exc}") from exc
 
 
 def declare_presence(session: zenoh.Session, presence_key: str) -> zenoh.LivelinessToken:

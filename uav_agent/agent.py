@@ -121,6 +121,8 @@ class Agent:
         self.world_origin = world_origin
         self.frame: LocalFrame | None = None
         self.rc_present = threading.Event()
+        self._rc_was_gone = False   # set when the RC's token vanished: a returning RC hears our last report
+        self._last_command = b""   # the last RC command flown, encoded (NaN fields compare equal so)
         self.ended = threading.Event()
         self._end_lock = threading.Lock()
         self.end_reason = ""
@@ -140,17 +142,21 @@ class Agent:
                 return
             if alive:
                 if not self.rc_present.is_set():
-                    log.info("the RC is here")
+                    log.info("the RC is %s", "back" if self._rc_was_gone else "here")
                 self.rc_present.set()
             elif self.rc_present.is_set():
                 log.warning("the RC is gone: holding position until it comes back")
+                self._rc_was_gone = True
                 self.rc_present.clear()
 
         self._rc_watch = watch_presence(self.session, rc_key, on_presence)
-        # Ask once, on the wall clock, before the loop starts: the watcher's first answer arrives
-        # whenever Zenoh gets to it, and the loop must not hold for a second of mission time because
-        # it came late (that would make the mission depend on this machine's speed).
-        if present(self.session, rc_key, timeout_s=RC_QUERY_WALL_S):
+        if self.lockstep:
+            # The mission clock started only once every participant, the RC included, had joined it:
+            # the RC is there. Asking Zenoh instead would make the start depend on when its answer
+            # comes, on the wall clock (a late one once made an agent repeat its first report, and the
+            # RC's repeated command then flew as a second task).
+            self.rc_present.set()
+        elif present(self.session, rc_key, timeout_s=RC_QUERY_WALL_S):
             self.rc_present.set()
         self._control_sub = self.session.declare_subscriber(self.keys.control(), self._on_control_sample)
         self.clock.on(MissionControl, lambda d: self._on_control(d.msg))
@@ -225,8 +231,9 @@ class Agent:
         self.vehicle.call(self.vehicle.link.hold())
         while not self.rc_present.is_set() and not self.ended.is_set():
             self.clock.sleep(POLL_S)
-        if self._last_report is not None and not self.ended.is_set():
+        if self._rc_was_gone and self._last_report is not None and not self.ended.is_set():
             # A restarted RC knows nothing of us: say again where we are and that we are ready.
+            self._rc_was_gone = False
             self._report(self._last_report)
 
     def _next_task(self) -> Task | None:
@@ -239,6 +246,12 @@ class Agent:
         if self.cfa_call is not None:
             log.info("command for timestep %d dropped: this robot is answering a call for aid", d.msg.timestep)
             return self._cfa_task()
+        if d.msg.encode() == self._last_command:
+            # The RC answers a repeated report with its last command, in case the first was lost; this
+            # one was not: flying it again would be a task of its own.
+            log.info("command for timestep %d again: flown already", d.msg.timestep)
+            return None
+        self._last_command = d.msg.encode()
         return self._task_of(d.msg)
 
     def _task_of(self, cmd: MotionCommand) -> Task:

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import random
 import signal
 import socket
@@ -348,7 +347,11 @@ class MissionRun:
                   f"{self.ports['base']}+i / {self.ports['listen']}+i, base station {_xyz(bs)})")
         with Supervisor(out / "logs", out=self.stderr, env=env) as sup:
             try:
-                sup.start(sim)
+                # All at once: the roles' start-up (Python, torch, the CNNs) is CPU work that fills the
+                # second core while flight-sim builds its world; their Zenoh clients wait for its router
+                # (comms.session.CLIENT_CONNECT_WAIT_S) and the agents' MAVSDK for its heartbeats.
+                for role in (sim, rc, *agents):
+                    sup.start(role)
                 if not _wait_listening(self.ports["zenoh"], sim, ROUTER_START_S):
                     sup.check()
                     self._say(f"flight-sim did not open its Zenoh router on port {self.ports['zenoh']}; "
@@ -356,9 +359,6 @@ class MissionRun:
                     return 1
                 from comms.keys import Keys
                 self._clock = ClockWatch(self._zenoh(), Keys(cfg.mission.name))
-                sup.start(rc)
-                for a in agents:
-                    sup.start(a)
                 status = self._watch(sup, sim, rc, agents, progress, follower)
             except KeyboardInterrupt:
                 status = self._interrupted(sup, rc, progress, follower)

@@ -12,7 +12,6 @@ Each writes what it saw, stamped with simulated time, to OUT_JSON.
 """
 
 import json
-import math
 import socket
 import sys
 import threading

@@ -156,3 +156,30 @@ def test_a_process_with_an_open_subscriber_exits(zenoh_net, port, how):
                           text=True, timeout=30)
     assert proc.returncode == (0 if how == "return" else 1), proc.stderr
     assert ("must still exit" in proc.stderr) == (how == "crash")
+
+
+def test_a_client_started_before_its_router_connects_once_it_is_up(port):
+    """Roles may start in any order (``d3arc run`` starts them all at once; by hand, any terminal first):
+    a client waits for its router instead of failing."""
+    from comms.session import open_client, open_router
+
+    opened = []
+    t = threading.Thread(target=lambda: opened.append(open_client(port)))
+    t.start()
+    time.sleep(1.0)
+    assert not opened
+    router = open_router(port)
+    try:
+        t.join(10)
+        assert opened and not opened[0].is_closed()
+        opened[0].close()
+    finally:
+        router.close()
+
+
+def test_a_client_without_a_router_says_where_it_looked(port, monkeypatch):
+    import comms.session as session
+
+    monkeypatch.setattr(session, "CLIENT_CONNECT_WAIT_S", 0.3)
+    with pytest.raises(ConnectionError, match=rf"no Zenoh router at tcp/127\.0\.0\.1:{port} within 0.3 s"):
+        session.open_client(port)

@@ -15,6 +15,7 @@ checkout), and stage 2 (so that one run sees both an offload and an onboard wind
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 
@@ -59,7 +60,7 @@ class ScriptedPolicy:
         return 0 if self.calls == 1 else 2
 
 
-def test_agent_flies_commands_offloads_calls_and_answers_a_cfa(tmp_path):
+def test_agent_flies_commands_offloads_calls_and_answers_a_cfa(tmp_path, caplog):
     from comms.clock import WallClock
     from comms.keys import Keys
     from comms.messages import (Cfa, DetectionResult, Frame, MissionControl, MotionCommand, OffloadBatch,
@@ -72,6 +73,7 @@ def test_agent_flies_commands_offloads_calls_and_answers_a_cfa(tmp_path):
     from uav_agent.runner import LinkRunner
     from uav_agent.sensing import ZenohCamera
 
+    caplog.set_level(logging.INFO, logger="uav_agent")
     config = load(None, ["mission.robots=2", "mission.name=agenttest", "mission.strategy=ch-rbs",
                          "mission.altitude_m=25", "sensing.sensing_period_s=1.0", "mission.limited_detection_share=0"])
     keys = Keys("agenttest")
@@ -108,7 +110,10 @@ def test_agent_flies_commands_offloads_calls_and_answers_a_cfa(tmp_path):
                     reports.append(m)
                     x, y, z = m.position_m
                     if m.timestep == 0:
-                        rc.send("uav/0", "cmd", MotionCommand(0, 1, (x + 4.0, y, z + 1.0), False, 90.0, False, 30.0))
+                        cmd = MotionCommand(0, 1, (x + 4.0, y, z + 1.0), False, 90.0, False, 30.0)
+                        # Twice, as the RC answers a repeated report: it must be flown once.
+                        rc.send("uav/0", "cmd", cmd)
+                        rc.send("uav/0", "cmd", cmd)
                     elif m.timestep == 1:
                         # Robot 1 (not flying here) called for aid 35 m north; the RC relays it.
                         rc.send("uav/0", "cfa", Cfa(sender=1, timestep=1, position_m=(x, y + 35.0, z), yaw_deg=0.0,
@@ -173,6 +178,7 @@ def test_agent_flies_commands_offloads_calls_and_answers_a_cfa(tmp_path):
     assert math.dist(last.position_m, (moved.position_m[0], moved.position_m[1] + 35.0, moved.position_m[2])) <= 30.0
     ids = [r.timestep for r in reports]
     assert ids == sorted(set(ids)), ids
+    assert "command for timestep 1 again: flown already" in caplog.text
 
 
 def _lockstep_mission(tmp_path):
