@@ -115,6 +115,9 @@ class Agent:
         self.bounds = Bounds.world(config)  # replaced at take-off, once home is known
         self.cfa_tracker = CfaTracker(config)
         self.cfa_call: CfaCall | None = None
+        # Calls for aid as they arrive (on Zenoh's thread), decided on by the agent's own thread.
+        self._heard_calls: list[Cfa] = []
+        self._calls_lock = threading.Lock()
         self.cfa_step = 0
         self.progress = Progress()
         self.rc_position_m = rc_position_m
@@ -237,9 +240,11 @@ class Agent:
             self._report(self._last_report)
 
     def _next_task(self) -> Task | None:
+        self._take_calls()
         if self.cfa_call is not None:
             return self._cfa_task()
         d = self.clock.wait_for(lambda d: isinstance(d.msg, MotionCommand) and d.msg.robot == self.robot, POLL_S)
+        self._take_calls()
         if d is None:
             return None
         log.debug("command %d from %s (seq %d, delivered at %.3f s)", d.msg.timestep, d.src, d.seq, d.delivered_at_s)
@@ -336,6 +341,7 @@ class Agent:
         scs = detection.scs
         if self.mech.cfa and self.cfa_tracker.observe(scs):
             self._call_for_aid(task.timestep, here, yaw, scs)
+        self._take_calls()
         if task.in_cfa and reached(here, self.cfa_call, cfg.d3arc.region_size_m):
             log.info("reached the region of robot %d's call: leaving the CFA", self.cfa_call.sender)
             self.cfa_call = None
@@ -407,16 +413,28 @@ class Agent:
         log.info("call for aid: SCS %.3f at %s", scs, tuple(round(c, 1) for c in here))
 
     def _on_cfa(self, d: Delivery) -> None:
-        """A CFA broadcast or relay (on Zenoh's thread, while the agent is in a clock call)."""
-        call: Cfa = d.msg
-        key = (call.sender, call.timestep)
-        if not self.mech.cfa or key in self.progress.heard_cfa or call.sender == self.robot:
-            return
-        self.progress.heard_cfa.add(key)
-        latest = self.vehicle.link.latest()
-        if latest is None or self.frame is None:
-            return
-        here = self.frame.to_world(*latest.position)
+        """A CFA broadcast or relay (on Zenoh's thread, while the agent is in a clock call): kept for
+        ``_take_calls``. Deciding here would place the robot by whichever telemetry sample MAVSDK had
+        handed over at that wall-clock moment."""
+        with self._calls_lock:
+            self._heard_calls.append(d.msg)
+
+    def _take_calls(self) -> None:
+        """Join or not each call for aid heard since the last look, from the robot's position now (the
+        sample stamped at the current mission time)."""
+        with self._calls_lock:
+            calls, self._heard_calls = self._heard_calls, []
+        here = None
+        for call in calls:
+            key = (call.sender, call.timestep)
+            if not self.mech.cfa or key in self.progress.heard_cfa or call.sender == self.robot or self.frame is None:
+                continue
+            self.progress.heard_cfa.add(key)
+            if here is None:
+                here = self.frame.to_world(*self.vehicle.sample().position)
+            self._consider_call(call, here)
+
+    def _consider_call(self, call: Cfa, here) -> None:
         c = CfaCall(call.sender, tuple(call.position_m), call.yaw_deg, call.confidence, call.timestep)
         if should_join(self.robot, here, c, self.config.network.cfa_radius_m, self.cfa_call):
             log.info("joining robot %d's call for aid (SCS %.3f, %.0f m away)", call.sender, call.confidence,

@@ -180,3 +180,19 @@ def test_a_command_in_progress_is_not_repeated_and_its_final_answer_counts():
 
     with pytest.raises(AutopilotError, match="TEMPORARILY_REJECTED"):
         asyncio.run(scenario())
+
+
+def test_wait_until_from_a_given_stamp_ignores_how_many_samples_are_in_already():
+    """After awaiting an answer, the newest sample depends on how much of that step MAVSDK has handed
+    over; a wait from a given stamp finds the same sample however many are in."""
+    async def scenario(samples_in: int):
+        link = _offline_link()
+        for k in range(samples_in):
+            _sample(link, 1000 + 100 * k, 9.0 + 0.5 * k)
+        waiter = asyncio.ensure_future(link.wait_until(lambda s: s.altitude_m >= 9.5, 5.0, "climb", after_ms=1000))
+        await _turns()
+        for k in range(samples_in, 4):
+            _sample(link, 1000 + 100 * k, 9.0 + 0.5 * k)
+        return (await asyncio.wait_for(waiter, 5.0)).time_boot_ms
+
+    assert asyncio.run(scenario(1)) == asyncio.run(scenario(4)) == 1100

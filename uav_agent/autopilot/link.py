@@ -605,13 +605,18 @@ class AutopilotLink(abc.ABC):
                 return sample
 
     async def wait_until(self, predicate: Callable[[Telemetry], bool], timeout_s: float,
-                         what: str) -> Telemetry:
-        """The first sample, from the newest one on, for which ``predicate`` holds (wall-clock guard
-        ``timeout_s``). Samples are taken in stamp order, none skipped, so the one found does not depend
-        on how many arrived together."""
+                         what: str, after_ms: int | None = None) -> Telemetry:
+        """The first sample stamped at or after ``after_ms`` (default: the newest one) for which
+        ``predicate`` holds (wall-clock guard ``timeout_s``). Samples are taken in stamp order, none
+        skipped, so the one found does not depend on how many arrived together. After an ``await``
+        in a coroutine, pass ``after_ms``: which sample is the newest then depends on how far MAVSDK
+        has got with the step that carried the answer awaited."""
         deadline = time.monotonic() + timeout_s
-        newest = self.latest()
-        after = newest.time_boot_ms if newest is not None else None
+        if after_ms is None:
+            newest = self.latest()
+            after = newest.time_boot_ms if newest is not None else None
+        else:
+            after = after_ms
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -788,7 +793,7 @@ class AutopilotLink(abc.ABC):
         start = self.latest() or await self.telemetry()
         await self._command_takeoff(float(altitude_m))
         reached = await self.wait_until(lambda s: s.altitude_m >= altitude_m - 0.5, timeout_s,
-                                        f"take-off altitude {altitude_m:.1f} m")
+                                        f"take-off altitude {altitude_m:.1f} m", after_ms=start.time_boot_ms)
         await self._hover_after_takeoff(start, reached, float(altitude_m), timeout_s)
         return reached
 

@@ -92,13 +92,14 @@ class Px4Link(AutopilotLink):
     async def _hover_after_takeoff(self, start: Telemetry, reached: Telemetry, altitude_m: float,
                                    timeout_s: float) -> None:
         yaw = reached.yaw_deg if math.isfinite(reached.yaw_deg) else 0.0
-        await self._start_offboard(start.north_m, start.east_m, -altitude_m, yaw, timeout_s)
+        await self._start_offboard(start.north_m, start.east_m, -altitude_m, yaw, reached, timeout_s)
 
-    async def _start_offboard(self, n: float, e: float, d: float, yaw_deg: float, timeout_s: float) -> None:
+    async def _start_offboard(self, n: float, e: float, d: float, yaw_deg: float, first: Telemetry,
+                              timeout_s: float) -> None:
         self._setpoint = (n, e, d, math.radians(yaw_deg))
-        # The newest sample (the one at the present step), not the next to arrive: which one that is
-        # would depend on how fast this machine hands samples over.
-        first = self.latest() or await self.telemetry()
+        # From ``first`` (the sample that ended the climb), not the newest sample: this runs on the
+        # answer to a request, and how many of that step's samples MAVSDK has handed over by then
+        # depends on this machine's speed (one sample more put OFFBOARD a step later).
         self._send_setpoint(first.time_boot_ms)
         await self.telemetry(after_ms=first.time_boot_ms + OFFBOARD_PRESTREAM_MS, timeout_s=timeout_s)
         await self.set_mode(PX4_OFFBOARD, main_mode=6, sub_mode=0)
@@ -113,6 +114,8 @@ class Px4Link(AutopilotLink):
 
     async def land(self, timeout_s: float = 120.0) -> None:
         self._setpoint = None
+        start = self.latest()
         # Unset yaw and position: land where it is, facing as it does.
         await self.command_long(MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, *([math.nan] * 4))
-        await self.wait_until(lambda s: s.landed_state == 1 or not s.armed, timeout_s, "landed")
+        await self.wait_until(lambda s: s.landed_state == 1 or not s.armed, timeout_s, "landed",
+                              after_ms=start.time_boot_ms if start else None)
