@@ -9,7 +9,9 @@ along an obstacle or away from it survives; motion toward it is cut to zero.
 A reading stands for a sector (its bearing +- ``half_fov_deg``), and the obstacle may be anywhere in
 it, so the sector's centre and both edges each forbid their half-plane: with 6 LiDARs that keeps a
 move 60 degrees off a blocked sensor's axis from grazing the obstacle at its sector's edge. Readings
-more than 45 degrees above or below the horizon guard the vertical axis only.
+more than 45 degrees above or below the horizon guard the vertical axis only. A level reading closer
+than sd_min also halts a descent (a reading of this project, not the paper's): a crown beside the robot
+widens below it, and in flight-sim's forest robots descending beside one flew into it.
 
 Pure and stateless: the agent calls it before it flies a command and again on each new set of
 ranges while it flies (with the displacement still to go), so that an obstacle that comes within
@@ -82,6 +84,7 @@ def check_motion(displacement_ned: tuple[float, float, float], yaw_deg: float,
     commanded = (dn, de, dd)
     blocking: list[RangeReading] = []
     normals: list[tuple[float, float]] = []
+    readings_close: list[RangeReading] = []   # the level ones closer than sd_min
     for r in readings:
         if not r.distance_m < safety_distance_m:
             continue
@@ -91,6 +94,7 @@ def check_motion(displacement_ned: tuple[float, float, float], yaw_deg: float,
                 dd = 0.0
                 blocking.append(r)
             continue
+        readings_close.append(r)
         azimuth = yaw_deg + r.bearing_deg
         half = min(max(r.half_fov_deg, 0.0), 89.0)
         mine = [(math.cos(math.radians(a)), math.sin(math.radians(a)))
@@ -98,5 +102,10 @@ def check_motion(displacement_ned: tuple[float, float, float], yaw_deg: float,
         normals.extend(mine)
         if any(dn * w[0] + de * w[1] > _EPS for w in mine):
             blocking.append(r)
+    if dd > 0.0 and normals:
+        # Descending beside a close obstacle: in a forest what is beside the robot widens below it
+        # (a crown), so going down closes in on it though the reading looks level.
+        dd = 0.0
+        blocking.extend(r for r in readings_close if r not in blocking)
     an, ae = _project_to_cone((dn, de), normals) if normals else (dn, de)
     return ObstacleCheck(commanded=commanded, allowed=(an, ae, dd), blocking=tuple(blocking))

@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ..control import Setpoint
 from ..control.mathutil import euler_from_quat, quat_from_euler
+from ..sensors.lidar import SCAN_STEP_DEG
 from . import flavour as F
 from . import mission as M
 from .commander import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED
@@ -1087,20 +1088,13 @@ class MavlinkEndpoint:
             os_custom_version=[0] * 8, vendor_id=0x26AC, product_id=0x0011, uid=self.uid, uid2=[0] * 18)
 
     def _sensor_layout(self, n: int):
-        """Per-sensor body quaternions and the OBSTACLE_DISTANCE bin -> sensor map: fixed in the body
-        frame, so computed once per sensor count."""
+        """Per-sensor body quaternions and horizontal field of view (each LiDAR reads the nearest thing
+        in its sector): fixed in the body frame, so computed once per sensor count."""
         lay = getattr(self, "_layout", None)
         if lay is not None and lay[0] == n:
             return lay
         quats = [list(quat_from_euler(0.0, 0.0, math.radians(i * 360.0 / n))) for i in range(n)]
-        sector, bins = 360.0 / n, []
-        for j in range(72):
-            ang = j * 5.0
-            i = int(round(ang / sector)) % n
-            # Only bins a sensor's beam covers carry its reading; the rest stay unknown (UINT16_MAX).
-            off = abs((ang - i * sector + 180.0) % 360.0 - 180.0)
-            bins.append(i if off <= 2.5 + 1e-9 else -1)
-        self._layout = (n, quats, bins, min(math.radians(sector), 0.05))
+        self._layout = (n, quats, math.radians(360.0 / n))
         return self._layout
 
     def send_distance_sensors(self) -> None:
@@ -1108,7 +1102,7 @@ class MavlinkEndpoint:
         n = len(v.lidar_ranges)
         if n == 0:
             return
-        _, quats, _, hfov = self._sensor_layout(n)
+        _, quats, hfov = self._sensor_layout(n)
         max_cm = int(v.lidar_max * 100)
         ms = self.boot_ms()
         send = self.mav.distance_sensor_send
@@ -1122,16 +1116,16 @@ class MavlinkEndpoint:
 
     def send_obstacle_distance(self) -> None:
         v = self.v
-        n = len(v.lidar_ranges)
-        if n == 0:
+        if not v.lidar_ranges:
             return
-        _, _, bins, _ = self._sensor_layout(n)
         max_cm = int(v.lidar_max * 100)
-        cm = [min(int(r * 100), UINT16_MAX - 1) if r < v.lidar_max else max_cm + 1 for r in v.lidar_ranges]
-        dist = [cm[i] if i >= 0 else UINT16_MAX for i in bins]
+        # The whole scan, one sector per ray (the LiDARs' rays, not their sector minima).
+        dist = [min(int(r * 100), UINT16_MAX - 1) if r < v.lidar_max else max_cm + 1 for r in v.lidar_scan]
+        dist += [UINT16_MAX] * (72 - len(dist))   # the message's 72 slots; the scan's rays fill the first
         self.mav.obstacle_distance_send(time_usec=int(v.t * 1e6), sensor_type=mavlink.MAV_DISTANCE_SENSOR_LASER,
-                                        distances=dist, increment=5, min_distance=10, max_distance=max_cm,
-                                        increment_f=5.0, angle_offset=0.0, frame=mavlink.MAV_FRAME_BODY_FRD)
+                                        distances=dist, increment=int(SCAN_STEP_DEG), min_distance=10,
+                                        max_distance=max_cm, increment_f=SCAN_STEP_DEG, angle_offset=0.0,
+                                        frame=mavlink.MAV_FRAME_BODY_FRD)
 
     def send_gimbal_manager_info(self) -> None:
         g = self.v.gimbal

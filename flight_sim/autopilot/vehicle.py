@@ -15,6 +15,7 @@ from ..control import ControlLimits, FlightController, Setpoint
 from ..geo import GeoFrame
 from ..physics import Battery, QuadBody, QuadParams
 from ..physics.model import GRAVITY
+from ..sensors.lidar import SCAN_BINS, scan_headings_deg, sector_minima
 from . import flavour as F
 from .commander import INFO, Commander
 from .gimbal import Gimbal
@@ -64,7 +65,8 @@ class Vehicle:
         self.lidar = lidar
         n_lidar = lidar.count if lidar is not None else config.sensing.lidar_count
         self.lidar_max = lidar.max_range if lidar is not None else config.sensing.lidar_range_m
-        self.lidar_ranges = [self.lidar_max] * n_lidar
+        self.lidar_ranges = [self.lidar_max] * n_lidar       # per sensor: the nearest in its sector
+        self.lidar_scan = [self.lidar_max] * SCAN_BINS      # every 5-degree ray (OBSTACLE_DISTANCE)
         self._lidar_key = None
         self._lidar_fresh = False
         b = world.bounds
@@ -346,13 +348,15 @@ class Vehicle:
             return None
         self._lidar_key = key
         dirs = []
-        for h in self.lidar.headings_deg(yaw_deg):
+        for h in scan_headings_deg(yaw_deg):
             r = math.radians(float(h))
             dirs.append((math.sin(r), math.cos(r), 0.0))
         return (s.x, s.y, s.z), dirs
 
-    def set_lidar_ranges(self, ranges) -> None:
-        self.lidar_ranges = [float(v) if math.isfinite(v) else self.lidar_max for v in ranges]
+    def set_lidar_ranges(self, scan) -> None:
+        """Take the SCAN_BINS ray ranges of one cast (``lidar_rays``); each sensor reads its sector's nearest."""
+        self.lidar_scan = [float(v) if math.isfinite(v) else self.lidar_max for v in scan]
+        self.lidar_ranges = [float(v) for v in sector_minima(self.lidar_scan, len(self.lidar_ranges))]
         self._lidar_fresh = True
 
     # -- setpoints from the link -----------------------------------------------------------------

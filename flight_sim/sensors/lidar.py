@@ -1,9 +1,13 @@
-"""LiDAR: ``count`` horizontal range sensors spread over 360 degrees around the body (the paper's six).
+"""LiDAR: ``count`` horizontal LiDARs around the body (the paper's six), each scanning its own sector.
 
 Sensor i points at NED heading ``yaw + i * 360 / count`` (sensor 0 straight ahead, then clockwise seen
-from above, as PX4's OBSTACLE_DISTANCE sectors), level with the horizon. Each reads the distance to the
-nearest terrain or tree surface, or ``max_range`` when nothing is within range. Ranges are exact
-geometry; no noise is added, so tests can check them against known obstacles.
+from above, as PX4's OBSTACLE_DISTANCE sectors), level with the horizon, and guards the sector of
+360 / count degrees centred on it. Together they scan 360 degrees in ``SCAN_BINS`` rays 10 degrees
+apart (OBSTACLE_DISTANCE sectors of 10 degrees: 0.5 m apart at 3 m, finer than any crown); each ray reads the distance to the nearest terrain or tree
+surface, or ``max_range`` when nothing is within range, and each sensor reads the nearest of its
+sector's rays. Six single beams would leave 55-degree gaps in which a crown stays unseen until the
+vehicle is in it. Ranges are exact geometry; no noise is added, so tests can check them against
+known obstacles.
 """
 
 from __future__ import annotations
@@ -11,6 +15,28 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+
+SCAN_BINS = 36
+SCAN_STEP_DEG = 360.0 / SCAN_BINS
+
+
+def scan_headings_deg(yaw_deg: float) -> np.ndarray:
+    """NED heading of each scan ray for a body yaw (ray 0 straight ahead, then clockwise), [0, 360)."""
+    return np.mod(yaw_deg + np.arange(SCAN_BINS) * SCAN_STEP_DEG, 360.0)
+
+
+def sensor_of_rays(count: int) -> np.ndarray:
+    """Which of ``count`` sensors each scan ray belongs to: the one whose sector [c - w/2, c + w/2) holds it."""
+    sector = 360.0 / count
+    return np.floor((np.arange(SCAN_BINS) * SCAN_STEP_DEG + sector / 2.0) / sector).astype(int) % count
+
+
+def sector_minima(scan, count: int) -> np.ndarray:
+    """Each sensor's reading: the nearest of its sector's rays (``scan`` holds the SCAN_BINS rays)."""
+    out = np.full(count, np.inf)
+    np.minimum.at(out, sensor_of_rays(count), np.asarray(scan, float))
+    return out
 
 
 class Lidar:
@@ -38,12 +64,16 @@ class Lidar:
         """NED heading of each sensor for a body yaw, degrees in [0, 360)."""
         return np.mod(yaw_deg + np.arange(self.count) * 360.0 / self.count, 360.0)
 
-    def ranges(self, position, yaw_deg: float) -> np.ndarray:
-        """Range (m) read by each sensor from ``position`` (ENU world) with body yaw ``yaw_deg``."""
-        h = np.radians(self.headings_deg(yaw_deg))
+    def scan(self, position, yaw_deg: float) -> np.ndarray:
+        """Range (m) of each of the SCAN_BINS rays from ``position`` (ENU world) with body yaw ``yaw_deg``."""
+        h = np.radians(scan_headings_deg(yaw_deg))
         dirs = np.stack([np.sin(h), np.cos(h), np.zeros_like(h)], axis=1)
         origins = np.broadcast_to(np.asarray(position, float), dirs.shape)
         return self.world.ray_distances(origins, dirs, self.max_range)
+
+    def ranges(self, position, yaw_deg: float) -> np.ndarray:
+        """Range (m) read by each sensor: the nearest thing in its sector."""
+        return sector_minima(self.scan(position, yaw_deg), self.count)
 
     def nearest(self, position, yaw_deg: float) -> tuple[float, float]:
         """(range, NED heading in degrees) of the closest reading."""

@@ -26,7 +26,8 @@ def test_two_robot_mission_offloads_and_detects_onboard(cfa_mission, e2e):
     assert "offload" in decisions, decisions
     assert {"full", "quantized"} & set(decisions), decisions
     remote = [r for r in e2e.records(out) if r["type"] == "remote_detection"]
-    assert remote and all(r["frames"] == 33 for r in remote)
+    # A window is s = 3 s of 11 fps frames, or s / fv_CFA (1.5 s) when a robot answering a call offloads.
+    assert remote and all(r["frames"] in (33, 16) for r in remote) and any(r["frames"] == 33 for r in remote)
     # The window crossed the shaped radio: it was charged a transmission time.
     assert s["transmission_time_s"] > 0 and s["computation_time_s"] > 0
     assert sorted(p.name for p in out.glob("vehicle*.tlog")) == ["vehicle1.tlog", "vehicle2.tlog"]

@@ -69,10 +69,19 @@ def test_body_bearings_turn_with_the_vehicle_yaw():
     assert not check_motion(toward, 270.0, readings, SD_MIN).suppressed
 
 
-def test_surrounded_robot_cannot_move_horizontally():
-    result = check_motion((3.0, -4.0, 1.0), 17.0, ring([1.0] * 6), SD_MIN)
-    assert result.allowed[:2] == pytest.approx((0.0, 0.0))
-    assert result.allowed[2] == pytest.approx(1.0)
+def test_surrounded_robot_cannot_move_horizontally_nor_descend_but_may_climb():
+    result = check_motion((3.0, -4.0, -1.0), 17.0, ring([1.0] * 6), SD_MIN)
+    assert result.allowed == pytest.approx((0.0, 0.0, -1.0))
+    assert check_motion((3.0, -4.0, 1.0), 17.0, ring([1.0] * 6), SD_MIN).allowed == pytest.approx((0.0, 0.0, 0.0))
+
+
+def test_a_close_obstacle_beside_the_robot_halts_its_descent_not_its_move_away():
+    # A crown 1.5 m to the north: going down beside it would close in on it (crowns widen below).
+    readings = ring([1.5] + CLEAR[1:])
+    down_and_south = (-5.0, 0.0, 4.0)
+    result = check_motion(down_and_south, 0.0, readings, SD_MIN)
+    assert result.allowed == pytest.approx((-5.0, 0.0, 0.0)) and result.blocking
+    assert not check_motion(down_and_south, 0.0, ring(CLEAR), SD_MIN).suppressed
 
 
 def test_two_adjacent_blocked_sectors_leave_only_motion_away_from_both():

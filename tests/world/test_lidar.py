@@ -44,3 +44,19 @@ def test_bad_settings_name_the_valid_range():
         Lidar(tree_world(), 0, 10)
     with pytest.raises(ValueError, match="above 0 m"):
         Lidar(tree_world(), 6, 0)
+
+
+def test_a_tree_between_two_sensor_axes_is_seen_by_the_sensor_whose_sector_holds_it():
+    """Six single beams left 55-degree gaps: a trunk 20 degrees off the nose went unseen until the
+    vehicle was in it. Each LiDAR now reads the nearest thing in its 60-degree sector."""
+    import math
+
+    from flight_sim.sensors.lidar import SCAN_BINS, sensor_of_rays
+
+    w = tree_world()
+    bearing = math.radians(20.0)
+    origin = (40 - 5.25 * math.sin(bearing), 45 - 5.25 * math.cos(bearing), 2.0)
+    r = Lidar(w, 6, 40.0).ranges(origin, 0.0)
+    assert r[0] == pytest.approx(5.0, abs=0.05) and np.all(r[1:] == 40.0)
+    # Every ray belongs to exactly one sensor, each sensor to an equal share.
+    assert np.bincount(sensor_of_rays(6), minlength=6).tolist() == [SCAN_BINS // 6] * 6
