@@ -5,8 +5,9 @@
     uav-agent --id 0 --autopilot serial:///dev/ttyACM0:921600 --clock wall --rc-position 250,40,12
 
 Exit status: 0 when the mission ended (terminated by the RC, or the mission clock stopped), 1 on a
-configuration error, 2 when the autopilot could not be brought to the mission altitude, 3 on any
-other failure (the message says which step and why).
+configuration error, 2 when the autopilot could not be brought to the mission altitude, 4 when the
+vehicle disarmed in flight on its own (a crash: the robot is out, the mission goes on without it), 3 on
+any other failure (the message says which step and why).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import sys
 
 from d3arc.config import ConfigError, add_scenario_options, load
 
-from .autopilot import FLAVOURS, AutopilotError, default_url, open_link
+from .autopilot import FLAVOURS, AutopilotError, VehicleDown, default_url, open_link
 
 log = logging.getLogger("uav_agent")
 
@@ -122,7 +123,12 @@ def run(args, config) -> int:
         except AutopilotError as exc:
             log.error("could not take off: %s", exc)
             return 2
-        reason = agent.run()
+        try:
+            reason = agent.run()
+        except VehicleDown as exc:
+            # The process ends, so the RC and the other robots see this robot's token go and carry on.
+            log.error("robot %d is out of the mission: %s", args.id, exc)
+            return 4
         log.info("mission over (%s)", reason)
         return 0
     except ClockStopped as exc:

@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from .autopilot import AutopilotLink, AutopilotTimeout, ObstacleRanges, Telemetry
+from .autopilot import AutopilotLink, AutopilotTimeout, ObstacleRanges, Telemetry, VehicleDown
 from .autopilot.link import yaw_error_deg
 from .obstacle import VERTICAL_ELEVATION_DEG, ObstacleCheck, check_motion
 from .runner import LinkRunner
@@ -382,6 +382,9 @@ def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float
     while True:
         vehicle.tick()
         sample = vehicle.sample()
+        if not sample.armed:
+            raise VehicleDown(f"the vehicle disarmed in flight, {sample.distance_to(*goal):.1f} m from its goal"
+                              + vehicle.link.recent_status())
         speed = math.sqrt(sample.v_north_m_s ** 2 + sample.v_east_m_s ** 2 + sample.v_down_m_s ** 2)
         yaw_ok = not math.isfinite(sample.yaw_deg) or yaw_error_deg(sample.yaw_deg, yaw_deg) <= arrive_yaw_deg
         if sample.distance_to(*goal) <= arrive_m and yaw_ok and speed <= settle_speed_m_s:

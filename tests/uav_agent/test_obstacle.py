@@ -126,3 +126,58 @@ def test_in_flight_guard_counts_the_stopping_distance():
     assert not _ends_within(ahead, (20.0, 0.0, 0.0), 90.0, SD_MIN)
     below = RangeReading(9, 0.0, -90.0, 10.0, 5.0)
     assert _ends_within(below, (0.0, 0.0, 4.0), 0.0, SD_MIN) and not _ends_within(below, (0.0, 0.0, -4.0), 0.0, SD_MIN)
+
+
+class _Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+
+class _CrashingVehicle:
+    """Stands in for motion.Vehicle: a vehicle flying north that disarms on its own at the third sample."""
+
+    tick_s = 0.1
+
+    def __init__(self):
+        self.clock, self.samples = _Clock(), 0
+        self.link = self
+
+    def sample(self):
+        from uav_agent.autopilot import Telemetry
+
+        self.samples += 1
+        return Telemetry(100 * self.samples, float(self.samples), 0.0, -20.0, 5.0, 0.0, 0.0, yaw_deg=0.0,
+                         armed=self.samples < 3)
+
+    def ranges(self):
+        from uav_agent.autopilot import ObstacleRanges
+        return ObstacleRanges(0)
+
+    def tick(self):
+        self.clock.t += self.tick_s
+
+    def call(self, _request):
+        return None
+
+    def set_gimbal(self, *_a, **_k):
+        return None
+
+    def set_position_ned(self, *_a):
+        return None
+
+    def hold(self):
+        return None
+
+    def recent_status(self):
+        return " (autopilot said: Crash detected: collision with an obstacle. Motors stopped)"
+
+
+def test_a_vehicle_that_disarms_in_flight_ends_the_move_with_vehicle_down():
+    from uav_agent.autopilot import VehicleDown
+    from uav_agent.motion import fly
+
+    with pytest.raises(VehicleDown, match="disarmed in flight.*Crash detected"):
+        fly(_CrashingVehicle(), (30.0, 0.0, -20.0), 0.0, 0.0, safety_distance_m=SD_MIN, time_limit_s=30.0)

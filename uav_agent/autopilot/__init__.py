@@ -13,7 +13,7 @@ from __future__ import annotations
 from .ardupilot import ArduPilotLink
 from .link import AutopilotLink
 from .px4 import Px4Link
-from .types import AutopilotError, AutopilotTimeout, ObstacleRanges, RangeReading, Telemetry
+from .types import AutopilotError, AutopilotTimeout, ObstacleRanges, RangeReading, Telemetry, VehicleDown
 
 FLAVOURS: dict[str, type[AutopilotLink]] = {"px4": Px4Link, "ardupilot": ArduPilotLink}
 
@@ -35,4 +35,4 @@ def open_link(flavour: str, url: str, **kwargs) -> AutopilotLink:
 
 
 __all__ = ["AutopilotError", "AutopilotLink", "AutopilotTimeout", "ArduPilotLink", "FLAVOURS", "ObstacleRanges",
-           "Px4Link", "RangeReading", "Telemetry", "default_url", "open_link"]
+           "Px4Link", "RangeReading", "VehicleDown", "Telemetry", "default_url", "open_link"]

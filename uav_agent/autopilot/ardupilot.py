@@ -141,7 +141,7 @@ class ArduPilotLink(AutopilotLink):
                 self._send_target(now.time_boot_ms if now else 0)
             elif result != 0:
                 raise AutopilotError(f"autopilot {self.sysid}: CONDITION_YAW {MAV_RESULT.get(result, result)}"
-                                     + self._recent_status())
+                                     + self.recent_status())
 
     async def set_gimbal(self, tilt_deg: float, wait: bool = True) -> None:
         tilt = max(0.0, min(90.0, float(tilt_deg)))

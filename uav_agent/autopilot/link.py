@@ -307,7 +307,7 @@ class AutopilotLink(abc.ABC):
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise AutopilotTimeout(f"autopilot {self._sysid}: {what} within {timeout_s:.0f} s"
-                                       + self._recent_status())
+                                       + self.recent_status())
             await self.next_message(min(remaining, 1.0))
 
     async def next_message(self, timeout_s: float) -> None:
@@ -389,7 +389,7 @@ class AutopilotLink(abc.ABC):
             if answered():
                 return
         raise AutopilotTimeout(f"autopilot {self._sysid}: {what} not answered after {tries} tries"
-                               + self._recent_status())
+                               + self.recent_status())
 
     async def after_vehicle_ms(self, ms: int) -> None:
         """Return once the vehicle's clock has moved on by ``ms`` (the wall clock while it is unknown)."""
@@ -684,10 +684,11 @@ class AutopilotLink(abc.ABC):
         result = self._ack_results[command]
         if check and result != 0:
             raise AutopilotError(f"autopilot {self._sysid}: command {command} {MAV_RESULT.get(result, result)}"
-                                 + self._recent_status())
+                                 + self.recent_status())
         return result
 
-    def _recent_status(self) -> str:
+    def recent_status(self) -> str:
+        """The autopilot's latest STATUSTEXT lines, as " (autopilot said: ...)"; "" when it said nothing."""
         texts = self.status_texts[-3:]
         return f" (autopilot said: {' | '.join(texts)})" if texts else ""
 
@@ -739,7 +740,7 @@ class AutopilotLink(abc.ABC):
     async def _command_arm(self) -> str | None:
         """One COMPONENT_ARM_DISARM(1): None when accepted, else the autopilot's answer."""
         result = await self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 1.0, check=False)
-        return None if result == 0 else MAV_RESULT.get(result, str(result)) + self._recent_status()
+        return None if result == 0 else MAV_RESULT.get(result, str(result)) + self.recent_status()
 
     def _gimbal_params(self, tilt_deg: float) -> tuple[float, ...]:
         tilt = max(0.0, min(90.0, float(tilt_deg)))
@@ -775,7 +776,7 @@ class AutopilotLink(abc.ABC):
                 break
             if time.monotonic() > deadline:
                 raise AutopilotError(f"autopilot {self._sysid}: arming refused for {timeout_s:.0f} s: {reason}"
-                                     + self._recent_status())
+                                     + self.recent_status())
             log.info("arming refused (%s); retrying", reason)
             await self.after_vehicle_ms(1000)
         await self.until_state(lambda: self._armed, max(0.0, deadline - time.monotonic()),

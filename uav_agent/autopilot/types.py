@@ -21,6 +21,10 @@ class AutopilotTimeout(AutopilotError):
     """The autopilot did not answer or reach a state in time."""
 
 
+class VehicleDown(AutopilotError):
+    """The vehicle disarmed in the air on its own (a crash, a flight termination): this robot is out."""
+
+
 @dataclass(frozen=True)
 class Telemetry:
     """One position sample with the newest attitude, gimbal and state known when it arrived."""
