@@ -40,23 +40,9 @@ class Ports:
     gcs_bind: int = 18570      # vehicle i's GCS link binds gcs_bind + i
 
 
-class _RayLidar:
-    """LiDAR used when flight_sim.sensors.lidar is unavailable: same beams, cast with world.ray_distance."""
-
-    def __init__(self, world, count: int, max_range: float):
-        self.world, self.count, self.max_range = world, count, max_range
-
-    def headings_deg(self, yaw_deg: float):
-        return [(yaw_deg + i * 360.0 / self.count) % 360.0 for i in range(self.count)]
-
-
 def make_lidar(world, config):
-    try:
-        from .sensors.lidar import Lidar
-        return Lidar.from_config(world, config)
-    except Exception:
-        s = config.sensing
-        return _RayLidar(world, s.lidar_count, s.lidar_range_m)
+    from .sensors.lidar import Lidar
+    return Lidar.from_config(world, config)
 
 
 def spawn_points(world, n: int, spacing: float = 4.0) -> list[tuple[float, float, float]]:
@@ -196,8 +182,8 @@ class Simulation:
             return
         world = self.world
         if hasattr(world, "ray_distances"):
-            origins = np.array([o for _, (o, dirs) in want for _ in dirs], float)
-            dirs = np.array([d for _, (o, ds) in want for d in ds], float)
+            origins = np.concatenate([np.broadcast_to(np.asarray(o, float), (len(ds), 3)) for _, (o, ds) in want])
+            dirs = np.concatenate([np.asarray(ds, float) for _, (_, ds) in want])
             try:
                 r = world.ray_distances(origins, dirs, self.lidar.max_range)
             except Exception as e:

@@ -251,12 +251,13 @@ class Agent:
         if self.cfa_call is not None:
             log.info("command for timestep %d dropped: this robot is answering a call for aid", d.msg.timestep)
             return self._cfa_task()
-        if d.msg.encode() == self._last_command:
+        encoded = d.msg.encode()
+        if encoded == self._last_command:
             # The RC answers a repeated report with its last command, in case the first was lost; this
             # one was not: flying it again would be a task of its own.
             log.info("command for timestep %d again: flown already", d.msg.timestep)
             return None
-        self._last_command = d.msg.encode()
+        self._last_command = encoded
         return self._task_of(d.msg)
 
     def _task_of(self, cmd: MotionCommand) -> Task:

@@ -102,7 +102,7 @@ def check_motion(displacement_ned: tuple[float, float, float], yaw_deg: float,
         normals.extend(mine)
         if any(dn * w[0] + de * w[1] > _EPS for w in mine):
             blocking.append(r)
-    if dd > 0.0 and normals:
+    if dd > 0.0 and readings_close:
         # Descending beside a close obstacle: in a forest what is beside the robot widens below it
         # (a crown), so going down closes in on it though the reading looks level.
         dd = 0.0

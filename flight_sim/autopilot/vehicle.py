@@ -15,7 +15,7 @@ from ..control import ControlLimits, FlightController, Setpoint
 from ..geo import GeoFrame
 from ..physics import Battery, QuadBody, QuadParams
 from ..physics.model import GRAVITY
-from ..sensors.lidar import SCAN_BINS, scan_headings_deg, sector_minima
+from ..sensors.lidar import SCAN_BINS, scan_directions, sector_minima
 from . import flavour as F
 from .commander import INFO, Commander
 from .gimbal import Gimbal
@@ -66,7 +66,7 @@ class Vehicle:
         n_lidar = lidar.count if lidar is not None else config.sensing.lidar_count
         self.lidar_max = lidar.max_range if lidar is not None else config.sensing.lidar_range_m
         self.lidar_ranges = [self.lidar_max] * n_lidar       # per sensor: the nearest in its sector
-        self.lidar_scan = [self.lidar_max] * SCAN_BINS      # every 5-degree ray (OBSTACLE_DISTANCE)
+        self.lidar_scan = [self.lidar_max] * SCAN_BINS      # every ray of the scan (OBSTACLE_DISTANCE)
         self._lidar_key = None
         self._lidar_fresh = False
         b = world.bounds
@@ -347,11 +347,7 @@ class Vehicle:
                 and abs(key[2] - last[2]) < 0.05 and abs((key[3] - last[3] + 180.0) % 360.0 - 180.0) < 0.5:
             return None
         self._lidar_key = key
-        dirs = []
-        for h in scan_headings_deg(yaw_deg):
-            r = math.radians(float(h))
-            dirs.append((math.sin(r), math.cos(r), 0.0))
-        return (s.x, s.y, s.z), dirs
+        return (s.x, s.y, s.z), scan_directions(yaw_deg)
 
     def set_lidar_ranges(self, scan) -> None:
         """Take the SCAN_BINS ray ranges of one cast (``lidar_rays``); each sensor reads its sector's nearest."""

@@ -12,6 +12,7 @@ known obstacles.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -26,10 +27,19 @@ def scan_headings_deg(yaw_deg: float) -> np.ndarray:
     return np.mod(yaw_deg + np.arange(SCAN_BINS) * SCAN_STEP_DEG, 360.0)
 
 
+def scan_directions(yaw_deg: float) -> np.ndarray:
+    """Unit ENU direction of each level scan ray for a body yaw, (SCAN_BINS, 3)."""
+    h = np.radians(scan_headings_deg(yaw_deg))
+    return np.stack([np.sin(h), np.cos(h), np.zeros_like(h)], axis=1)
+
+
+@functools.lru_cache(maxsize=None)
 def sensor_of_rays(count: int) -> np.ndarray:
     """Which of ``count`` sensors each scan ray belongs to: the one whose sector [c - w/2, c + w/2) holds it."""
     sector = 360.0 / count
-    return np.floor((np.arange(SCAN_BINS) * SCAN_STEP_DEG + sector / 2.0) / sector).astype(int) % count
+    owners = np.floor((np.arange(SCAN_BINS) * SCAN_STEP_DEG + sector / 2.0) / sector).astype(int) % count
+    owners.flags.writeable = False   # shared by every caller (cached per count)
+    return owners
 
 
 def sector_minima(scan, count: int) -> np.ndarray:
@@ -66,8 +76,7 @@ class Lidar:
 
     def scan(self, position, yaw_deg: float) -> np.ndarray:
         """Range (m) of each of the SCAN_BINS rays from ``position`` (ENU world) with body yaw ``yaw_deg``."""
-        h = np.radians(scan_headings_deg(yaw_deg))
-        dirs = np.stack([np.sin(h), np.cos(h), np.zeros_like(h)], axis=1)
+        dirs = scan_directions(yaw_deg)
         origins = np.broadcast_to(np.asarray(position, float), dirs.shape)
         return self.world.ray_distances(origins, dirs, self.max_range)
 

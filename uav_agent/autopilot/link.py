@@ -367,16 +367,10 @@ class AutopilotLink(abc.ABC):
         ``RETRY_VEHICLE_MS`` of the vehicle's clock without an answer (never once ``in_progress()``: the
         vehicle said it is working on it), ``tries`` times in all."""
         for attempt in range(tries):
-            sent_ms, sent_wall = self._vehicle_ms, time.monotonic()
+            lost = self._vehicle_timer(RETRY_VEHICLE_MS, RETRY_WALL_S)
 
             def answered_or_lost() -> bool:
-                if answered():
-                    return True
-                if in_progress():
-                    return False
-                if sent_ms is None or self._vehicle_ms is None:
-                    return time.monotonic() - sent_wall >= RETRY_WALL_S
-                return self._vehicle_ms - sent_ms >= RETRY_VEHICLE_MS
+                return answered() or (not in_progress() and lost())
 
             self.expect_request()
             try:
@@ -391,16 +385,22 @@ class AutopilotLink(abc.ABC):
         raise AutopilotTimeout(f"autopilot {self._sysid}: {what} not answered after {tries} tries"
                                + self.recent_status())
 
-    async def after_vehicle_ms(self, ms: int) -> None:
-        """Return once the vehicle's clock has moved on by ``ms`` (the wall clock while it is unknown)."""
+    def _vehicle_timer(self, ms: int, wall_s: float) -> Callable[[], bool]:
+        """A check, from now, of whether the vehicle's clock has moved on by ``ms`` (``wall_s`` of the wall
+        clock while the vehicle's is not known)."""
         start_ms, start_wall = self._vehicle_ms, time.monotonic()
 
         def passed() -> bool:
             if start_ms is None or self._vehicle_ms is None:
-                return time.monotonic() - start_wall >= ms / 1000.0
+                return time.monotonic() - start_wall >= wall_s
             return self._vehicle_ms - start_ms >= ms
 
-        await self.until_state(passed, REQUEST_GUARD_WALL_S + ms / 1000.0, f"{ms} ms of the vehicle's clock")
+        return passed
+
+    async def after_vehicle_ms(self, ms: int) -> None:
+        """Return once the vehicle's clock has moved on by ``ms`` (the wall clock while it is unknown)."""
+        await self.until_state(self._vehicle_timer(ms, ms / 1000.0), REQUEST_GUARD_WALL_S + ms / 1000.0,
+                               f"{ms} ms of the vehicle's clock")
 
     async def _param_exchange(self, name: str, message: str, fields: dict) -> float:
         """Send a parameter request and wait for the vehicle's PARAM_VALUE for ``name`` (sent again,
