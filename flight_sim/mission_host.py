@@ -15,7 +15,9 @@ Parts (comms/README.md, "Flight-sim (the master's owner)"):
 - one **camera queryable** per vehicle on ``uav/<i>/frames`` (``uav_agent/sensing.py``'s ``ZenohCamera``):
   parameters ``t0``, ``n``, ``fps``; the reply is an ``OffloadBatch`` of ``Frame`` records (JPEG + sim time,
   position, attitude, gimbal, ground-truth fire share), rendered with the world camera at the CNN input
-  resolution (``sensing.render_width_px`` x ``render_height_px``) from the pose the vehicle had at ``t0``;
+  resolution (``sensing.render_width_px`` x ``render_height_px``) from the pose the vehicle had at ``t0``,
+  by the camera worker (``camera/worker.py``), a child forked once the world is built, so that rendering
+  runs beside the physics instead of taking turns with it on this interpreter's GIL;
 - the presence token ``presence/sim``.
 
 Before every participant has joined, no mission time passes (the clock's first call is a barrier), so
@@ -48,8 +50,6 @@ import threading
 import time
 from dataclasses import dataclass
 
-import cv2
-
 from comms.channel import ChannelModel
 from comms.clock import TimeMaster
 from comms.keys import RC, SIM, Keys, uav_index, uav_node
@@ -58,11 +58,11 @@ from comms.messages import Frame, MissionControl, OffloadBatch, TimeRequest, dec
 from comms.session import declare_presence, open_router, watch_presence
 
 from .camera import Camera, Degradation
+from .camera.worker import RenderWorker
 from .world.geometry import CameraPose
 
 log = logging.getLogger("flight_sim.mission")
 
-JPEG_QUALITY = 90
 MAX_WINDOW_FRAMES = 1000
 POSE_HISTORY = 20_000            # grants of pose history kept per vehicle (about a minute at 0.1 s ticks)
 CAMERA_CLEARANCE_M = 0.25        # a camera on a landed vehicle still sits above the ground
@@ -119,15 +119,21 @@ class MissionHost:
         self.ended = threading.Event()
         self.end_reason = ""
         self._own_session = session is None
-        self.session = open_router(zenoh_port) if session is None else session
         self._entities = []
-        self._render_lock = threading.Lock()
-        # The physics and the MAVLink input are stepped by the master's thread and taken in by the
-        # pre-roll and the gate: never two at once.
-        self._sim_lock = threading.RLock()
         self._poses = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
         self._pose_times = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
         self._record_poses(sim.t)
+        # Forked before Zenoh starts its threads: the child gets the world and cameras, nothing else.
+        self.cameras = self._make_cameras(degrade_limited)
+        self.renderer = RenderWorker(self.cameras, close_fds=sim.socket_fds(), warm_up=self._camera_pose(0, 0.0))
+        try:
+            self.session = open_router(zenoh_port) if session is None else session
+        except Exception:
+            self.renderer.close()
+            raise
+        # The physics and the MAVLink input are stepped by the master's thread and taken in by the
+        # pre-roll and the gate: never two at once.
+        self._sim_lock = threading.RLock()
         self.frames_served = 0
         self.failed = False
         self.physics_wall_s = self.render_wall_s = 0.0
@@ -139,7 +145,6 @@ class MissionHost:
             self.master = TimeMaster(self.session, self.keys, [RC] + self.nodes, advance=self._advance,
                                      gate=self._gate, shaper=self.shaper, max_step_s=max_step_s, t0=sim.t,
                                      on_lost=self._on_lost)
-            self.cameras = self._make_cameras(degrade_limited)
             for i in range(self.n):
                 self._entities.append(self.session.declare_queryable(self.keys.frames(i), self._frame_handler(i)))
             self._entities.append(self.session.declare_subscriber(self.keys.control(), self._on_control_sample))
@@ -183,47 +188,33 @@ class MissionHost:
                 log.info("robot %d is limited-detection: its camera is degraded (%s)", i, deg)
         return cams
 
-    def warm_up(self) -> None:
-        """Build the camera's scene (textures, tree sprites) before the first window is asked for."""
-        with self._render_lock:
-            try:
-                self.render(0, 0.0, 1, self.cameras[0].fps)
-            except Exception as e:  # a warm-up failure shows again, with its reason, on the first query
-                log.debug("camera warm-up: %s", e)
-
     # -- camera service -------------------------------------------------------------------------------
-    def render(self, i: int, t0: float, n: int, fps: float) -> OffloadBatch:
-        cam = self.cameras[i]
+    def _camera_pose(self, i: int, t0: float) -> CameraPose:
         p = self.pose_at(i, t0)
         x, y, z = p.position
         ground = float(self.sim.world.terrain_height(x, y))
-        pose = CameraPose(x, y, max(z, ground + CAMERA_CLEARANCE_M), p.camera_yaw_deg, p.gimbal_tilt_deg)
-        if fps != cam.fps:
-            cam.fps = fps
-        frames = cam.render_window(pose, t0, n)
-        out = []
-        for f in frames:
-            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(f.image, cv2.COLOR_RGB2BGR),
-                                   [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-            if not ok:
-                raise RuntimeError("JPEG encoding failed")
-            out.append(Frame(jpeg=buf.tobytes(), sim_time_s=float(f.t), position_m=(x, y, pose.z),
-                             attitude_deg=p.attitude_deg, gimbal_deg=(p.gimbal_tilt_deg, p.gimbal_pan_deg),
-                             fire_share=float(f.fire_share)))
+        return CameraPose(x, y, max(z, ground + CAMERA_CLEARANCE_M), p.camera_yaw_deg, p.gimbal_tilt_deg)
+
+    def render(self, i: int, t0: float, n: int, fps: float) -> OffloadBatch:
+        """Window ``(t0, n, fps)`` of camera ``i``, rendered by the camera worker from the pose at t0."""
+        p, pose = self.pose_at(i, t0), self._camera_pose(i, t0)
+        shots = self.renderer.render(i, pose, t0, n, fps)
+        out = [Frame(jpeg=jpeg, sim_time_s=t, position_m=(pose.x, pose.y, pose.z), attitude_deg=p.attitude_deg,
+                     gimbal_deg=(p.gimbal_tilt_deg, p.gimbal_pan_deg), fire_share=share)
+               for jpeg, t, share in shots]
         return OffloadBatch(robot=i, timestep=0, frames=tuple(out), charged_bytes=0, sent_at_s=float(t0))
 
     def _frame_handler(self, i: int):
         key = self.keys.frames(i)
 
         def handle(query) -> None:
-            # The agent waits in this get, not in the clock: the master cannot advance meanwhile, so the
-            # pose history and the fire are those of the agent's present.
+            # The agent asks when its window starts and collects the reply when it ends; time
+            # may pass meanwhile: the pose comes from the history at t0 and the fire is a function of time.
             try:
                 t0, n, fps = parse_window(str(query.parameters))
-                with self._render_lock:
-                    w0 = time.perf_counter()
-                    batch = self.render(i, t0, n, fps)
-                    self.render_wall_s += time.perf_counter() - w0
+                w0 = time.perf_counter()
+                batch = self.render(i, t0, n, fps)
+                self.render_wall_s += time.perf_counter() - w0
                 query.reply(key, batch.encode())
                 self.frames_served += n
             except Exception as e:
@@ -292,7 +283,6 @@ class MissionHost:
     def preroll(self, should_stop=lambda: False) -> bool:
         """Answer MAVLink at the present mission time until every participant has asked for time;
         False if stopped first."""
-        threading.Thread(target=self.warm_up, name="camera-warm-up", daemon=True).start()
         reported = None
         while not should_stop():
             waiting = self.master.waiting_for()
@@ -344,7 +334,7 @@ class MissionHost:
             except Exception:
                 pass
         self._entities = []
-        for part in ("master", "shaper"):
+        for part in ("master", "shaper", "renderer"):
             obj = getattr(self, part, None)
             if obj is not None:
                 try:

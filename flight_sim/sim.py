@@ -236,6 +236,10 @@ class Simulation:
             ep.poll(self.t)
             ep.keepalive()
 
+    def socket_fds(self) -> tuple[int, ...]:
+        """The file descriptors of every vehicle's MAVLink sockets (for a forked helper to close)."""
+        return tuple(link.sock.fileno() for ep in self.endpoints for link in ep.links)
+
     def close(self) -> None:
         self._closing.set()
         if self._keepalive is not None and self._keepalive is not threading.current_thread():

@@ -22,6 +22,7 @@ Wires (node ``uav/<i>``), as rc_station/station.py reads them:
 
 from __future__ import annotations
 
+import concurrent.futures
 import logging
 import math
 import threading
@@ -132,6 +133,8 @@ class Agent:
         self._last_report: ReadinessReport | None = None
         self._warned_no_rc_prev = False
         self._token = self._rc_watch = self._control_sub = None
+        # The onboard CNN's worker (one window at a time): see _run_task.
+        self._cnn = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="onboard-cnn")
 
     # ------------------------------------------------------------------------------ presence & control
     def _start_presence(self) -> None:
@@ -179,6 +182,7 @@ class Agent:
         log.info("mission ended by the RC: %s", self.end_reason)
 
     def close(self) -> None:
+        self._cnn.shutdown(wait=False, cancel_futures=True)
         for entity in (self._control_sub, self._rc_watch, self._token):
             if entity is not None:
                 try:
@@ -313,10 +317,11 @@ class Agent:
         n = window_frames(cfg, task.in_cfa)
         s = sensing_period_s(cfg, task.in_cfa)
         t_sense = self.clock.now()
+        window = self.camera.request(t_sense, n, cfg.sensing.camera_fps)
         self.clock.sleep_until(t_sense + s, stop=self.ended.is_set)
         if self.ended.is_set():
             return
-        frames = self.camera.window(t_sense, n, cfg.sensing.camera_fps)
+        frames = window.frames()
 
         computation_s = transmission_s = 0.0
         decision = "offload" if action.offload else action.model
@@ -331,10 +336,12 @@ class Agent:
                 decision = action.model
                 log.warning("offload of timestep %d failed: detecting on board (%s) instead", task.timestep,
                             action.model)
-            detection = self.detectors.detect(action.model, frames)
             computation_s, _ = detection_times(cfg, action, res, rate, task.in_cfa)
-            # The CNN above ran at this machine's speed; the robot is charged its modelled time.
+            # The CNN runs at this machine's speed while the robot is charged its modelled time: it
+            # runs on a worker while that time passes, and its answer is taken once it has passed.
+            running = self._cnn.submit(self.detectors.detect, action.model, frames)
             self.clock.sleep(computation_s, stop=self.ended.is_set)
+            detection = running.result()
             self.progress.onboard += 1
         if self.ended.is_set():
             return  # nobody is left to read the report

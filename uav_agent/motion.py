@@ -165,8 +165,9 @@ class Vehicle:
         # that has started a request waits for the vehicle's answer, which comes only as time passes:
         # it starts ticking at once rather than holding every participant's clock for the whole wait.
         pending_before = self.link.requests_unanswered()
+        waits_before = self.link.vehicle_waits_started
         while not future.done() and time.monotonic() - started < IMMEDIATE_WALL_S:
-            if not pending_before and self.link.requests_unanswered():
+            if (not pending_before and self.link.requests_unanswered()) or self.link.waiting_for_vehicle(waits_before):
                 break
             try:
                 return future.result(0.001)
@@ -186,11 +187,13 @@ class Vehicle:
             # tick() takes in all the vehicle said during the step (answers included) before the call
             # is looked at again, so that the number of ticks a call takes depends on the vehicle's
             # clock, not on how fast this machine is.
+            answers = self.link.answers_heard()
             self.tick()
-            # The answer to a request goes through MAVSDK's own threads to the call: wait for it,
-            # however long this machine takes.
+            # An answer this step carried goes from the link's handler to the call on the link's loop:
+            # wait for it, however long this machine takes (a step without one has nothing to wait for).
             answer_deadline = time.monotonic() + ANSWER_WALL_S
-            while self.link.requests_unanswered() and not future.done() and time.monotonic() < answer_deadline:
+            while (self.link.answers_heard() > answers and self.link.requests_unanswered() and not future.done()
+                   and time.monotonic() < answer_deadline):
                 time.sleep(0.001)
             # The link's waits are event-driven: once the loop has run what this step's messages woke,
             # the call has either ended, started its next request, or waits for a later step.

@@ -29,6 +29,14 @@ class Camera(Protocol):
     def window(self, t0_s: float, n: int, fps: float) -> list[Frame]:
         """``n`` frames at ``fps`` from mission time ``t0_s``."""
 
+    def request(self, t0_s: float, n: int, fps: float) -> "PendingWindow":
+        """Ask for that window now and collect it later (``PendingWindow.frames``)."""
+
+
+class PendingWindow(Protocol):
+    def frames(self) -> list[Frame]:
+        """The window asked for; CameraUnavailable if none came."""
+
 
 class ZenohCamera:
     """The camera of robot ``index``, served by a Zenoh queryable (flight-sim renders the window).
@@ -42,17 +50,32 @@ class ZenohCamera:
         self.session, self.key, self.timeout_s = session, keys.frames(index), timeout_s
 
     def window(self, t0_s: float, n: int, fps: float) -> list[Frame]:
+        return self.request(t0_s, n, fps).frames()
+
+    def request(self, t0_s: float, n: int, fps: float) -> "_ZenohWindow":
+        """Send the query now; the camera renders while the agent senses (the reply depends only on
+        t0, n and fps: flight-sim renders from the pose it recorded at t0 and the fire at each frame's
+        time, both functions of mission time), so in lockstep rendering overlaps the mission time the
+        window takes instead of holding every clock while it is drawn."""
         params = f"t0={t0_s:.6f};n={int(n)};fps={fps:g}"
-        started = time.monotonic()
+        return _ZenohWindow(self.key, t0_s, int(n), self.session.get(f"{self.key}?{params}", timeout=self.timeout_s))
+
+
+class _ZenohWindow:
+    def __init__(self, key: str, t0_s: float, n: int, replies):
+        self._key, self._t0, self._n, self._replies = key, t0_s, n, replies
+        self._started = time.monotonic()
+
+    def frames(self) -> list[Frame]:
         frames: list[Frame] = []
-        for reply in self.session.get(f"{self.key}?{params}", timeout=self.timeout_s):
+        for reply in self._replies:
             if reply.ok is None:
-                log.warning("camera %s: error reply: %s", self.key, reply.err.payload.to_bytes()[:200])
+                log.warning("camera %s: error reply: %s", self._key, reply.err.payload.to_bytes()[:200])
                 continue
             frames.extend(_frames_of(reply.ok.payload.to_bytes()))
         if not frames:
-            raise CameraUnavailable(f"no frames on {self.key} for t0={t0_s:.3f} s, n={n} within "
-                                    f"{time.monotonic() - started:.1f} s (is flight-sim's camera running?)")
+            raise CameraUnavailable(f"no frames on {self._key} for t0={self._t0:.3f} s, n={self._n} within "
+                                    f"{time.monotonic() - self._started:.1f} s (is flight-sim's camera running?)")
         return frames
 
 

@@ -196,3 +196,34 @@ def test_wait_until_from_a_given_stamp_ignores_how_many_samples_are_in_already()
         return (await asyncio.wait_for(waiter, 5.0)).time_boot_ms
 
     assert asyncio.run(scenario(1)) == asyncio.run(scenario(4)) == 1100
+
+
+def test_a_wait_for_the_vehicle_says_so_while_it_waits_and_answers_are_counted():
+    """``Vehicle.call`` lets mission time pass at once for a call that waits on the vehicle (rather
+    than holding every clock for a wall-clock grace first), and after a step waits for the call to
+    take in an answer only when the step carried one: both rest on these two counts."""
+    from uav_agent.autopilot.link import MAV_CMD_COMPONENT_ARM_DISARM
+
+    async def scenario():
+        link = _offline_link()
+        link.send_message = lambda name, fields: None
+        before = link.vehicle_waits_started
+        # A condition already true is no wait.
+        await link.until_state(lambda: True, 1.0, "true")
+        assert not link.waiting_for_vehicle(before)
+        waiter = asyncio.ensure_future(link.until_state(lambda: link.armed, 5.0, "armed"))
+        await _turns()
+        waiting = link.waiting_for_vehicle(before)
+        since_then = link.waiting_for_vehicle(link.vehicle_waits_started)   # a wait begun earlier: not ours
+        link._dispatch("HEARTBEAT", 1, 1, '{"autopilot": 12, "base_mode": 128, "custom_mode": 0}')
+        await asyncio.wait_for(waiter, 2.0)
+        after = link.waiting_for_vehicle(before)
+        heard = link.answers_heard()
+        _attitude(link, 0)
+        call = asyncio.ensure_future(link.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+        await _turns()
+        _ack(link, MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        await asyncio.wait_for(call, 2.0)
+        return waiting, since_then, after, link.answers_heard() - heard
+
+    assert asyncio.run(scenario()) == (True, False, False, 1)

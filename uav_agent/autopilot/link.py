@@ -19,6 +19,7 @@ from __future__ import annotations
 import abc
 import asyncio
 import collections
+import contextlib
 import json
 import logging
 import math
@@ -139,6 +140,9 @@ class AutopilotLink(abc.ABC):
         self._transport: UdpRawTransport | None = None
         self._requests_started = 0
         self._requests_answered = 0
+        # Waits for something only the vehicle's next messages can bring (see waiting_for_vehicle).
+        self.vehicle_waits_started = 0
+        self._vehicle_waits_active = 0
         self._messages_started: collections.Counter = collections.Counter()
         self._system = None
         self._direct: MavlinkDirect | None = None
@@ -303,12 +307,34 @@ class AutopilotLink(abc.ABC):
         after each step (``motion.Vehicle.call``) then sees the change in the step that made it, on a
         loaded machine as on an idle one. ``timeout_s`` is a wall-clock guard on the link."""
         deadline = time.monotonic() + timeout_s
-        while not condition():
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise AutopilotTimeout(f"autopilot {self._sysid}: {what} within {timeout_s:.0f} s"
-                                       + self.recent_status())
-            await self.next_message(min(remaining, 1.0))
+        if condition():
+            return
+        with self._waiting_for_vehicle():
+            while not condition():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise AutopilotTimeout(f"autopilot {self._sysid}: {what} within {timeout_s:.0f} s"
+                                           + self.recent_status())
+                await self.next_message(min(remaining, 1.0))
+
+    @contextlib.contextmanager
+    def _waiting_for_vehicle(self):
+        self.vehicle_waits_started += 1
+        self._vehicle_waits_active += 1
+        try:
+            yield
+        finally:
+            self._vehicle_waits_active -= 1
+
+    def waiting_for_vehicle(self, since: int) -> bool:
+        """Whether a wait begun after the ``since``-th (``vehicle_waits_started``) is waiting for the
+        vehicle's next messages: a lockstep caller then lets time pass at once, since nothing else
+        can end it."""
+        return self.vehicle_waits_started > since and self._vehicle_waits_active > 0
+
+    def answers_heard(self) -> int:
+        """How many answers to requests (COMMAND_ACKs, final or in progress, and PARAM_VALUEs) arrived."""
+        return sum(self._acks.values()) + sum(self._acks_in_progress.values()) + sum(self._param_answers.values())
 
     async def next_message(self, timeout_s: float) -> None:
         """Wait for the next message the link dispatches (or ``timeout_s`` wall seconds)."""
@@ -588,21 +614,22 @@ class AutopilotLink(abc.ABC):
             sample = self.sample_stamped(after_ms)
             if sample is not None:
                 return sample
-        while True:
-            event = self._new_sample
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise AutopilotTimeout(f"autopilot {self._sysid}: no telemetry stamped at or after "
-                                       f"{after_ms} ms within {timeout_s:.1f} s")
-            try:
-                await asyncio.wait_for(event.wait(), remaining)
-            except asyncio.TimeoutError:
-                continue
-            if after_ms is None:
-                return self._history[-1]
-            sample = self.sample_stamped(after_ms)   # the first at or after it, not the newest
-            if sample is not None:
-                return sample
+        with self._waiting_for_vehicle():
+            while True:
+                event = self._new_sample
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise AutopilotTimeout(f"autopilot {self._sysid}: no telemetry stamped at or after "
+                                           f"{after_ms} ms within {timeout_s:.1f} s")
+                try:
+                    await asyncio.wait_for(event.wait(), remaining)
+                except asyncio.TimeoutError:
+                    continue
+                if after_ms is None:
+                    return self._history[-1]
+                sample = self.sample_stamped(after_ms)   # the first at or after it, not the newest
+                if sample is not None:
+                    return sample
 
     async def wait_until(self, predicate: Callable[[Telemetry], bool], timeout_s: float,
                          what: str, after_ms: int | None = None) -> Telemetry:
