@@ -13,14 +13,20 @@ import threading
 from typing import Any, Coroutine
 
 
-# Enough rounds for a waiter woken through asyncio.wait_for (event -> inner task -> outer task) to
-# take its next step; each round costs microseconds.
+# A waiter woken through asyncio.wait_for (event -> inner task -> outer task) needs a few rounds of the
+# loop to take its next step, and what it does may wake another: settle runs rounds until nothing is
+# ready (each costs microseconds), at least LOOP_TURNS and at most MAX_TURNS.
 LOOP_TURNS = 8
+MAX_TURNS = 10_000
 
 
-async def _turns(n: int) -> None:
-    for _ in range(n):
+async def _until_idle(min_turns: int, max_turns: int) -> None:
+    loop = asyncio.get_running_loop()
+    ready = getattr(loop, "_ready", None)   # CPython's queue of callbacks due in the next round
+    for turn in range(max_turns):
         await asyncio.sleep(0)
+        if turn + 1 >= min_turns and (ready is None or not ready):
+            return
 
 
 class LinkRunner:
@@ -34,9 +40,11 @@ class LinkRunner:
         return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout_s)
 
     def settle(self, turns: int = LOOP_TURNS) -> None:
-        """Let the loop run ``turns`` rounds of what is ready, and return: a coroutine woken by what has
-        arrived (a sample, a heartbeat) then reacts to it before the caller goes on."""
-        self.call(_turns(turns), 10.0)
+        """Let the loop run what is ready until nothing is (at least ``turns`` rounds), and return: a
+        coroutine woken by what has arrived (a sample, a heartbeat) then has reacted to it, however
+        long its chain of wake-ups, before the caller goes on. A fixed number of rounds was not always
+        enough: now and then a call reacted a step late (an arm or an OFFBOARD switch 0.1 s later)."""
+        self.call(_until_idle(turns, max(turns, MAX_TURNS)), 10.0)
 
     def call_soon(self, fn, *args) -> None:
         self.loop.call_soon_threadsafe(fn, *args)

@@ -151,6 +151,7 @@ class MavlinkEndpoint:
         self._seq_unwrapped: dict[tuple[int, int], int] = {}
         self.gcs_heartbeat_wall = 0.0
         self._last_flush = time.monotonic()
+        self._last_hb_fields: dict | None = None   # what the last streamed HEARTBEAT said (keepalive repeats it)
 
     # -- plumbing --------------------------------------------------------------------------------
     def _write(self, buf: bytes) -> None:
@@ -916,12 +917,19 @@ class MavlinkEndpoint:
     def keepalive(self, quiet_s: float = 1.0) -> None:
         """A HEARTBEAT if none went out for ``quiet_s`` wall seconds: clients watch the link on the wall
         clock (MAVSDK drops a system after 3 s), so while simulated time is held (a lockstep master
-        waiting for a participant) the link must still look alive. It moves nothing."""
+        waiting for a participant) the link must still look alive. It moves nothing, and says nothing
+        new: it repeats the last heartbeat the stream sent (the present state only before the first).
+        Sent at a moment of the wall clock, a heartbeat with news (a mode taken, arming) would let an
+        agent waiting for that news see it on a step that depends on this machine's speed (seen: a
+        take-off that ended 0.1 s early in one run of three)."""
         if time.monotonic() - self._last_hb_wall >= quiet_s:
-            self.send_heartbeat()
+            self.send_heartbeat(repeat=True)
 
-    def send_heartbeat(self) -> None:
+    def send_heartbeat(self, repeat: bool = False) -> None:
         self._last_hb_wall = time.monotonic()
+        if repeat and self._last_hb_fields is not None:
+            self.mav.heartbeat_send(**self._last_hb_fields)
+            return
         v = self.v
         c = v.commander
         if c.crashed:
@@ -930,9 +938,12 @@ class MavlinkEndpoint:
             status = mavlink.MAV_STATE_CRITICAL
         else:
             status = mavlink.MAV_STATE_ACTIVE if c.armed else mavlink.MAV_STATE_STANDBY
-        self.mav.heartbeat_send(type=mavlink.MAV_TYPE_QUADROTOR, autopilot=v.flavour.autopilot,
-                                base_mode=v.flavour.base_mode(c.mode, c.armed),
-                                custom_mode=v.flavour.custom_mode(c.mode), system_status=status)
+        fields = dict(type=mavlink.MAV_TYPE_QUADROTOR, autopilot=v.flavour.autopilot,
+                      base_mode=v.flavour.base_mode(c.mode, c.armed),
+                      custom_mode=v.flavour.custom_mode(c.mode), system_status=status)
+        if not repeat:
+            self._last_hb_fields = fields
+        self.mav.heartbeat_send(**fields)
 
     def sensor_health(self) -> int:
         v = self.v

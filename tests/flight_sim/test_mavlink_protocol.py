@@ -446,3 +446,29 @@ def test_message_intervals_are_per_link_as_px4s_mavlink_instances(tmp_path):
         api.close()
         gcs.close()
         sim.close()
+
+
+def test_a_keepalive_heartbeat_repeats_the_last_one_and_brings_no_news(tmp_path):
+    """While a lockstep master holds time, heartbeats go out on the wall clock to keep clients
+    connected; one with news (armed, a new mode) would reach an agent waiting for that news at a
+    moment of the wall clock, not of the mission's. So it repeats what the stream said last."""
+    from d3arc.config import Config
+    from flight_sim.sim import Ports, Simulation
+
+    port = PORT + 20
+    sim = Simulation(Config(), 1, "px4", world=FlatWorld(0.0), ports=Ports(port, port + 40, 0, 0))
+    c = Client(port)
+    try:
+        sim.step_until(1.6)                              # streamed heartbeats: disarmed
+        v, ep = sim.vehicles[0], sim.endpoints[0]
+        c.drain()
+        v.commander.arm(sim.t, False)                    # news, as a command taken in while time is held
+        ep.keepalive(quiet_s=0.0)
+        held = c.wait("HEARTBEAT", 3, lambda m: m.get_srcSystem() == 1)
+        assert not held.base_mode & 128                  # not armed yet, as far as any client can tell
+        sim.step_until(sim.t + 1.0)                      # the stream's next heartbeat brings it
+        streamed = c.wait("HEARTBEAT", 3, lambda m: m.get_srcSystem() == 1 and m.base_mode & 128)
+        assert streamed.base_mode & 128
+    finally:
+        c.close()
+        sim.close()
