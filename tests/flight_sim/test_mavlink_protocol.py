@@ -342,7 +342,9 @@ def test_paused_clock_keeps_link_and_offboard(tmp_path):
         c.drain()
         time.sleep(2.5)                       # 2.5 wall seconds, no simulated time, no setpoints
         hb = [m for m in iter(lambda: c.m.recv_match(type="HEARTBEAT", blocking=False), None)]
-        assert len(hb) >= 1 and hb[-1].custom_mode == 6 << 16   # the keepalive thread kept the link
+        # The keepalive thread kept the link; it repeats the last streamed heartbeat (no news while time
+        # is held: see test_a_keepalive_heartbeat_repeats_the_last_one_and_brings_no_news).
+        assert len(hb) >= 1 and all(m.get_srcSystem() == 1 for m in hb)
         sim.keepalive()
         sim.step_until(sim.t + 0.2)
         assert v.commander.mode == "OFFBOARD"
