@@ -25,6 +25,7 @@ from .autopilot import flavour as F
 from .autopilot.endpoint import MavlinkEndpoint
 from .autopilot.links import Tlog, UdpLink
 from .autopilot.vehicle import Vehicle, VehicleConfig
+from .sensors.lidar import SCAN_BINS, scan_directions
 
 log = logging.getLogger("flight_sim")
 
@@ -173,32 +174,22 @@ class Simulation:
             self.step()
 
     def _cast_lidar(self) -> None:
-        want = []
-        for v in self.vehicles:
-            rays = v.lidar_rays()
-            if rays is not None:
-                want.append((v, rays))
+        want = [(v, pose) for v in self.vehicles if (pose := v.lidar_pose()) is not None]
         if not want:
             return
-        world = self.world
-        if hasattr(world, "ray_distances"):
-            origins = np.concatenate([np.broadcast_to(np.asarray(o, float), (len(ds), 3)) for _, (o, ds) in want])
-            dirs = np.concatenate([np.asarray(ds, float) for _, (_, ds) in want])
-            try:
-                r = world.ray_distances(origins, dirs, self.lidar.max_range)
-            except Exception as e:
-                log.warning("LiDAR cast failed: %s", e)
-                return
-            k = 0
-            for v, (_, ds) in want:
-                v.set_lidar_ranges(r[k:k + len(ds)])
-                k += len(ds)
-        else:
-            for v, (o, ds) in want:
-                try:
-                    v.set_lidar_ranges([world.ray_distance(o, d, self.lidar.max_range) for d in ds])
-                except Exception as e:
-                    log.warning("LiDAR cast failed: %s", e)
+        world, max_range = self.world, self.lidar.max_range
+        try:
+            if hasattr(world, "lidar_scans"):
+                # Every vehicle's scan in one world query (the terrain's rays batched).
+                scans = world.lidar_scans([o for _, (o, _) in want], [yw for _, (_, yw) in want], max_range)
+            else:   # a stand-in world with rays only
+                scans = [world.ray_distances(np.broadcast_to(np.asarray(o, float), (SCAN_BINS, 3)),
+                                             scan_directions(yw), max_range) for _, (o, yw) in want]
+        except Exception as e:
+            log.warning("LiDAR cast failed: %s", e)
+            return
+        for (v, _), scan in zip(want, scans):
+            v.set_lidar_ranges(scan)
 
     # -- free running ----------------------------------------------------------------------------
     def run(self, speed: float = 1.0, duration: float | None = None, should_stop=lambda: False,

@@ -15,7 +15,7 @@ from ..control import ControlLimits, FlightController, Setpoint
 from ..geo import GeoFrame
 from ..physics import Battery, QuadBody, QuadParams
 from ..physics.model import GRAVITY
-from ..sensors.lidar import SCAN_BINS, scan_directions, sector_minima
+from ..sensors.lidar import SCAN_BINS, sector_minima
 from . import flavour as F
 from .commander import INFO, Commander
 from .gimbal import Gimbal
@@ -332,10 +332,10 @@ class Vehicle:
             if min(self.lidar_ranges, default=math.inf) < BODY_RADIUS:
                 self.commander.crash(self.t, "collision with an obstacle")
 
-    def lidar_rays(self):
-        """(origin, unit directions) of this vehicle's LiDAR beams now, or None without a LiDAR.
-        The simulation casts every vehicle's beams in one world query (one call costs about as much
-        as one ray), then hands the ranges back through ``set_lidar_ranges``."""
+    def lidar_pose(self):
+        """(origin ENU, body yaw in degrees) of this vehicle's LiDAR scan now, or None without a LiDAR
+        or when it has not moved since the last scan. The simulation scans every vehicle in one world
+        query (``World.lidar_scans``), then hands the ranges back through ``set_lidar_ranges``."""
         if self.lidar is None:
             return None
         s = self.body.state
@@ -347,10 +347,10 @@ class Vehicle:
                 and abs(key[2] - last[2]) < 0.05 and abs((key[3] - last[3] + 180.0) % 360.0 - 180.0) < 0.5:
             return None
         self._lidar_key = key
-        return (s.x, s.y, s.z), scan_directions(yaw_deg)
+        return (s.x, s.y, s.z), yaw_deg
 
     def set_lidar_ranges(self, scan) -> None:
-        """Take the SCAN_BINS ray ranges of one cast (``lidar_rays``); each sensor reads its sector's nearest."""
+        """Take the SCAN_BINS bin ranges of one scan (``lidar_pose``); each sensor reads its sector's nearest."""
         self.lidar_scan = [float(v) if math.isfinite(v) else self.lidar_max for v in scan]
         self.lidar_ranges = [float(v) for v in sector_minima(self.lidar_scan, len(self.lidar_ranges))]
         self._lidar_fresh = True

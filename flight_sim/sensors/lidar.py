@@ -2,11 +2,13 @@
 
 Sensor i points at NED heading ``yaw + i * 360 / count`` (sensor 0 straight ahead, then clockwise seen
 from above, as PX4's OBSTACLE_DISTANCE sectors), level with the horizon, and guards the sector of
-360 / count degrees centred on it. Together they scan 360 degrees in ``SCAN_BINS`` rays 10 degrees
-apart (OBSTACLE_DISTANCE sectors of 10 degrees: 0.5 m apart at 3 m, finer than any crown); each ray reads the distance to the nearest terrain or tree
-surface, or ``max_range`` when nothing is within range, and each sensor reads the nearest of its
-sector's rays. Six single beams would leave 55-degree gaps in which a crown stays unseen until the
-vehicle is in it. Ranges are exact geometry; no noise is added, so tests can check them against
+360 / count degrees centred on it. Together they scan 360 degrees in ``SCAN_BINS`` bins 10 degrees
+apart (OBSTACLE_DISTANCE sectors of 10 degrees); each bin reads the distance to the nearest tree
+surface within its 10 degrees (exact: ``World.lidar_scans``) or the terrain along its centre, or
+``max_range`` when nothing is within range, and each sensor reads the nearest of its sector's bins.
+Six single beams would leave 55-degree gaps in which a crown stays unseen until the vehicle is in
+it; even one ray per bin missed a conifer's tip at the sensor's height (a disc 0.2 m wide) until
+the vehicle was in it. Ranges are exact geometry; no noise is added, so tests can check them against
 known obstacles.
 """
 
@@ -75,8 +77,10 @@ class Lidar:
         return np.mod(yaw_deg + np.arange(self.count) * 360.0 / self.count, 360.0)
 
     def scan(self, position, yaw_deg: float) -> np.ndarray:
-        """Range (m) of each of the SCAN_BINS rays from ``position`` (ENU world) with body yaw ``yaw_deg``."""
-        dirs = scan_directions(yaw_deg)
+        """Range (m) of each of the SCAN_BINS bins from ``position`` (ENU world) with body yaw ``yaw_deg``."""
+        if hasattr(self.world, "lidar_scans"):
+            return self.world.lidar_scans([position], [yaw_deg], self.max_range)[0]
+        dirs = scan_directions(yaw_deg)   # a stand-in world with rays only: one ray per bin
         origins = np.broadcast_to(np.asarray(position, float), dirs.shape)
         return self.world.ray_distances(origins, dirs, self.max_range)
 

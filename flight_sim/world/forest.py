@@ -118,6 +118,60 @@ class Forest:
         idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
         return idx[np.hypot(self.x[idx] - x, self.y[idx] - y) <= radius]
 
+    # -- level sector scans (LiDAR) -----------------------------------------------------------------
+    def slice_radii(self, k: np.ndarray, z: float) -> np.ndarray:
+        """Radius of trees ``k``'s horizontal cross-section at height ``z`` (0 where the plane misses
+        them): the trunk, over the same height span as :meth:`raycast` gives it, and the crown cone."""
+        z0, H, cb = self.z[k], self.height[k], self.crown_base[k]
+        trunk = np.where((z >= z0 - 1.0) & (z <= z0 + cb + 0.5), self.trunk_radius[k], 0.0)
+        in_crown = (z >= z0 + cb) & (z <= z0 + H)
+        crown = np.where(in_crown, self.crown_radius[k] * (z0 + H - z) / np.maximum(H - cb, 1e-6), 0.0)
+        return np.maximum(trunk, crown)
+
+    def sector_distances(self, x: float, y: float, z: float, headings_deg: np.ndarray, half_width_deg: float,
+                         max_range: float) -> np.ndarray:
+        """Distance from (x, y, z) to the nearest tree surface within each level sector, ``inf`` if none
+        within ``max_range``: sector i spans NED headings ``headings_deg[i] +- half_width_deg``.
+
+        Exact, not sampled: each tree's cross-section at height z is a disc, and the nearest point of a
+        disc within a sector is its nearest point overall if that lies in the sector, else where the
+        sector's nearer edge meets it. A sampled scan (one ray per sector) misses a disc narrower than
+        its ray spacing: a conifer's tip at the sensor's height, 0.2 m wide, was seen only once a ray
+        swept into it inside the vehicle (a crash in the default mission)."""
+        heads = np.radians(np.asarray(headings_deg, np.float64))
+        out = np.full(len(heads), np.inf)
+        k = self.near_point(x, y, max_range + float(self.crown_radius.max(initial=0.0)) + 1.0)
+        if k.size == 0:
+            return out
+        r = self.slice_radii(k, z)
+        keep = r > 0
+        k, r = k[keep], r[keep]
+        if k.size == 0:
+            return out
+        ex, ny = self.x[k] - x, self.y[k] - y
+        D = np.hypot(ex, ny)
+        near = D - r <= max_range
+        k, r, D, ex, ny = k[near], r[near], D[near], ex[near], ny[near]
+        if k.size == 0:
+            return out
+        theta = np.arctan2(ex, ny)                                    # NED heading of each disc's centre
+        half = math.radians(half_width_deg)
+        # Signed angle from each sector's centre to each disc's centre, in (-pi, pi]: (sectors, discs).
+        delta = np.angle(np.exp(1j * (theta[None, :] - heads[:, None])))
+        inside = np.abs(delta) <= half
+        # Off-centre: the nearer edge of the sector, at angle |delta| - half from the disc's centre.
+        off = np.maximum(np.abs(delta) - half, 0.0)
+        proj = D[None, :] * np.cos(off)
+        perp2 = (D[None, :] * np.sin(off)) ** 2
+        r2 = (r * r)[None, :]
+        with np.errstate(invalid="ignore"):
+            edge = np.where((perp2 <= r2) & (proj > 0), proj - np.sqrt(np.maximum(r2 - perp2, 0.0)), np.inf)
+        dist = np.where(inside, np.broadcast_to(D - r, inside.shape), edge)
+        dist = np.where(D[None, :] <= r[None, :], 0.0, dist)          # the sensor is inside the disc
+        out = dist.min(axis=1)
+        out[out > max_range] = np.inf
+        return out
+
     # -- ray intersection ----------------------------------------------------------------------------
     def raycast(self, origins, dirs, max_t) -> np.ndarray:
         """Distance along each unit ray to the first trunk or crown, ``inf`` for none within ``max_t``."""

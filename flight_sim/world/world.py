@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..sensors.lidar import SCAN_BINS, SCAN_STEP_DEG, scan_directions, scan_headings_deg
 from .fire import Fire
 from .forest import Forest, Tree, generate_forest
 from .geometry import CameraPose, project
@@ -134,6 +135,24 @@ class World:
         max_range = np.broadcast_to(np.asarray(max_range, float), (len(o),))
         t = np.minimum(self.terrain.raycast(o, d, max_range, rel_step=0.002, abs_step=0.03),
                        self.forest.raycast(o, d, max_range))
+        return np.where(np.isfinite(t), np.minimum(t, max_range), max_range)
+
+    def lidar_scans(self, origins, yaws_deg, max_range: float) -> np.ndarray:
+        """Level LiDAR scans, (N, SCAN_BINS): for each origin (ENU) and body yaw, the distance to the
+        nearest terrain or tree surface in each 10-degree bin (``sensors.lidar``), ``max_range`` when
+        nothing is within it. Trees are exact per bin (``Forest.sector_distances``); the terrain, smooth,
+        is ray-marched along each bin's centre, all origins in one query."""
+        o = np.asarray(origins, float).reshape(-1, 3)
+        yaws = np.asarray(yaws_deg, float).reshape(-1)
+        dirs = np.concatenate([scan_directions(float(yw)) for yw in yaws])
+        rays_o = np.repeat(o, SCAN_BINS, axis=0)
+        ground = self.terrain.raycast(rays_o, dirs, np.full(len(dirs), float(max_range)), rel_step=0.002,
+                                      abs_step=0.03).reshape(len(o), SCAN_BINS)
+        trees = np.stack([self.forest.sector_distances(float(p[0]), float(p[1]), float(p[2]),
+                                                       scan_headings_deg(float(yw)), SCAN_STEP_DEG / 2.0,
+                                                       float(max_range))
+                          for p, yw in zip(o, yaws)]) if len(o) else np.zeros((0, SCAN_BINS))
+        t = np.minimum(ground, trees)
         return np.where(np.isfinite(t), np.minimum(t, max_range), max_range)
 
     def ray_distance(self, origin_xyz, direction_xyz, max_range: float) -> float:

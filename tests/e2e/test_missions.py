@@ -180,18 +180,26 @@ def test_ctrl_c_ends_the_mission_with_a_summary_and_no_process_left(tmp_path, st
     assert not left, f"processes of the mission still running: {left}"
 
 
+# Two clearings 16-18 m south of fire site 0 (2.3 and 2.5 m from the nearest crown), 6 m apart: the
+# robots take off with the fire 10-30 degrees right of their nose. From the base station's clearing the
+# fire lay behind them, and whether a 60 s random walk ever turned a camera to it was down to chance.
+SPAWN_FACING_FIRE_0 = "275.1,203.0;279.9,199.1"
+
+
 def test_default_mission_with_the_shipped_cnns_sees_the_fire(tmp_path, e2e):
-    """The real path: the committed Full and Quantized weights (no stub), fire site 0, 18 m from base
-    station 0, where the robots take off. The CNNs' confidences are what decide the mission."""
+    """The real path: the committed Full and Quantized weights (no stub), fire site 0, the robots
+    taking off 16-18 m from it. The CNNs' confidences are what decide the mission."""
     overrides = ["mission.fire_site=0", "mission.base_station_site=0", f"mission.time_limit_s={e2e.MISSION_S:g}"]
-    result = e2e.d3arc_run(tmp_path, overrides, {})
+    result = e2e.d3arc_run(tmp_path, overrides, {}, "--spawn", SPAWN_FACING_FIRE_0)
     _ok(result)
     s = e2e.summary(tmp_path)
     assert s["end_reason"] in ("time_limit", "success"), s
-    scs = [r["scs"] for r in e2e.records(tmp_path) if r["type"] == "report" and r["task_k"] > 0]
-    # Real CNN outputs vary with the view (the stub scores every window alike), and from 18 m at least
-    # one window of the mission sees the fire clearly.
-    assert len(set(round(v, 6) for v in scs)) > 1, scs
-    assert max(scs) >= 0.5, scs
+    reports = [r for r in e2e.records(tmp_path) if r["type"] == "report" and r["task_k"] > 0]
+    # A window with the fire in view (the camera's ground truth) is seen clearly by the real CNNs, and
+    # none without it raises an alarm (the mission may end at the first clear sighting).
+    seen = [r["scs"] for r in reports if (r.get("fire_share_max") or 0.0) > 0.001]
+    unseen = [r["scs"] for r in reports if not (r.get("fire_share_max") or 0.0)]
+    assert seen and max(seen) >= 0.5, ([r["scs"] for r in reports], seen)
+    assert all(v < 0.5 for v in unseen), unseen
     if s["success"]:
         assert s["false_positive"] is not True

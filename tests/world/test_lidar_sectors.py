@@ -1,0 +1,49 @@
+"""The LiDAR's bins see the nearest tree surface in their 10 degrees exactly, however thin it is."""
+
+import math
+
+import numpy as np
+
+from flight_sim.sensors.lidar import Lidar, scan_headings_deg
+from flight_sim.world import Tree, World
+
+
+def test_a_conifer_tip_between_the_bin_centres_is_seen_at_its_distance():
+    # A tip 0.2 m wide at 5 m, 4 degrees off bin 0's centre: a ray along each bin's centre passes
+    # 0.35 m beside it, and the vehicle used to meet it before any ray did.
+    tree = Tree(x=100 + 5.0 * math.sin(math.radians(4.0)), y=100 + 5.0 * math.cos(math.radians(4.0)), z=0.0,
+                height=20.0, crown_base=5.0, crown_radius=3.0, trunk_radius=0.3)
+    world = World.flat(size=(200, 200, 100), trees=[tree])
+    z = 20.0 - 0.2 / 3.0 * 15.0          # where the cone's cross-section has a 0.2 m radius
+    scan = Lidar(world, 6, 40.0).scan((100.0, 100.0, z), 0.0)
+    assert abs(scan[0] - (5.0 - 0.2)) < 0.01 and scan.min() == scan[0]
+    assert np.all(scan[2:35] == 40.0)     # it spans 1.7..6.3 degrees: bins 0 and 1 only
+    # The ray along bin 0's centre alone misses it.
+    assert world.ray_distance((100.0, 100.0, z), (0.0, 1.0, 0.0), 40.0) == 40.0
+
+
+def test_a_disc_across_a_bin_edge_is_read_by_both_bins_at_the_edge_distance():
+    # A trunk due 5 degrees east of north (the edge between bins 0 and 1), 6 m away.
+    a = math.radians(5.0)
+    world = World.flat(size=(200, 200, 100), trees=[Tree(x=100 + 6 * math.sin(a), y=100 + 6 * math.cos(a), z=0.0,
+                                                         height=20.0, crown_base=12.0, crown_radius=3.0,
+                                                         trunk_radius=0.3)])
+    scan = world.lidar_scans([(100.0, 100.0, 5.0)], [0.0], 40.0)[0]
+    assert abs(scan[0] - 5.7) < 1e-6 and abs(scan[1] - 5.7) < 1e-6
+    assert np.all(scan[2:] == 40.0)
+    # Turned by 180 degrees, the same trunk is behind: bins 18 and 19.
+    turned = world.lidar_scans([(100.0, 100.0, 5.0)], [180.0], 40.0)[0]
+    assert abs(turned[18] - 5.7) < 1e-6 and abs(turned[19] - 5.7) < 1e-6
+
+
+def test_the_exact_bins_are_never_farther_than_a_dense_ray_scan():
+    world = World.flat(size=(200, 200, 100), trees=[
+        Tree(x=100 + dx, y=100 + dy, z=0.0, height=h, crown_base=4.0, crown_radius=r, trunk_radius=0.25)
+        for dx, dy, h, r in ((3, 7, 16, 3.0), (-6, 2, 18, 3.5), (9, -9, 12, 2.0), (-2, -12, 22, 4.0))])
+    for z in (2.0, 8.0, 14.0, 19.0):
+        exact = world.lidar_scans([(100.0, 100.0, z)], [33.0], 40.0)[0]
+        heads = np.radians(np.repeat(scan_headings_deg(33.0), 50) + np.tile(np.linspace(-5, 5, 50), 36))
+        dirs = np.stack([np.sin(heads), np.cos(heads), np.zeros_like(heads)], axis=1)
+        dense = world.ray_distances(np.broadcast_to([100.0, 100.0, z], dirs.shape), dirs, 40.0).reshape(36, 50).min(1)
+        assert np.all(exact <= dense + 1e-6)
+        assert np.all(dense - exact < 0.05)       # and no nearer than what is there
