@@ -159,15 +159,17 @@ class Vehicle:
         # The call starts from everything the vehicle said up to now, not from what happens to have
         # got through MAVSDK yet.
         self.take_in()
+        # What needs no reply (a setpoint) is done at once: no mission time may pass for it. A call
+        # that has started a request, or waits for the vehicle's next messages, gets them only as time
+        # passes: it starts ticking at once rather than holding every participant's clock for a grace.
+        # (Counted before the coroutine is handed over: the loop may run it before this thread goes on.)
+        requests_before = self.link.requests_started
+        waits_before = self.link.vehicle_waits_started
         future = asyncio.run_coroutine_threadsafe(coro, self.runner.loop)
         started = time.monotonic()
-        # What needs no reply (a setpoint) is done at once: no mission time may pass for it. A call
-        # that has started a request waits for the vehicle's answer, which comes only as time passes:
-        # it starts ticking at once rather than holding every participant's clock for the whole wait.
-        pending_before = self.link.requests_unanswered()
-        waits_before = self.link.vehicle_waits_started
         while not future.done() and time.monotonic() - started < IMMEDIATE_WALL_S:
-            if (not pending_before and self.link.requests_unanswered()) or self.link.waiting_for_vehicle(waits_before):
+            if ((self.link.requests_started > requests_before and self.link.requests_unanswered())
+                    or self.link.waiting_for_vehicle(waits_before)):
                 break
             try:
                 return future.result(0.001)
@@ -187,13 +189,14 @@ class Vehicle:
             # tick() takes in all the vehicle said during the step (answers included) before the call
             # is looked at again, so that the number of ticks a call takes depends on the vehicle's
             # clock, not on how fast this machine is.
-            answers = self.link.answers_heard()
+            answers, answered = self.link.answers_heard(), self.link.requests_answered
             self.tick()
             # An answer this step carried goes from the link's handler to the call on the link's loop:
-            # wait for it, however long this machine takes (a step without one has nothing to wait for).
+            # wait until the call has taken it (it may go on to its next request at once), however long
+            # this machine takes; a step without one has nothing to wait for.
             answer_deadline = time.monotonic() + ANSWER_WALL_S
-            while (self.link.answers_heard() > answers and self.link.requests_unanswered() and not future.done()
-                   and time.monotonic() < answer_deadline):
+            while (self.link.answers_heard() > answers and self.link.requests_answered == answered
+                   and self.link.requests_unanswered() and not future.done() and time.monotonic() < answer_deadline):
                 time.sleep(0.001)
             # The link's waits are event-driven: once the loop has run what this step's messages woke,
             # the call has either ended, started its next request, or waits for a later step.

@@ -529,6 +529,16 @@ class AutopilotLink(abc.ABC):
         be handed to MAVSDK; :meth:`requests_on_the_wire` then tells when it has really gone out."""
         self._requests_started += count
 
+    @property
+    def requests_started(self) -> int:
+        """How many requests were started so far (see :meth:`expect_request`)."""
+        return self._requests_started
+
+    @property
+    def requests_answered(self) -> int:
+        """How many started requests have ended (answered, or given up)."""
+        return self._requests_answered
+
     def request_answered(self, count: int = 1) -> None:
         self._requests_answered += count
 
