@@ -160,16 +160,16 @@ class Vehicle:
         # got through MAVSDK yet.
         self.take_in()
         # What needs no reply (a setpoint) is done at once: no mission time may pass for it. A call
-        # that has started a request, or waits for the vehicle's next messages, gets them only as time
-        # passes: it starts ticking at once rather than holding every participant's clock for a grace.
-        # (Counted before the coroutine is handed over: the loop may run it before this thread goes on.)
-        requests_before = self.link.requests_started
+        # that waits for the vehicle's next messages (an answer to a request it has sent, a state)
+        # gets them only as time passes: it starts ticking at once rather than holding every
+        # participant's clock for a grace. Not before it waits: a request counted as started may not
+        # be queued yet, and would then leave a step late. (Counted before the coroutine is handed
+        # over: the loop may run it before this thread goes on.)
         waits_before = self.link.vehicle_waits_started
         future = asyncio.run_coroutine_threadsafe(coro, self.runner.loop)
         started = time.monotonic()
         while not future.done() and time.monotonic() - started < IMMEDIATE_WALL_S:
-            if ((self.link.requests_started > requests_before and self.link.requests_unanswered())
-                    or self.link.waiting_for_vehicle(waits_before)):
+            if self.link.waiting_for_vehicle(waits_before):
                 break
             try:
                 return future.result(0.001)

@@ -62,6 +62,7 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+HANDOVER_WALL_S = 0.5    # wall seconds MAVSDK may take to hand a queued message to the transport
 MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
 MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
@@ -530,11 +531,6 @@ class AutopilotLink(abc.ABC):
         self._requests_started += count
 
     @property
-    def requests_started(self) -> int:
-        """How many requests were started so far (see :meth:`expect_request`)."""
-        return self._requests_started
-
-    @property
     def requests_answered(self) -> int:
         """How many started requests have ended (answered, or given up)."""
         return self._requests_answered
@@ -696,14 +692,26 @@ class AutopilotLink(abc.ABC):
 
     # ------------------------------------------------------------------ outgoing messages
     def send_message(self, name: str, fields: dict) -> None:
-        """Send one MAVLink message to the autopilot now (queued by MAVSDK, returns at once; MAVSDK's
-        thread puts it on the wire a moment later: :meth:`messages_on_the_wire` says when)."""
+        """Send one MAVLink message to the autopilot now. MAVSDK queues it and its own thread hands it
+        over a moment later; with a counting transport this returns once it has (the transport holds
+        it in lockstep until the next time request counts it).
+
+        Why wait here: the transport's counts by message id include what MAVSDK sends on its own (its
+        COMMAND_LONG asking for AUTOPILOT_VERSION at connect, say), so "as many handed as started" was
+        true before this message was, and now and then a command left a step late (an arm, an
+        OFFBOARD switch, a gimbal configure 0.1 s later in 1 run of 4)."""
         msgid = MESSAGE_IDS.get(name)
         if msgid is not None:
             self._messages_started[msgid] += 1
+        transport = self._transport
+        handed_before = transport.handed[msgid] if transport is not None and msgid is not None else None
         body = {"target_system": self._sysid, "target_component": 1, **fields}
         self._direct.send_message(MavlinkMessage(name, self._own_sysid, self._own_compid, self._sysid, 1,
                                                  json.dumps(body)))
+        if handed_before is not None:
+            deadline = time.monotonic() + HANDOVER_WALL_S
+            while transport.handed[msgid] <= handed_before and time.monotonic() < deadline:
+                time.sleep(0.0001)
 
     async def command_long(self, command: int, *params: float, check: bool = True) -> int:
         """COMMAND_LONG with up to 7 params, and its final COMMAND_ACK; returns MAV_RESULT.
