@@ -124,8 +124,8 @@ class MissionHost:
         self._pose_times = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
         self._record_poses(sim.t)
         # Forked before Zenoh starts its threads: the child gets the world and cameras, nothing else.
-        self.cameras = self._make_cameras(degrade_limited)
-        self.renderer = RenderWorker(self.cameras, close_fds=sim.socket_fds(), warm_up=self._camera_pose(0, 0.0))
+        self.renderer = RenderWorker(self._make_cameras(degrade_limited), close_fds=sim.socket_fds(),
+                                     warm_up=self._camera_pose(self.pose_at(0, 0.0)))
         try:
             self.session = open_router(zenoh_port) if session is None else session
         except Exception:
@@ -189,16 +189,17 @@ class MissionHost:
         return cams
 
     # -- camera service -------------------------------------------------------------------------------
-    def _camera_pose(self, i: int, t0: float) -> CameraPose:
-        p = self.pose_at(i, t0)
+    def _camera_pose(self, p: PoseSample) -> CameraPose:
         x, y, z = p.position
         ground = float(self.sim.world.terrain_height(x, y))
         return CameraPose(x, y, max(z, ground + CAMERA_CLEARANCE_M), p.camera_yaw_deg, p.gimbal_tilt_deg)
 
     def render(self, i: int, t0: float, n: int, fps: float) -> OffloadBatch:
         """Window ``(t0, n, fps)`` of camera ``i``, rendered by the camera worker from the pose at t0."""
-        p, pose = self.pose_at(i, t0), self._camera_pose(i, t0)
-        shots = self.renderer.render(i, pose, t0, n, fps)
+        p = self.pose_at(i, t0)
+        pose = self._camera_pose(p)
+        shots, render_s = self.renderer.render(i, pose, t0, n, fps)
+        self.render_wall_s += render_s
         out = [Frame(jpeg=jpeg, sim_time_s=t, position_m=(pose.x, pose.y, pose.z), attitude_deg=p.attitude_deg,
                      gimbal_deg=(p.gimbal_tilt_deg, p.gimbal_pan_deg), fire_share=share)
                for jpeg, t, share in shots]
@@ -212,9 +213,7 @@ class MissionHost:
             # may pass meanwhile: the pose comes from the history at t0 and the fire is a function of time.
             try:
                 t0, n, fps = parse_window(str(query.parameters))
-                w0 = time.perf_counter()
                 batch = self.render(i, t0, n, fps)
-                self.render_wall_s += time.perf_counter() - w0
                 query.reply(key, batch.encode())
                 self.frames_served += n
             except Exception as e:

@@ -19,13 +19,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from .autopilot import flavour as F
 from .autopilot.endpoint import MavlinkEndpoint
 from .autopilot.links import Tlog, UdpLink
 from .autopilot.vehicle import Vehicle, VehicleConfig
-from .sensors.lidar import SCAN_BINS, scan_directions
+from .sensors.lidar import scan_world
 
 log = logging.getLogger("flight_sim")
 
@@ -177,14 +176,10 @@ class Simulation:
         want = [(v, pose) for v in self.vehicles if (pose := v.lidar_pose()) is not None]
         if not want:
             return
-        world, max_range = self.world, self.lidar.max_range
         try:
-            if hasattr(world, "lidar_scans"):
-                # Every vehicle's scan in one world query (the terrain's rays batched).
-                scans = world.lidar_scans([o for _, (o, _) in want], [yw for _, (_, yw) in want], max_range)
-            else:   # a stand-in world with rays only
-                scans = [world.ray_distances(np.broadcast_to(np.asarray(o, float), (SCAN_BINS, 3)),
-                                             scan_directions(yw), max_range) for _, (o, yw) in want]
+            # Every vehicle's scan in one world query (the terrain's rays batched).
+            scans = scan_world(self.world, [o for _, (o, _) in want], [yw for _, (_, yw) in want],
+                               self.lidar.max_range)
         except Exception as e:
             log.warning("LiDAR cast failed: %s", e)
             return

@@ -181,12 +181,8 @@ class Vehicle:
             if timeout_s is not None and time.monotonic() - started > timeout_s:
                 future.cancel()
                 raise AutopilotTimeout(f"autopilot call still running after {timeout_s:.0f} s (wall)")
-            # A request MAVSDK's threads have not sent yet would reach the vehicle a step late on a
-            # loaded machine: time passes only once everything started is on its way.
-            wire_deadline = time.monotonic() + REQUEST_WALL_S
-            while not self.link.requests_on_the_wire() and not future.done() and time.monotonic() < wire_deadline:
-                time.sleep(0.001)
-            # tick() takes in all the vehicle said during the step (answers included) before the call
+            # tick() lets time pass only once everything started is on its way (NotedClock._request), and
+            # takes in all the vehicle said during the step (answers included) before the call
             # is looked at again, so that the number of ticks a call takes depends on the vehicle's
             # clock, not on how fast this machine is.
             answers, answered = self.link.answers_heard(), self.link.requests_answered

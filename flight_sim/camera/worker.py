@@ -1,7 +1,8 @@
 """The mission's cameras in a process of their own, forked from flight-sim once the world is built.
 
     worker = RenderWorker(cameras, close_fds=[...], warm_up=pose)   # before any Zenoh session is opened
-    shots = worker.render(i, pose, t0, n, fps)         # [(jpeg bytes, t, fire_share), ...]; RenderError
+    shots, render_s = worker.render(i, pose, t0, n, fps)   # [(jpeg bytes, t, fire_share), ...], the
+                                                           # child's rendering seconds; RenderError
     worker.close()
 
 Why a process: flight-sim's physics (the lockstep master's thread) and the cameras' rendering are
@@ -23,11 +24,12 @@ import logging
 import multiprocessing
 import os
 import threading
+import time
 
 import cv2
 
+from ..world.geometry import CameraPose
 from .camera import Camera
-from flight_sim.world.geometry import CameraPose
 
 log = logging.getLogger("flight_sim.camera")
 
@@ -75,7 +77,10 @@ class RenderWorker:
         theirs.close()
         self.pid, self._conn = pid, ours
 
-    def render(self, i: int, pose: CameraPose, t0: float, n: int, fps: float) -> list[tuple[bytes, float, float]]:
+    def render(self, i: int, pose: CameraPose, t0: float, n: int,
+               fps: float) -> tuple[list[tuple[bytes, float, float]], float]:
+        """Window (t0, n, fps) of camera ``i`` from ``pose``, and the wall seconds the child spent on it
+        (waits behind other windows not included)."""
         with self._lock:
             if self._conn is None:
                 raise RenderError("the camera worker is closed")
@@ -115,6 +120,8 @@ def _serve(conn, cameras: list[Camera], warm_up: CameraPose | None) -> None:
         try:
             if not 0 <= i < len(cameras):
                 raise ValueError(f"no camera {i} (the mission has {len(cameras)})")
-            conn.send((True, render_window(cameras[i], pose, t0, n, fps)))
+            w0 = time.perf_counter()
+            shots = render_window(cameras[i], pose, t0, n, fps)
+            conn.send((True, (shots, time.perf_counter() - w0)))
         except Exception as e:  # noqa: BLE001 - the reason goes back to the asker
             conn.send((False, f"{type(e).__name__}: {e}"))

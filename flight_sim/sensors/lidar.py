@@ -51,6 +51,15 @@ def sector_minima(scan, count: int) -> np.ndarray:
     return out
 
 
+def scan_world(world, origins, yaws_deg, max_range: float):
+    """The scans (SCAN_BINS ranges each) from ``origins`` (ENU) with body yaws ``yaws_deg``: the world's
+    exact ``lidar_scans`` in one query, or, for a stand-in world with rays only, one ray per bin."""
+    if hasattr(world, "lidar_scans"):
+        return world.lidar_scans(origins, yaws_deg, max_range)
+    return [world.ray_distances(np.broadcast_to(np.asarray(o, float), (SCAN_BINS, 3)), scan_directions(yw),
+                                max_range) for o, yw in zip(origins, yaws_deg)]
+
+
 class Lidar:
     def __init__(self, world, count: int = 6, max_range: float = 40.0, rate_hz: float = 10.0):
         if count < 1:
@@ -78,11 +87,7 @@ class Lidar:
 
     def scan(self, position, yaw_deg: float) -> np.ndarray:
         """Range (m) of each of the SCAN_BINS bins from ``position`` (ENU world) with body yaw ``yaw_deg``."""
-        if hasattr(self.world, "lidar_scans"):
-            return self.world.lidar_scans([position], [yaw_deg], self.max_range)[0]
-        dirs = scan_directions(yaw_deg)   # a stand-in world with rays only: one ray per bin
-        origins = np.broadcast_to(np.asarray(position, float), dirs.shape)
-        return self.world.ray_distances(origins, dirs, self.max_range)
+        return np.asarray(scan_world(self.world, [position], [yaw_deg], self.max_range)[0])
 
     def ranges(self, position, yaw_deg: float) -> np.ndarray:
         """Range (m) read by each sensor: the nearest thing in its sector."""

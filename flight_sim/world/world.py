@@ -20,6 +20,8 @@ from .sites import place_base_stations, place_fire_sites
 from .terrain import Terrain
 
 SCENERY_MARGIN = 260.0  # m of land generated around the world box, only ever seen by cameras
+# Smallest terrain ray-march steps for ranges and lines of sight (0.2 % of the distance, at least 3 cm).
+RAY_STEPS = {"rel_step": 0.002, "abs_step": 0.03}
 
 
 @dataclass(frozen=True)
@@ -133,8 +135,7 @@ class World:
         d = np.asarray(directions, float).reshape(-1, 3)
         d = d / np.linalg.norm(d, axis=1, keepdims=True)
         max_range = np.broadcast_to(np.asarray(max_range, float), (len(o),))
-        t = np.minimum(self.terrain.raycast(o, d, max_range, rel_step=0.002, abs_step=0.03),
-                       self.forest.raycast(o, d, max_range))
+        t = np.minimum(self.terrain.raycast(o, d, max_range, **RAY_STEPS), self.forest.raycast(o, d, max_range))
         return np.where(np.isfinite(t), np.minimum(t, max_range), max_range)
 
     def lidar_scans(self, origins, yaws_deg, max_range: float) -> np.ndarray:
@@ -146,12 +147,12 @@ class World:
         yaws = np.asarray(yaws_deg, float).reshape(-1)
         dirs = np.concatenate([scan_directions(float(yw)) for yw in yaws])
         rays_o = np.repeat(o, SCAN_BINS, axis=0)
-        ground = self.terrain.raycast(rays_o, dirs, np.full(len(dirs), float(max_range)), rel_step=0.002,
-                                      abs_step=0.03).reshape(len(o), SCAN_BINS)
+        ground = self.terrain.raycast(rays_o, dirs, np.full(len(dirs), float(max_range)),
+                                      **RAY_STEPS).reshape(len(o), SCAN_BINS)
         trees = np.stack([self.forest.sector_distances(float(p[0]), float(p[1]), float(p[2]),
                                                        scan_headings_deg(float(yw)), SCAN_STEP_DEG / 2.0,
                                                        float(max_range))
-                          for p, yw in zip(o, yaws)]) if len(o) else np.zeros((0, SCAN_BINS))
+                          for p, yw in zip(o, yaws)])
         t = np.minimum(ground, trees)
         return np.where(np.isfinite(t), np.minimum(t, max_range), max_range)
 
@@ -168,7 +169,7 @@ class World:
         L = np.linalg.norm(d, axis=1)
         ok = L > 1e-9
         dn = np.where(ok[:, None], d / np.where(ok, L, 1.0)[:, None], [0.0, 0.0, 1.0])
-        t = self.terrain.raycast(p, dn, L, rel_step=0.002, abs_step=0.03)
+        t = self.terrain.raycast(p, dn, L, **RAY_STEPS)
         if trees:
             t = np.minimum(t, self.forest.raycast(p, dn, L))
         # Endpoints on a surface (a point on the ground, on a crown) count as reached.

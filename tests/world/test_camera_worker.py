@@ -24,12 +24,13 @@ def test_the_worker_renders_the_very_frames_of_the_camera_in_this_process(camera
     try:
         assert worker.pid != os.getpid()
         here = render_window(cameras[1], POSE, 2.0, 3, 11.0)
-        there = worker.render(1, POSE, 2.0, 3, 11.0)
+        there, render_s = worker.render(1, POSE, 2.0, 3, 11.0)
         assert there == here      # the same JPEG bytes, times and fire shares
         assert [t for _, t, _ in there] == pytest.approx([2.0, 2.0 + 1 / 11, 2.0 + 2 / 11])
         assert there[0][2] > 0.0   # the fire is in view
+        assert render_s > 0.0      # the child's own rendering time comes back
         # Another camera, another noise seed: another picture.
-        assert worker.render(0, POSE, 2.0, 1, 11.0)[0][0] != there[0][0]
+        assert worker.render(0, POSE, 2.0, 1, 11.0)[0][0][0] != there[0][0]
     finally:
         worker.close()
 
@@ -41,7 +42,7 @@ def test_a_bad_request_is_refused_with_its_reason_and_the_worker_goes_on(cameras
             worker.render(5, POSE, 0.0, 1, 11.0)
         with pytest.raises(RenderError, match="ValueError"):
             worker.render(0, CameraPose(100, 60, 20, 0.0, 95.0), 0.0, 1, 11.0)   # tilt outside 0..90
-        assert len(worker.render(0, POSE, 0.0, 2, 11.0)) == 2
+        assert len(worker.render(0, POSE, 0.0, 2, 11.0)[0]) == 2
     finally:
         worker.close()
 
