@@ -29,8 +29,10 @@ sys.path.insert(0, str(ROOT))
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
-def group_cpu_s(pgid: int) -> float:
-    total = 0.0
+def cpu_by_group() -> dict[int, float]:
+    """CPU seconds (user + system) of every process group, from one pass over /proc (a pass per role
+    would make the sampler itself a load on the machine it measures)."""
+    total: dict[int, float] = {}
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
             continue
@@ -40,8 +42,8 @@ def group_cpu_s(pgid: int) -> float:
         except OSError:
             continue
         fields = stat[stat.rindex(")") + 2:].split()
-        if int(fields[2]) == pgid:            # field 5 (pgrp), counted after the command name
-            total += (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime + stime
+        pgrp = int(fields[2])                 # field 5 (pgrp), counted after the command name
+        total[pgrp] = total.get(pgrp, 0.0) + (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime + stime
     return total
 
 
@@ -99,10 +101,11 @@ def main(argv: list[str] | None = None) -> int:
 
     def sample() -> None:
         while not done.is_set():
+            groups = cpu_by_group()
             for role in run.roles:
                 if role.process is not None and role.process.poll() is None:
-                    cpu[role.name] = max(cpu.get(role.name, 0.0), group_cpu_s(role.process.pid))
-            done.wait(0.25)
+                    cpu[role.name] = max(cpu.get(role.name, 0.0), groups.get(role.process.pid, 0.0))
+            done.wait(0.5)
 
     sampler = threading.Thread(target=sample, daemon=True)
     wall0 = time.time()

@@ -215,14 +215,10 @@ class Vehicle:
         clock the vehicle goes on without us, and there is no "everything so far" to wait for."""
         if not self.clock.gated:
             return
-        deadline = time.monotonic() + INPUT_WALL_S
-        while not self.link.input_taken_in():
-            if time.monotonic() > deadline:
-                short = self.link.forget_untaken_input()
-                log.warning("MAVLink messages %s handed to MAVSDK never reached the link within %.1f s (wall): "
-                            "taken as dropped", short, INPUT_WALL_S)
-                break
-            time.sleep(0.0002)
+        if not self.link.wait_input_taken_in(INPUT_WALL_S):
+            short = self.link.forget_untaken_input()
+            log.warning("MAVLink messages %s handed to MAVSDK never reached the link within %.1f s (wall): "
+                        "taken as dropped", short, INPUT_WALL_S)
         self.runner.settle()
 
     def call_now(self, coro, timeout_s: float = 10.0):

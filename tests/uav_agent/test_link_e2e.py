@@ -23,10 +23,13 @@ BASE, LISTEN = 34540, 34580
 SPEED = 4.0
 
 
-async def _fly_px4(port: int):
-    link = open_link("px4", f"udpin://127.0.0.1:{port}", system_id=1)
+async def _fly_px4(url: str, own_transport: bool):
+    link = open_link("px4", url, system_id=1)
     await link.connect()
     try:
+        # udpin: the link's own socket under MAVSDK, which decodes what the link acts on; any other
+        # URL (serial, TCP, udpout): MAVSDK's own connection, and MavlinkDirect brings the messages.
+        assert (link.transport is not None) == own_transport
         await link.wait_healthy(30)
         assert link.home is not None
         await link.arm()
@@ -69,10 +72,11 @@ async def _fly_px4(port: int):
         await link.close()
 
 
-def test_px4_link_flies_a_flight_sim_vehicle(tmp_path):
+@pytest.mark.parametrize("url", [f"udpin://127.0.0.1:{BASE}", f"udpout://127.0.0.1:{LISTEN}"])
+def test_px4_link_flies_a_flight_sim_vehicle(tmp_path, url):
     with flight_sim(tmp_path, "--vehicles", "1", base_port=BASE, listen_port=LISTEN, speed=SPEED):
-        flown_s = asyncio.run(_fly_px4(BASE))
-    print(f"offboard move of 9.4 m + 90 deg yaw: {flown_s:.2f} s on the vehicle's clock")
+        flown_s = asyncio.run(_fly_px4(url, own_transport=url.startswith("udpin")))
+    print(f"offboard move of 9.4 m + 90 deg yaw ({url}): {flown_s:.2f} s on the vehicle's clock")
 
 
 def test_px4_flavour_refuses_an_ardupilot_vehicle(tmp_path):

@@ -41,10 +41,7 @@ def test_transport_counts_what_it_hands_to_mavsdk_and_says_when_the_socket_is_em
     from uav_agent.autopilot.transport import UdpRawTransport
 
     sink = RecordingMavsdk()
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    port = _free_udp_port()
     transport = UdpRawTransport(sink, "127.0.0.1", port)
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -60,6 +57,48 @@ def test_transport_counts_what_it_hands_to_mavsdk_and_says_when_the_socket_is_em
         assert not transport.input_pending()
         assert len(sink.passed) == 4
         assert transport.received[(1, 32)] == 12 and transport.received[(1, 0)] == 4
+    finally:
+        vehicle.close()
+        transport.close()
+
+
+def _free_udp_port() -> int:
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    return port
+
+
+def test_transport_decodes_what_the_link_listens_to_and_drops_a_corrupt_frame_with_a_warning(caplog):
+    from uav_agent.autopilot.transport import UdpRawTransport
+
+    sink = RecordingMavsdk()
+    port = _free_udp_port()
+    transport = UdpRawTransport(sink, "127.0.0.1", port)
+    got: list = []
+    transport.listen({32, 330}, got.extend)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        mav = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+        position = mav.local_position_ned_encode(1200, 1.5, -2.25, -40.0, 0.1, 0.0, -0.5).pack(mav)
+        obstacles = mav.obstacle_distance_encode(1200, 0, [150] * 72, 0, 20, 3000, 5.0, 0.0, 12).pack(mav)
+        attitude = mav.attitude_encode(1200, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0).pack(mav)
+        corrupt = bytearray(mav.local_position_ned_encode(1300, 9.0, 9.0, 9.0, 0, 0, 0).pack(mav))
+        corrupt[-1] ^= 0xFF                                  # a checksum byte: the frame fails its CRC
+        vehicle.sendto(position + attitude + obstacles, ("127.0.0.1", port))
+        vehicle.sendto(bytes(corrupt), ("127.0.0.1", port))
+        assert transport.wait_input(lambda: len(sink.passed) == 2 and not transport.input_pending(), 5.0)
+        # Only the ids listened to, in order, with pymavlink's field names and values.
+        assert [(name, sysid, compid, msgid) for name, sysid, compid, msgid, _ in got] == [
+            ("LOCAL_POSITION_NED", 3, 1, 32), ("OBSTACLE_DISTANCE", 3, 1, 330), (None, 3, 0, 32)]
+        fields = got[0][4]
+        assert (fields["time_boot_ms"], fields["x"], fields["y"], fields["z"]) == (1200, 1.5, -2.25, -40.0)
+        assert got[1][4]["distances"] == [150] * 72 and got[1][4]["frame"] == 12
+        assert got[2][4] is None
+        assert any("dropped" in r.getMessage() and "message 32" in r.getMessage() for r in caplog.records)
+        # MAVSDK still got every datagram, whole.
+        assert sink.passed == [position + attitude + obstacles, bytes(corrupt)]
     finally:
         vehicle.close()
         transport.close()

@@ -7,8 +7,9 @@ the current simulated time, and MAVSDK's Telemetry structs drop the stamp), DIST
 OBSTACLE_DISTANCE, position setpoints sent when the vehicle's clock says so, and the command and
 parameter protocols, answered and repeated on the vehicle's clock (MAVSDK's action plugin repeats a
 command after 0.5 s of the wall clock: on a loaded machine a lockstep vehicle got a second take-off).
-A second MAVLink library on the same UDP port is not an option: the vehicle sends to one port, and
-one socket gets each datagram.
+On a ``udpin`` URL the link's own socket (``transport.py``) hands MAVSDK every datagram and decodes
+the messages the link acts on itself (pymavlink): MavlinkDirect would pass them on as JSON through
+two more threads, a cost paid for every message of every lockstep step.
 
 Link-health guards (how long to wait for a heartbeat, an ack, a connection) run on the wall clock;
 what the vehicle does (how long a move took) is measured on its own clock, ``time_boot_ms``.
@@ -155,7 +156,7 @@ class AutopilotLink(abc.ABC):
         self._history: collections.deque[Telemetry] = collections.deque(maxlen=_HISTORY)
         # The agent's thread reads the history directly (sample_stamped) while the loop appends to it.
         self._history_lock = threading.Lock()
-        self._incoming: list[tuple[str, int, int, str]] = []
+        self._incoming: list[tuple[str, int, int, dict | str]] = []
         self._incoming_lock = threading.Lock()
         self._drain_scheduled = False
         # Subscribed messages MAVSDK passed on, by (system id, message id).
@@ -206,8 +207,11 @@ class AutopilotLink(abc.ABC):
         self._system = await self._find_system(self.connect_timeout_s)
         self._sysid = await self._system.get_system_id()
         self._direct = MavlinkDirect(self._system._system)
-        for name in SUBSCRIBED:
-            self._subscribe(name)
+        if self._transport is not None:
+            self._transport.listen(SUBSCRIBED.values(), self._on_decoded)
+        else:
+            for name in SUBSCRIBED:
+                self._subscribe(name)
         # What went through MAVSDK before the subscriptions existed never reaches them: count from here.
         self.forget_untaken_input()
         deadline = time.monotonic() + self.connect_timeout_s
@@ -280,6 +284,18 @@ class AutopilotLink(abc.ABC):
 
         self._subscriptions.append(self._direct.subscribe_message(name, callback))
 
+    def _on_decoded(self, messages) -> None:
+        # The transport's receive thread, one datagram's subscribed messages (decoded by pymavlink):
+        # queued and counted in one go, like MavlinkDirect's messages.
+        with self._incoming_lock:
+            for name, sysid, compid, msgid, fields in messages:
+                if name is not None:
+                    self._incoming.append((name, sysid, compid, fields))
+                self._heard[sysid, msgid] += 1
+            schedule, self._drain_scheduled = not self._drain_scheduled, True
+        if schedule:
+            self._loop.call_soon_threadsafe(self._drain)
+
     def _drain(self) -> None:
         with self._incoming_lock:
             batch, self._incoming = self._incoming, []
@@ -287,14 +303,17 @@ class AutopilotLink(abc.ABC):
         for item in batch:
             self._dispatch(*item)
 
-    def _dispatch(self, name: str, sysid: int, compid: int, fields_json: str) -> None:
+    def _dispatch(self, name: str, sysid: int, compid: int, fields: dict | str) -> None:
+        """One message for its handler: ``fields`` as a dict (decoded by the transport) or as
+        MavlinkDirect's JSON."""
         if sysid != self._sysid:
             return
-        try:
-            fields = json.loads(fields_json)
-        except ValueError:
-            log.warning("unreadable %s from %d/%d", name, sysid, compid)
-            return
+        if isinstance(fields, str):
+            try:
+                fields = json.loads(fields)
+            except ValueError:
+                log.warning("unreadable %s from %d/%d", name, sysid, compid)
+                return
         handler = getattr(self, f"_on_{name.lower()}", None)
         if handler is not None:
             handler(compid, fields)
@@ -562,6 +581,11 @@ class AutopilotLink(abc.ABC):
         with self._incoming_lock:
             return all(self._heard[self._sysid, m] >= transport.received[self._sysid, m] for m in SUBSCRIBED.values())
 
+    def wait_input_taken_in(self, timeout_s: float) -> bool:
+        """Wait (wall clock) until :meth:`input_taken_in`; False at the timeout."""
+        transport = self._transport
+        return True if transport is None else transport.wait_input(self.input_taken_in, timeout_s)
+
     def forget_untaken_input(self) -> list[int]:
         """Take the input counts as equal again (after packets MAVSDK dropped, e.g. a bad checksum, so
         that later steps do not wait for them); returns the ids that were short."""
@@ -709,9 +733,7 @@ class AutopilotLink(abc.ABC):
         self._direct.send_message(MavlinkMessage(name, self._own_sysid, self._own_compid, self._sysid, 1,
                                                  json.dumps(body)))
         if handed_before is not None:
-            deadline = time.monotonic() + HANDOVER_WALL_S
-            while transport.handed[msgid] <= handed_before and time.monotonic() < deadline:
-                time.sleep(0.0001)
+            transport.wait_handed(msgid, handed_before, HANDOVER_WALL_S)
 
     async def command_long(self, command: int, *params: float, check: bool = True) -> int:
         """COMMAND_LONG with up to 7 params, and its final COMMAND_ACK; returns MAV_RESULT.

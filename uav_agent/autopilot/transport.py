@@ -35,6 +35,9 @@ import select
 import socket
 import termios
 import threading
+from typing import Callable, Iterable
+
+from pymavlink.dialects.v20 import common as mavlink_common
 
 log = logging.getLogger("uav_agent.autopilot")
 
@@ -56,20 +59,32 @@ def parse_udpin(url: str) -> tuple[str, int] | None:
 REQUEST_IDS = frozenset({75, 76, 20, 23})
 
 
-def packet_headers(data: bytes) -> list[tuple[int, int, int]]:
-    """(sequence number, system id, message id) of each MAVLink packet in one buffer (v1 and v2 frames)."""
-    out, i = [], 0
+def frames(data: bytes):
+    """(start, end, sequence number, system id, message id) of each MAVLink frame in one buffer (v1 and
+    v2; ``end`` may lie past the buffer for a truncated frame)."""
+    i = 0
     while i + 6 <= len(data):
         stx, length = data[i], data[i + 1]
         if stx == MAVLINK_V2_STX and i + 10 <= len(data):
-            out.append((data[i + 4], data[i + 5], data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16))
-            i += 12 + length + (13 if data[i + 2] & 0x01 else 0)
+            end = i + 12 + length + (13 if data[i + 2] & 0x01 else 0)
+            yield i, end, data[i + 4], data[i + 5], data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            i = end
         elif stx == MAVLINK_V1_STX:
-            out.append((data[i + 2], data[i + 3], data[i + 5]))
-            i += 8 + length
+            end = i + 8 + length
+            yield i, end, data[i + 2], data[i + 3], data[i + 5]
+            i = end
         else:
             i += 1  # not a frame start: MAVSDK hands whole frames, so this is only defensive
-    return out
+
+
+def packet_headers(data: bytes) -> list[tuple[int, int, int]]:
+    """(sequence number, system id, message id) of each MAVLink packet in one buffer."""
+    return [(seq, sysid, msgid) for _, _, seq, sysid, msgid in frames(data)]
+
+
+# One decoded message as a listener gets it: (name, system id, component id, message id, fields); name
+# and fields are None for a frame that could not be decoded (it is still counted as taken in).
+Decoded = tuple
 
 
 class UdpRawTransport:
@@ -81,6 +96,7 @@ class UdpRawTransport:
         self.sock.setblocking(False)
         self.peer: tuple[str, int] | None = None
         self._lock = threading.Lock()
+        self._handed_cond = threading.Condition(self._lock)   # notified whenever MAVSDK hands a packet over
         self._last_seq: int | None = None
         self._sent = 0
         self._held: list[bytes] | None = None
@@ -89,7 +105,11 @@ class UdpRawTransport:
         self.received = collections.Counter()  # every packet handed to MAVSDK, by (system id, message id)
         # Held while a datagram is between the socket and MAVSDK, so that input_pending sees it.
         self._rx_lock = threading.Lock()
+        self._rx_done = threading.Condition()   # notified after each datagram has been handed on
         self._closed = False
+        self._listener: Callable[[list[Decoded]], None] | None = None
+        self._listen_ids: frozenset[int] = frozenset()
+        self._parser = mavlink_common.MAVLink(None)
         self._handle = mavsdk_raw.subscribe_raw_bytes_to_be_sent(self._outgoing)
         self._thread = threading.Thread(target=self._incoming, name=f"mavlink-udp-{port}", daemon=True)
         self._thread.start()
@@ -123,6 +143,13 @@ class UdpRawTransport:
                 self._held.append(data)
             else:
                 self._send(data)
+            self._handed_cond.notify_all()
+
+    def wait_handed(self, message_id: int, more_than: int, timeout_s: float) -> bool:
+        """Wait (wall clock) until MAVSDK has handed over more than ``more_than`` packets of
+        ``message_id``; False at the timeout."""
+        with self._handed_cond:
+            return self._handed_cond.wait_for(lambda: self.handed[message_id] > more_than, timeout_s)
 
     def _send(self, data: bytes) -> None:
         peer = self.peer
@@ -138,6 +165,35 @@ class UdpRawTransport:
         except OSError as exc:
             log.debug("MAVLink send to %s failed: %s", peer, exc)
 
+    def listen(self, message_ids: Iterable[int], listener: Callable[[list[Decoded]], None]) -> None:
+        """Decode the messages ``message_ids`` of every datagram that arrives from now on (pymavlink, on
+        the receive thread, before the next datagram is read) and pass each datagram's to ``listener``.
+
+        Why, beside MAVSDK (which still gets every datagram): MAVSDK passes a subscribed message on
+        only as JSON, through two more threads of its own, then the listener's; in lockstep each of
+        those wake-ups happened for every message of every step, and the agents spent more CPU on that
+        than on their decisions. Here a step's messages are in the listener's hands once
+        :meth:`input_pending` says the socket is empty."""
+        with self._rx_lock:
+            self._listen_ids = frozenset(message_ids)
+            self._listener = listener
+
+    def _decode(self, data: bytes) -> list[Decoded]:
+        out: list[Decoded] = []
+        for start, end, _seq, sysid, msgid in frames(data):
+            if msgid not in self._listen_ids:
+                continue
+            try:
+                if end > len(data):
+                    raise mavlink_common.MAVError(f"frame of {end - start} bytes cut at {len(data) - start}")
+                msg = self._parser.decode(bytearray(data[start:end]))
+            except mavlink_common.MAVError as exc:
+                log.warning("MAVLink frame (message %d from system %d) dropped: %s", msgid, sysid, exc)
+                out.append((None, sysid, 0, msgid, None))
+                continue
+            out.append((msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), msgid, msg.to_dict()))
+        return out
+
     def input_pending(self) -> bool:
         """Whether a datagram is waiting in the socket or on its way into MAVSDK."""
         with self._rx_lock:
@@ -147,6 +203,12 @@ class UdpRawTransport:
             except OSError:
                 return False
             return waiting[0] > 0
+
+    def wait_input(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait (wall clock) until ``done()``, looked at again after every datagram the receive thread
+        hands on; False at the timeout."""
+        with self._rx_done:
+            return self._rx_done.wait_for(done, timeout_s)
 
     def _incoming(self) -> None:
         while not self._closed:
@@ -170,6 +232,13 @@ class UdpRawTransport:
                 self.peer = addr
                 self.received.update((sysid, m) for _, sysid, m in packet_headers(data))
                 self._mavsdk.pass_received_raw_bytes(data)
+                listener = self._listener
+                if listener is not None:
+                    decoded = self._decode(data)
+                    if decoded:
+                        listener(decoded)
+            with self._rx_done:
+                self._rx_done.notify_all()
 
     def close(self) -> None:
         self._closed = True
