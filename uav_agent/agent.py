@@ -40,6 +40,7 @@ from d3arc.decision import (Bounds, CfaCall, CfaTracker, RobotAction, cfa_move, 
 from d3arc.decision.rng import link_rate_bps
 from d3arc.decision.timing import sensing_period_s
 from d3arc.metrics import window_fire_share
+from d3arc.priority import run_in_background
 
 from .geo import LocalFrame
 from .motion import Vehicle, fly, movement_time_limit_s
@@ -134,7 +135,10 @@ class Agent:
         self._warned_no_rc_prev = False
         self._token = self._rc_watch = self._control_sub = None
         # The onboard CNN's worker (one window at a time): see _run_task.
-        self._cnn = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="onboard-cnn")
+        # The CNN only has to be done once its modelled computation time has passed: in the background
+        # (d3arc.priority), so that it never delays this or another role's lockstep step.
+        self._cnn = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="onboard-cnn",
+                                                          initializer=run_in_background)
 
     # ------------------------------------------------------------------------------ presence & control
     def _start_presence(self) -> None:

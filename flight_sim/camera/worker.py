@@ -28,6 +28,8 @@ import time
 
 import cv2
 
+from d3arc.priority import run_in_background
+
 from ..world.geometry import CameraPose
 from .camera import Camera
 
@@ -106,6 +108,9 @@ class RenderWorker:
 
 
 def _serve(conn, cameras: list[Camera], warm_up: CameraPose | None) -> None:
+    # A window is asked for when sensing starts and read when it ends: rendered in the background
+    # (d3arc.priority), it never delays the physics or an agent's step on a shared core.
+    run_in_background()
     if warm_up is not None and cameras:
         # Textures and tree sprites are built on the first render: done before the first window.
         try:
