@@ -16,7 +16,9 @@ Lockstep protocol (time-advance request / grant, as HLA and FMI masters do, and 
    where flight-sim checks it has applied the MAVLink command whose sequence number a note carries).
 3. It picks ``t = min(every until_s, the earliest due transfer[, now + max_step_s])``, calls
    ``advance(now, t)`` (the simulator steps physics), delivers every transfer due at or before ``t`` and
-   publishes ``TimeGrant(t, delivered=<count per node>)``.
+   sends ``TimeGrant(t, delivered=<count per node>)`` on ``clock/grant/<pid>`` to each participant
+   whose request it consumes (below); the others, still waiting, are not woken. Observers (and every
+   participant) see the clock's progress on ``clock`` a few times per wall second, and its stop.
 4. A participant takes the grant only once its inbox has processed ``delivered[pid]`` envelopes.
    Its request is *consumed* when ``t >= until_s`` or something was delivered to it; then it runs and
    later sends a new request. A request not consumed stays standing on both sides (no reply needed).
@@ -48,6 +50,7 @@ log = logging.getLogger("comms.clock")
 
 WARN_EVERY_S = 10.0      # wall seconds between "still waiting" lines
 RESEND_AFTER_S = 1.0     # wall seconds before a participant repeats an unanswered request
+PROGRESS_EVERY_S = 0.2   # wall seconds between the grants the master also shows on ``clock``
 PRESENCE_GRACE_S = 1.0   # wall seconds a participant's token may be gone before it counts as dead
 
 
@@ -227,7 +230,9 @@ class LockstepClock(Clock):
         # "Already borrowed"): every put and the undeclare go under this lock.
         self._pub_lock = threading.Lock()
         self._req_pub = _publisher(session, keys.clock_request(participant))
-        self._grant_sub = session.declare_subscriber(keys.clock(), guarded(self._on_grant, TimeGrant))
+        # Grants that end our requests, and the clock's progress and stop (shown to everyone).
+        self._grant_subs = [session.declare_subscriber(key, guarded(self._on_grant, TimeGrant))
+                            for key in (keys.clock_grant(participant), keys.clock())]
         self.inbox = Inbox(session, keys, participant, on_arrival=self._arrived, on_time=self._delivery_time)
         self.radio = Radio(session, keys, participant, self.now)
         # The master drops (and names) a participant whose token disappears: a crashed agent must not
@@ -315,8 +320,8 @@ class LockstepClock(Clock):
             # Each release is attempted even if one before it fails, so nothing is left declared.
             # Only the publisher's undeclare goes under its lock: a subscriber's undeclare may wait for a
             # running callback, which may itself wait for a thread that waits for this lock.
-            _release(self._grant_sub.undeclare, self._undeclare_request_publisher, self._presence.undeclare,
-                     super().close)
+            _release(*(sub.undeclare for sub in self._grant_subs), self._undeclare_request_publisher,
+                     self._presence.undeclare, super().close)
 
     def _undeclare_request_publisher(self) -> None:
         with self._pub_lock:
@@ -349,7 +354,10 @@ class TimeMaster:
         self._t0, self._wall0 = float(t0), None
         self._requests: dict[str, TimeRequest | None] = {}
         self._min_epoch: dict[str, int] = {}
-        self._last_grant: bytes | None = None
+        self._last_grant: dict[str, bytes] = {}     # the last grant sent to each participant
+        self._grant_pubs: dict[str, zenoh.Publisher] = {}
+        self._pub_lock = threading.Lock()           # puts come from the master's and Zenoh's threads
+        self._progress_wall = -math.inf
         self._stop = False
         self._cond = threading.Condition()
         self._thread: threading.Thread | None = None
@@ -405,9 +413,9 @@ class TimeMaster:
                 log.info("%s left the lockstep at %.6f s", r.participant, self.t)
             elif r.epoch >= self._min_epoch.get(r.participant, 0):
                 self._requests[r.participant] = r
-            elif self._last_grant is not None:
+            elif r.participant in self._last_grant:
                 # A repeated request from before its last grant: that grant did not reach it; send it again.
-                self._grant_pub.put(self._last_grant)
+                self._send_grant(r.participant, self._last_grant[r.participant])
             self._cond.notify_all()
 
     def _ready(self, wall_timeout: float) -> dict[str, TimeRequest] | None:
@@ -464,13 +472,30 @@ class TimeMaster:
             delivered = self.shaper.deliver_until(t_next)
         with self._cond:
             self.epoch += 1
-            for p, r in reqs.items():
-                if t_next >= r.until_s or delivered.get(p, 0) > r.received:
-                    self._requests[p] = None
-                    self._min_epoch[p] = self.epoch
-            self._last_grant = TimeGrant(epoch=self.epoch, t_s=t_next, delivered=delivered).encode()
-        self._grant_pub.put(self._last_grant)
+            grant = TimeGrant(epoch=self.epoch, t_s=t_next, delivered=delivered).encode()
+            ended = [p for p, r in reqs.items() if t_next >= r.until_s or delivered.get(p, 0) > r.received]
+            for p in ended:
+                self._requests[p] = None
+                self._min_epoch[p] = self.epoch
+                self._last_grant[p] = grant
+        for p in ended:
+            self._send_grant(p, grant)
+        wall = time.monotonic()
+        if wall - self._progress_wall >= PROGRESS_EVERY_S:
+            self._progress_wall = wall
+            self._put(self._grant_pub, grant)
         return True
+
+    def _send_grant(self, pid: str, grant: bytes) -> None:
+        with self._pub_lock:
+            pub = self._grant_pubs.get(pid)
+            if pub is None:
+                pub = self._grant_pubs[pid] = _publisher(self.session, self.keys.clock_grant(pid))
+            pub.put(grant)
+
+    def _put(self, pub, payload: bytes) -> None:
+        with self._pub_lock:
+            pub.put(payload)
 
     def run(self, until_s: float = math.inf, wall_timeout_s: float | None = None) -> float:
         """Grant until mission time reaches ``until_s``, every participant has left, ``stop()`` is called,
@@ -508,11 +533,14 @@ class TimeMaster:
             self._cond.notify_all()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=5.0)
-        self._grant_pub.put(TimeGrant(epoch=self.epoch + 1, t_s=self.t, delivered={}, stopped=True).encode())
+        self._put(self._grant_pub, TimeGrant(epoch=self.epoch + 1, t_s=self.t, delivered={}, stopped=True).encode())
 
     def close(self) -> None:
         if not self._stop:
             self.stop()
         self._req_sub.undeclare()
         self._presence_sub.undeclare()
-        self._grant_pub.undeclare()
+        with self._pub_lock:
+            for pub in (self._grant_pub, *self._grant_pubs.values()):
+                pub.undeclare()
+            self._grant_pubs.clear()

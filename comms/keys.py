@@ -101,7 +101,12 @@ class Keys:
         return f"{self.root}/control"
 
     def clock(self) -> str:
+        """The mission clock's progress for observers (a few grants per wall second) and its stop."""
         return f"{self.root}/clock"
+
+    def clock_grant(self, participant: str) -> str:
+        """The grants that end a participant's time requests."""
+        return f"{self.root}/clock/grant/{check_node(participant)}"
 
     def clock_request(self, participant: str) -> str:
         return f"{self.root}/clock/req/{check_node(participant)}"
