@@ -121,10 +121,12 @@ class Simulation:
             self._keepalive.start()
 
     def _keepalive_loop(self) -> None:
-        while not self._closing.wait(0.5):
+        # Often enough that a client connecting while time is held (every agent at a mission's start)
+        # finds its vehicle within a fraction of a second rather than after one or two.
+        while not self._closing.wait(0.1):
             for ep in self.endpoints:
                 try:
-                    ep.keepalive(quiet_s=1.5)
+                    ep.keepalive(quiet_s=0.25)
                 except Exception as e:   # a closed socket at shutdown, nothing more
                     log.debug("keepalive: %s", e)
 

@@ -13,6 +13,7 @@ any other failure (the message says which step and why).
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import logging
 import signal
 import sys
@@ -98,13 +99,17 @@ def run(args, config) -> int:
         log.error("--cnn-threads: %s", exc)
         return 1
     try:
-        # Before anything connects: a robot without its CNNs or networks must not take off.
-        detectors = onboard_detectors(config, args.id)
+        # Before anything connects: a robot without its networks must not take off.
         if needs_networks(config.mission.strategy):
             robot_policy(config.mission.strategy, config, args.models)
     except FileNotFoundError as exc:
         log.error("cannot start: %s", exc)
         return 3
+    # The CNNs load (torch and both networks: seconds of CPU) while the link connects, which mostly
+    # waits for the vehicle; they are in hand before the robot arms, or it does not take off.
+    loader = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="cnn-loader")
+    loading = loader.submit(onboard_detectors, config, args.id)
+    loader.shutdown(wait=False)
     url = args.autopilot or default_url(args.id)
     sysid = args.sysid if args.sysid is not None else (args.id + 1 if args.autopilot is None else None)
     runner = LinkRunner()
@@ -117,6 +122,11 @@ def run(args, config) -> int:
         except AutopilotError as exc:
             log.error("%s", exc)
             return 2
+        try:
+            detectors = loading.result()
+        except FileNotFoundError as exc:
+            log.error("cannot start: %s", exc)
+            return 3
         keys = Keys(config.mission.name)
         session = open_client(args.zenoh_port or DEFAULT_PORT)
         node = uav_node(args.id)
