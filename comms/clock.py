@@ -354,7 +354,7 @@ class TimeMaster:
         self._t0, self._wall0 = float(t0), None
         self._requests: dict[str, TimeRequest | None] = {}
         self._min_epoch: dict[str, int] = {}
-        self._last_grant: dict[str, bytes] = {}     # the last grant sent to each participant
+        self._last_grant: bytes | None = None
         self._grant_pubs: dict[str, zenoh.Publisher] = {}
         self._pub_lock = threading.Lock()           # puts come from the master's and Zenoh's threads
         self._progress_wall = -math.inf
@@ -413,9 +413,11 @@ class TimeMaster:
                 log.info("%s left the lockstep at %.6f s", r.participant, self.t)
             elif r.epoch >= self._min_epoch.get(r.participant, 0):
                 self._requests[r.participant] = r
-            elif r.participant in self._last_grant:
-                # A repeated request from before its last grant: that grant did not reach it; send it again.
-                self._send_grant(r.participant, self._last_grant[r.participant])
+            elif self._last_grant is not None:
+                # A request from before its last grant: that grant did not reach it (time cannot have
+                # passed since, so it is the newest), or the participant is a new process in an old
+                # one's place, which starts from the present. Either way: the newest grant.
+                self._send_grant(r.participant, self._last_grant)
             self._cond.notify_all()
 
     def _ready(self, wall_timeout: float) -> dict[str, TimeRequest] | None:
@@ -477,7 +479,7 @@ class TimeMaster:
             for p in ended:
                 self._requests[p] = None
                 self._min_epoch[p] = self.epoch
-                self._last_grant[p] = grant
+            self._last_grant = grant
         for p in ended:
             self._send_grant(p, grant)
         wall = time.monotonic()
