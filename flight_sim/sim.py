@@ -24,7 +24,7 @@ from .autopilot import flavour as F
 from .autopilot.endpoint import MavlinkEndpoint
 from .autopilot.links import Tlog, UdpLink
 from .autopilot.vehicle import Vehicle, VehicleConfig
-from .sensors.lidar import scan_world
+from .sensors.lidar import down_world, scan_world
 
 log = logging.getLogger("flight_sim")
 
@@ -178,15 +178,19 @@ class Simulation:
         want = [(v, pose) for v in self.vehicles if (pose := v.lidar_pose()) is not None]
         if not want:
             return
+        origins = [o for _, (o, _) in want]
         try:
-            # Every vehicle's scan in one world query (the terrain's rays batched).
-            scans = scan_world(self.world, [o for _, (o, _) in want], [yw for _, (_, yw) in want],
-                               self.lidar.max_range)
+            # Every vehicle's scan in one world query (the terrain's rays batched), and the downward
+            # sensors' rays in another.
+            scans = scan_world(self.world, origins, [yw for _, (_, yw) in want], self.lidar.max_range)
+            downs = [None] * len(want)
+            if any(v.range_down is not None for v, _ in want):
+                downs = list(down_world(self.world, origins, self.lidar.max_range))
         except Exception as e:
             log.warning("LiDAR cast failed: %s", e)
             return
-        for (v, _), scan in zip(want, scans):
-            v.set_lidar_ranges(scan)
+        for (v, _), scan, down in zip(want, scans, downs):
+            v.set_lidar_ranges(scan, down)
 
     # -- free running ----------------------------------------------------------------------------
     def run(self, speed: float = 1.0, duration: float | None = None, should_stop=lambda: False,

@@ -42,6 +42,10 @@ REQUEST_WALL_S = 5.0    # wall seconds a started request may take to leave MAVSD
 ANSWER_WALL_S = 0.3     # wall seconds after a step for an answer that step carried to reach the call
 INPUT_WALL_S = 1.0      # wall seconds a step's MAVLink may take to get through MAVSDK before it is given up
 BRAKE_M_S2 = 3.0        # horizontal braking the in-flight guard counts on (PX4's MPC_ACC_HOR default)
+# Vertical braking it counts on for the downward sensor: well under PX4's MPC_ACC_DOWN_MAX (3 m/s^2),
+# because a position controller shapes its approach to a goal more gently (flight-sim's at 1.2 m/s^2):
+# counted at 3, a descent stopped 0.6 m above a tree top instead of sd_min.
+BRAKE_DOWN_M_S2 = 1.0
 
 
 def next_grid_time(now_s: float, period_s: float) -> float:
@@ -398,17 +402,19 @@ def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float
             break
         remaining = _sub(goal, sample.position)
         yaw_now = sample.yaw_deg if math.isfinite(sample.yaw_deg) else yaw_deg
+        latency_s = vehicle.tick_s + lidar_period_s
         guard = safety_distance_m + stopping_distance_m(math.hypot(sample.v_north_m_s, sample.v_east_m_s),
-                                                        brake_m_s2, vehicle.tick_s + lidar_period_s)
+                                                        brake_m_s2, latency_s)
+        guard_vertical = safety_distance_m + stopping_distance_m(abs(sample.v_down_m_s), BRAKE_DOWN_M_S2, latency_s)
         readings = [r for r in widen(vehicle.ranges().readings, sector_half_fov_deg)
                     if _ends_within(r, remaining, yaw_now, safety_distance_m)]
-        check = check_motion(remaining, yaw_now, readings, guard)
+        check = check_motion(remaining, yaw_now, readings, guard, guard_vertical)
         if check.suppressed and check.suppressed_m > arrive_m:
             goal = _add(sample.position, check.allowed)
             suppressions.append(check)
-            log.info("obstacle within %.1f m in flight (sd_min + stopping distance): %.1f m of the remaining "
-                     "move suppressed (sensors %s)", guard, check.suppressed_m,
-                     [r.sensor_id for r in check.blocking])
+            log.info("obstacle within %.1f m level / %.1f m below or above in flight (sd_min + stopping "
+                     "distance): %.1f m of the remaining move suppressed (sensors %s)", guard, guard_vertical,
+                     check.suppressed_m, [r.sensor_id for r in check.blocking])
             vehicle.call(vehicle.link.set_position_ned(*goal, yaw_deg))
     allowed = _sub(goal, s0.position)
     return MoveOutcome(start_s, clock.now(), commanded, allowed, reached, sample, suppressions)

@@ -74,21 +74,26 @@ def _project_to_cone(u: tuple[float, float], normals: list[tuple[float, float]])
 
 
 def check_motion(displacement_ned: tuple[float, float, float], yaw_deg: float,
-                 readings: Iterable[RangeReading], safety_distance_m: float) -> ObstacleCheck:
+                 readings: Iterable[RangeReading], safety_distance_m: float,
+                 vertical_safety_distance_m: float | None = None) -> ObstacleCheck:
     """Suppress the parts of ``displacement_ned`` (metres, NED) that head toward a close obstacle.
 
     ``yaw_deg`` is the vehicle's NED heading, which turns the readings' body bearings into NED
-    azimuths. A reading blocks when its distance is below ``safety_distance_m`` (sd_min).
+    azimuths. A reading blocks when its distance is below ``safety_distance_m`` (sd_min); a reading
+    looking up or down, below ``vertical_safety_distance_m`` where given (a vehicle brakes from its
+    vertical speed there, not from its horizontal one).
     """
+    vertical_sd = safety_distance_m if vertical_safety_distance_m is None else vertical_safety_distance_m
     dn, de, dd = (float(v) for v in displacement_ned)
     commanded = (dn, de, dd)
     blocking: list[RangeReading] = []
     normals: list[tuple[float, float]] = []
     readings_close: list[RangeReading] = []   # the level ones closer than sd_min
     for r in readings:
-        if not r.distance_m < safety_distance_m:
+        vertical = abs(r.elevation_deg) > VERTICAL_ELEVATION_DEG
+        if not r.distance_m < (vertical_sd if vertical else safety_distance_m):
             continue
-        if abs(r.elevation_deg) > VERTICAL_ELEVATION_DEG:
+        if vertical:
             # Looking down it forbids descending, looking up climbing.
             if (r.elevation_deg < 0.0 and dd > 0.0) or (r.elevation_deg > 0.0 and dd < 0.0):
                 dd = 0.0

@@ -55,6 +55,9 @@ class SensingConfig:
     lidar_count: int = param(6, "Number of LiDAR range sensors spread over 360 degrees", lo=1, hi=72)
     lidar_range_m: float = param(40.0, "Maximum LiDAR range", unit="m", lo=0.5)
     lidar_rate_hz: float = param(10.0, "LiDAR update rate on the simulation clock", unit="Hz", lo=0.1)
+    rangefinder_down: bool = param(True, "A downward distance sensor beside the LiDARs (their range and rate; "
+                                         "DISTANCE_SENSOR facing down): descending onto what is below is "
+                                         "suppressed within sd_min, which the level LiDARs cannot see")
     safety_distance_m: float = param(2.0, "LiDAR safety distance sd_min: motion toward a closer obstacle is "
                                           "suppressed", unit="m", lo=0.0)
     camera_fps: float = param(11.0, "Camera frame rate I_camera on the simulation clock", unit="Hz", lo=0.1)

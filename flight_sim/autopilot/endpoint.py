@@ -1124,6 +1124,16 @@ class MavlinkEndpoint:
                  type=mavlink.MAV_DISTANCE_SENSOR_LASER, id=i, orientation=mavlink.MAV_SENSOR_ROTATION_CUSTOM,
                  covariance=255, horizontal_fov=hfov, vertical_fov=0.05, quaternion=quats[i],
                  signal_quality=100 if hit else 0)
+        if v.range_down is not None:
+            # The downward sensor comes after the LiDARs, facing down (MAV_SENSOR_ROTATION_PITCH_270),
+            # as PX4 reports a downward rangefinder.
+            r = v.range_down
+            hit = r < v.lidar_max
+            send(time_boot_ms=ms, min_distance=10, max_distance=max_cm,
+                 current_distance=min(int(r * 100), UINT16_MAX - 1) if hit else max_cm + 1,
+                 type=mavlink.MAV_DISTANCE_SENSOR_LASER, id=n, orientation=mavlink.MAV_SENSOR_ROTATION_PITCH_270,
+                 covariance=255, horizontal_fov=0.05, vertical_fov=0.05, quaternion=[0.0] * 4,
+                 signal_quality=100 if hit else 0)
 
     def send_obstacle_distance(self) -> None:
         v = self.v

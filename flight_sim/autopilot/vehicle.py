@@ -67,6 +67,8 @@ class Vehicle:
         self.lidar_max = lidar.max_range if lidar is not None else config.sensing.lidar_range_m
         self.lidar_ranges = [self.lidar_max] * n_lidar       # per sensor: the nearest in its sector
         self.lidar_scan = [self.lidar_max] * SCAN_BINS      # every ray of the scan (OBSTACLE_DISTANCE)
+        # The downward distance sensor (None without one): terrain or tree top below, up to lidar_max.
+        self.range_down = self.lidar_max if config.sensing.rangefinder_down else None
         self._lidar_key = None
         self._lidar_fresh = False
         b = world.bounds
@@ -349,10 +351,13 @@ class Vehicle:
         self._lidar_key = key
         return (s.x, s.y, s.z), yaw_deg
 
-    def set_lidar_ranges(self, scan) -> None:
-        """Take the SCAN_BINS bin ranges of one scan (``lidar_pose``); each sensor reads its sector's nearest."""
+    def set_lidar_ranges(self, scan, down: float | None = None) -> None:
+        """Take the SCAN_BINS bin ranges of one scan (``lidar_pose``); each sensor reads its sector's nearest.
+        ``down``: the downward sensor's range cast from the same pose (kept if None)."""
         self.lidar_scan = [float(v) if math.isfinite(v) else self.lidar_max for v in scan]
         self.lidar_ranges = [float(v) for v in sector_minima(self.lidar_scan, len(self.lidar_ranges))]
+        if down is not None and self.range_down is not None:
+            self.range_down = float(down) if math.isfinite(down) else self.lidar_max
         self._lidar_fresh = True
 
     # -- setpoints from the link -----------------------------------------------------------------

@@ -60,6 +60,14 @@ def scan_world(world, origins, yaws_deg, max_range: float):
                                 max_range) for o, yw in zip(origins, yaws_deg)]
 
 
+def down_world(world, origins, max_range: float):
+    """Straight-down ranges from ``origins`` (ENU): the world's exact ``down_distances``, or, for a
+    stand-in world with rays only, a ray each."""
+    if hasattr(world, "down_distances"):
+        return world.down_distances(origins, max_range)
+    return world.ray_distances(origins, [(0.0, 0.0, -1.0)] * len(origins), max_range)
+
+
 class Lidar:
     def __init__(self, world, count: int = 6, max_range: float = 40.0, rate_hz: float = 10.0):
         if count < 1:

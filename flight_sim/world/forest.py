@@ -118,6 +118,20 @@ class Forest:
         idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
         return idx[np.hypot(self.x[idx] - x, self.y[idx] - y) <= radius]
 
+    # -- straight down (a downward rangefinder) -------------------------------------------------------
+    def top_below(self, x: float, y: float) -> float:
+        """Height of the highest tree surface straight below or above (x, y), ``-inf`` where no tree
+        stands: the crown cone at the point's distance from its axis, or the trunk's top (the same
+        solids as :meth:`raycast`, read along a vertical line exactly)."""
+        k = self.near_point(x, y, float(self.crown_radius.max(initial=0.0)))
+        if k.size == 0:
+            return -math.inf
+        rho = np.hypot(self.x[k] - x, self.y[k] - y)
+        z0, H, cb, R = self.z[k], self.height[k], self.crown_base[k], self.crown_radius[k]
+        crown = np.where(rho <= R, z0 + H - (H - cb) * rho / np.maximum(R, 1e-9), -np.inf)
+        trunk = np.where(rho <= self.trunk_radius[k], z0 + cb + 0.5, -np.inf)
+        return float(np.maximum(crown, trunk).max())
+
     # -- level sector scans (LiDAR) -----------------------------------------------------------------
     def slice_radii(self, k: np.ndarray, z: float) -> np.ndarray:
         """Radius of trees ``k``'s horizontal cross-section at height ``z`` (0 where the plane misses

@@ -156,6 +156,16 @@ class World:
         t = np.minimum(ground, trees)
         return np.where(np.isfinite(t), np.minimum(t, max_range), max_range)
 
+    def down_distances(self, origins, max_range: float) -> np.ndarray:
+        """For each origin (ENU), the distance straight down to the terrain or a tree top, ``max_range``
+        when nothing is within it (0 for an origin inside a crown): a downward rangefinder's reading,
+        exact (a vertical line meets the terrain at its height there)."""
+        o = np.asarray(origins, float).reshape(-1, 3)
+        ground = np.asarray(self.terrain.height(o[:, 0], o[:, 1]), float).reshape(-1)
+        tops = np.array([self.forest.top_below(float(x), float(y)) for x, y in o[:, :2]])
+        d = np.maximum(o[:, 2] - np.maximum(ground, tops), 0.0)
+        return np.minimum(d, float(max_range))
+
     def ray_distance(self, origin_xyz, direction_xyz, max_range: float) -> float:
         """Distance from ``origin_xyz`` along ``direction_xyz`` (any length) to the nearest terrain or
         tree surface, ``max_range`` if nothing is hit within it."""

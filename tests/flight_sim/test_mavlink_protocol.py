@@ -126,9 +126,13 @@ def test_telemetry_streams_present(px4):
     assert ss.onboard_control_sensors_health & 32
     b = c.wait("BATTERY_STATUS", 3)
     assert 95 <= b.battery_remaining <= 100 and b.voltages[0] > 4000
-    ds = [c.wait("DISTANCE_SENSOR", 3) for _ in range(12)]
-    assert {d.id for d in ds} == set(range(6))
+    ds = [c.wait("DISTANCE_SENSOR", 3) for _ in range(14)]
+    assert {d.id for d in ds} == set(range(7))       # six LiDARs, then the downward sensor
     assert all(d.max_distance == 4000 for d in ds)
+    down = [d for d in ds if d.id == 6]
+    assert all(d.orientation == 25 for d in down)    # MAV_SENSOR_ROTATION_PITCH_270
+    # Standing on the ground: the body's centre is a few decimetres above it.
+    assert all(10 <= d.current_distance < 100 for d in down)
     gp = c.wait("GLOBAL_POSITION_INT", 3, fresh=True)
     lat, lon, _ = sim.vehicles[0].geo.to_geodetic(*sim.vehicles[0].position())
     assert abs(gp.lat / 1e7 - lat) < 1e-6 and abs(gp.lon / 1e7 - lon) < 1e-6

@@ -64,3 +64,43 @@ def test_two_vehicles_that_meet_both_crash():
         assert any("collision with vehicle 2" in t for _, t in a.statustexts)
     finally:
         sim.close()
+
+
+def test_the_downward_sensor_reads_the_ground_below_and_a_tree_top():
+    from .conftest import FlatWorld
+    from flight_sim.autopilot import flavour as F
+    from flight_sim.sim import Simulation
+    sim = Simulation(Config(), 1, world=FlatWorld(0.0), network=False)
+    try:
+        v = sim.vehicles[0]
+        sim.step_until(1.5)
+        v.params.set("MIS_TAKEOFF_ALT", 6.0)
+        assert v.commander.arm(sim.t, False) == 0
+        v.commander.set_mode(F.TAKEOFF, sim.t)
+        sim.step_until(12.0)
+        # From the sensor (at the body's centre) straight down to the flat ground.
+        assert v.body.state.z > 5.0
+        assert v.range_down == pytest.approx(v.body.state.z, abs=0.1)
+    finally:
+        sim.close()
+    # In the real world, above a tree it reads the crown's tip, not the ground under it.
+    from flight_sim.world import World
+    world = World.from_config(Config())
+    f = world.forest
+    k = int(f.height.argmax())
+    tip = (float(f.x[k]), float(f.y[k]), float(f.z[k] + f.height[k]))
+    down = world.ray_distances([(tip[0], tip[1], tip[2] + 1.5)], [(0.0, 0.0, -1.0)], 40.0)[0]
+    assert down == pytest.approx(1.5, abs=0.05)
+
+
+def test_without_a_downward_sensor_none_is_cast():
+    from d3arc.config import load
+
+    from .conftest import FlatWorld
+    from flight_sim.sim import Simulation
+    sim = Simulation(load(None, ["sensing.rangefinder_down=false"]), 1, world=FlatWorld(0.0), network=False)
+    try:
+        sim.step_until(1.0)
+        assert sim.vehicles[0].range_down is None
+    finally:
+        sim.close()

@@ -101,6 +101,19 @@ def test_downward_sensor_blocks_descent_only():
     assert check_motion((2.0, 1.0, -4.0), 0.0, readings, SD_MIN).allowed == pytest.approx((2.0, 1.0, -4.0))
 
 
+def test_vertical_readings_have_their_own_safety_distance():
+    # In flight the guard grows with the speed toward the obstacle: horizontal speed for the level
+    # LiDARs, vertical speed for the downward sensor. A tree top 3 m below, nothing level in range.
+    below = RangeReading(6, 0.0, -90.0, 0.03, 3.0)
+    ahead = RangeReading(0, 0.0, 0.0, 30.0, 25.0)
+    # Flying fast (level guard 6 m) but descending slowly (vertical guard 2.5 m): the descent goes on.
+    assert check_motion((5.0, 0.0, 4.0), 0.0, [below, ahead], 6.0, 2.5).allowed == pytest.approx((5.0, 0.0, 4.0))
+    # Descending fast (vertical guard 6 m): the descent stops, the level move goes on.
+    assert check_motion((5.0, 0.0, 4.0), 0.0, [below, ahead], 2.5, 6.0).allowed == pytest.approx((5.0, 0.0, 0.0))
+    # Without its own distance a vertical reading takes sd_min, as before.
+    assert check_motion((0.0, 0.0, 4.0), 0.0, [below], 6.0).allowed == pytest.approx((0.0, 0.0, 0.0))
+
+
 def test_upward_sensor_blocks_climb_only():
     readings = [RangeReading(8, 0.0, 90.0, 15.0, 0.8)]
     assert check_motion((0.0, 0.0, -4.0), 0.0, readings, SD_MIN).allowed == pytest.approx((0.0, 0.0, 0.0))

@@ -47,3 +47,31 @@ def test_the_exact_bins_are_never_farther_than_a_dense_ray_scan():
         dense = world.ray_distances(np.broadcast_to([100.0, 100.0, z], dirs.shape), dirs, 40.0).reshape(36, 50).min(1)
         assert np.all(exact <= dense + 1e-6)
         assert np.all(dense - exact < 0.05)       # and no nearer than what is there
+
+
+def test_straight_down_reads_what_a_downward_ray_meets():
+    """``World.down_distances`` (the downward rangefinder, read exactly along the vertical) agrees
+    with a ray cast straight down, over open ground, crowns and trunks' tops alike."""
+    from d3arc.config import Config
+    from flight_sim.world import World
+
+    world = World.from_config(Config())
+    rng = np.random.default_rng(7)
+    f = world.forest
+    trees = rng.choice(len(f.x), 60, replace=False)
+    # Points over trees (off their axes by up to a crown radius) and anywhere near the base station.
+    pts = [(f.x[k] + rng.uniform(-1, 1) * f.crown_radius[k] * 0.7, f.y[k] + rng.uniform(-1, 1) * f.crown_radius[k] * 0.7,
+            f.z[k] + f.height[k] + rng.uniform(0.5, 15.0)) for k in trees]
+    bx, by = world.base_station[:2]
+    for _ in range(60):
+        x, y = bx + rng.uniform(-100, 100), by + rng.uniform(-100, 100)
+        pts.append((x, y, float(world.terrain_height(x, y)) + rng.uniform(1.0, 30.0)))
+    pts = np.array(pts, float)
+    exact = world.down_distances(pts, 40.0)
+    cast = world.ray_distances(pts, np.tile([0.0, 0.0, -1.0], (len(pts), 1)), 40.0)
+    # A sensor inside a crown reads 0 (it is in the tree); a ray cast from inside meets what lies beyond.
+    outside = exact > 0.0
+    assert outside.sum() > 100
+    assert np.all(np.abs(exact - cast)[outside] < 0.05), np.max(np.abs(exact - cast)[outside])
+    over_trees = exact[:len(trees)]
+    assert np.all(over_trees < pts[:len(trees), 2] - world.terrain_height(pts[:len(trees), 0], pts[:len(trees), 1]) - 1.0)
