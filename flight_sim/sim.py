@@ -182,7 +182,8 @@ class Simulation:
         try:
             # Every vehicle's scan in one world query (the terrain's rays batched), and the downward
             # sensors' rays in another.
-            scans = scan_world(self.world, origins, [yw for _, (_, yw) in want], self.lidar.max_range)
+            scans = scan_world(self.world, origins, [yw for _, (_, yw) in want], self.lidar.max_range,
+                               self.lidar.elevations_deg)
             downs = [None] * len(want)
             if any(v.range_down is not None for v, _ in want):
                 downs = list(down_world(self.world, origins, self.lidar.max_range))

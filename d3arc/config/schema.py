@@ -55,6 +55,10 @@ class SensingConfig:
     lidar_count: int = param(6, "Number of LiDAR range sensors spread over 360 degrees", lo=1, hi=72)
     lidar_range_m: float = param(40.0, "Maximum LiDAR range", unit="m", lo=0.5)
     lidar_rate_hz: float = param(10.0, "LiDAR update rate on the simulation clock", unit="Hz", lo=0.1)
+    lidar_elevations_deg: list[float] = param([0.0, -15.0], "The LiDAR's beam layers, degrees above the horizon "
+                                              "(negative: below); each bin reads the nearest over them (its "
+                                              "horizontal distance). The layer below sees a tree top ahead and "
+                                              "below before the level one can", unit="deg", lo=-60.0, hi=60.0)
     rangefinder_down: bool = param(True, "A downward distance sensor beside the LiDARs (their range and rate; "
                                          "DISTANCE_SENSOR facing down): descending onto what is below is "
                                          "suppressed within sd_min, which the level LiDARs cannot see")

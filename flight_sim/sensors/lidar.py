@@ -29,10 +29,12 @@ def scan_headings_deg(yaw_deg: float) -> np.ndarray:
     return np.mod(yaw_deg + np.arange(SCAN_BINS) * SCAN_STEP_DEG, 360.0)
 
 
-def scan_directions(yaw_deg: float) -> np.ndarray:
-    """Unit ENU direction of each level scan ray for a body yaw, (SCAN_BINS, 3)."""
+def scan_directions(yaw_deg: float, elevation_deg: float = 0.0) -> np.ndarray:
+    """Unit ENU direction of each scan ray for a body yaw, level or ``elevation_deg`` above the horizon
+    (below, if negative), (SCAN_BINS, 3)."""
     h = np.radians(scan_headings_deg(yaw_deg))
-    return np.stack([np.sin(h), np.cos(h), np.zeros_like(h)], axis=1)
+    c, s = math.cos(math.radians(elevation_deg)), math.sin(math.radians(elevation_deg))
+    return np.stack([c * np.sin(h), c * np.cos(h), np.full_like(h, s)], axis=1)
 
 
 @functools.lru_cache(maxsize=None)
@@ -51,13 +53,15 @@ def sector_minima(scan, count: int) -> np.ndarray:
     return out
 
 
-def scan_world(world, origins, yaws_deg, max_range: float):
-    """The scans (SCAN_BINS ranges each) from ``origins`` (ENU) with body yaws ``yaws_deg``: the world's
-    exact ``lidar_scans`` in one query, or, for a stand-in world with rays only, one ray per bin."""
+def scan_world(world, origins, yaws_deg, max_range: float, elevations_deg=(0.0,)):
+    """The scans (SCAN_BINS ranges each) from ``origins`` (ENU) with body yaws ``yaws_deg``, each bin the
+    nearest over the beam layers ``elevations_deg``: the world's ``lidar_scans`` in one query, or, for a
+    stand-in world with rays only, one ray per bin and layer."""
     if hasattr(world, "lidar_scans"):
-        return world.lidar_scans(origins, yaws_deg, max_range)
-    return [world.ray_distances(np.broadcast_to(np.asarray(o, float), (SCAN_BINS, 3)), scan_directions(yw),
-                                max_range) for o, yw in zip(origins, yaws_deg)]
+        return world.lidar_scans(origins, yaws_deg, max_range, elevations_deg)
+    return [np.min([world.ray_distances(np.broadcast_to(np.asarray(o, float), (SCAN_BINS, 3)),
+                                        scan_directions(yw, e), max_range) for e in elevations_deg], axis=0)
+            for o, yw in zip(origins, yaws_deg)]
 
 
 def down_world(world, origins, max_range: float):
@@ -69,7 +73,8 @@ def down_world(world, origins, max_range: float):
 
 
 class Lidar:
-    def __init__(self, world, count: int = 6, max_range: float = 40.0, rate_hz: float = 10.0):
+    def __init__(self, world, count: int = 6, max_range: float = 40.0, rate_hz: float = 10.0,
+                 elevations_deg=(0.0,)):
         if count < 1:
             raise ValueError(f"LiDAR count {count} is invalid: valid counts are 1..72")
         if not max_range > 0:
@@ -78,11 +83,15 @@ class Lidar:
         self.count = int(count)
         self.max_range = float(max_range)
         self.rate_hz = float(rate_hz)
+        self.elevations_deg = tuple(float(e) for e in elevations_deg)
+        if not self.elevations_deg or any(not -60.0 <= e <= 60.0 for e in self.elevations_deg):
+            raise ValueError(f"LiDAR layers {list(self.elevations_deg)} are invalid: 1 or more, each within "
+                             "60 degrees of the horizon")
 
     @classmethod
     def from_config(cls, world, config) -> "Lidar":
         s = config.sensing
-        return cls(world, s.lidar_count, s.lidar_range_m, s.lidar_rate_hz)
+        return cls(world, s.lidar_count, s.lidar_range_m, s.lidar_rate_hz, s.lidar_elevations_deg)
 
     @property
     def period_s(self) -> float:
@@ -95,7 +104,7 @@ class Lidar:
 
     def scan(self, position, yaw_deg: float) -> np.ndarray:
         """Range (m) of each of the SCAN_BINS bins from ``position`` (ENU world) with body yaw ``yaw_deg``."""
-        return np.asarray(scan_world(self.world, [position], [yaw_deg], self.max_range)[0])
+        return np.asarray(scan_world(self.world, [position], [yaw_deg], self.max_range, self.elevations_deg)[0])
 
     def ranges(self, position, yaw_deg: float) -> np.ndarray:
         """Range (m) read by each sensor: the nearest thing in its sector."""

@@ -143,32 +143,44 @@ class Forest:
         return np.maximum(trunk, crown)
 
     def sector_distances(self, x: float, y: float, z: float, headings_deg: np.ndarray, half_width_deg: float,
-                         max_range: float) -> np.ndarray:
-        """Distance from (x, y, z) to the nearest tree surface within each level sector, ``inf`` if none
-        within ``max_range``: sector i spans NED headings ``headings_deg[i] +- half_width_deg``.
+                         max_range: float, elevations_deg=(0.0,)) -> np.ndarray:
+        """Horizontal distance from (x, y, z) to the nearest tree surface within each sector that the
+        beam layers ``elevations_deg`` reach, ``inf`` if none within ``max_range`` of the beams: sector i
+        spans NED headings ``headings_deg[i] +- half_width_deg``; a layer e degrees up or down is the
+        cone of beams that far above or below the horizon (0: level). Horizontal, as PX4 projects a 3-D
+        sensor's points onto its obstacle map: what the vehicle would fly into.
 
-        Exact, not sampled: each tree's cross-section at height z is a disc, and the nearest point of a
-        disc within a sector is its nearest point overall if that lies in the sector, else where the
-        sector's nearer edge meets it. A sampled scan (one ray per sector) misses a disc narrower than
-        its ray spacing: a conifer's tip at the sensor's height, 0.2 m wide, was seen only once a ray
-        swept into it inside the vehicle (a crash in the default mission)."""
+        Exact for a level layer, not sampled: each tree's cross-section at height z is a disc, and the
+        nearest point of a disc within a sector is its nearest point overall if that lies in the sector,
+        else where the sector's nearer edge meets it. A sampled scan (one ray per sector) misses a disc
+        narrower than its ray spacing: a conifer's tip at the sensor's height, 0.2 m wide, was seen only
+        once a ray swept into it inside the vehicle (a crash in the default mission). A tilted layer
+        meets each tree at the cross-section at the height its beams reach there (the disc at the axis'
+        distance, refined once at its near edge); each tree counts with the largest of its layers'
+        discs, which is the nearest of them."""
         heads = np.radians(np.asarray(headings_deg, np.float64))
         out = np.full(len(heads), np.inf)
         k = self.near_point(x, y, max_range + float(self.crown_radius.max(initial=0.0)) + 1.0)
         if k.size == 0:
             return out
-        r = self.slice_radii(k, z)
+        D = np.hypot(self.x[k] - x, self.y[k] - y)
+        r = np.zeros(len(k))
+        for e in elevations_deg:
+            e = float(e)
+            if e == 0.0:
+                layer = self.slice_radii(k, z)
+            else:
+                rise = math.tan(math.radians(e))
+                layer = self.slice_radii(k, z + rise * D)
+                layer = self.slice_radii(k, z + rise * np.maximum(D - layer, 0.0))
+            # Beyond the beams' reach the layer sees nothing of the tree.
+            layer = np.where(D - layer <= max_range * math.cos(math.radians(e)), layer, 0.0)
+            np.maximum(r, layer, out=r)
         keep = r > 0
-        k, r = k[keep], r[keep]
+        k, r, D = k[keep], r[keep], D[keep]
         if k.size == 0:
             return out
-        ex, ny = self.x[k] - x, self.y[k] - y
-        D = np.hypot(ex, ny)
-        near = D - r <= max_range
-        k, r, D, ex, ny = k[near], r[near], D[near], ex[near], ny[near]
-        if k.size == 0:
-            return out
-        theta = np.arctan2(ex, ny)                                    # NED heading of each disc's centre
+        theta = np.arctan2(self.x[k] - x, self.y[k] - y)             # NED heading of each disc's centre
         half = math.radians(half_width_deg)
         # Signed angle from each sector's centre to each disc's centre, in (-pi, pi]: (sectors, discs).
         delta = np.angle(np.exp(1j * (theta[None, :] - heads[:, None])))

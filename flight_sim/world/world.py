@@ -138,20 +138,24 @@ class World:
         t = np.minimum(self.terrain.raycast(o, d, max_range, **RAY_STEPS), self.forest.raycast(o, d, max_range))
         return np.where(np.isfinite(t), np.minimum(t, max_range), max_range)
 
-    def lidar_scans(self, origins, yaws_deg, max_range: float) -> np.ndarray:
-        """Level LiDAR scans, (N, SCAN_BINS): for each origin (ENU) and body yaw, the distance to the
-        nearest terrain or tree surface in each 10-degree bin (``sensors.lidar``), ``max_range`` when
-        nothing is within it. Trees are exact per bin (``Forest.sector_distances``); the terrain, smooth,
-        is ray-marched along each bin's centre, all origins in one query."""
+    def lidar_scans(self, origins, yaws_deg, max_range: float, elevations_deg=(0.0,)) -> np.ndarray:
+        """LiDAR scans, (N, SCAN_BINS): for each origin (ENU) and body yaw, the horizontal distance to the
+        nearest terrain or tree surface in each 10-degree bin (``sensors.lidar``) that the beam layers at
+        ``elevations_deg`` (0: level) reach, ``max_range`` when nothing is within it. Trees by
+        ``Forest.sector_distances`` (exact on the level layer); the terrain, smooth, is ray-marched
+        along each bin's centre in each layer, all origins in one query."""
         o = np.asarray(origins, float).reshape(-1, 3)
         yaws = np.asarray(yaws_deg, float).reshape(-1)
-        dirs = np.concatenate([scan_directions(float(yw)) for yw in yaws])
-        rays_o = np.repeat(o, SCAN_BINS, axis=0)
-        ground = self.terrain.raycast(rays_o, dirs, np.full(len(dirs), float(max_range)),
-                                      **RAY_STEPS).reshape(len(o), SCAN_BINS)
+        elevations = [float(e) for e in elevations_deg]
+        dirs = np.concatenate([scan_directions(float(yw), e) for e in elevations for yw in yaws])
+        rays_o = np.tile(np.repeat(o, SCAN_BINS, axis=0), (len(elevations), 1))
+        # Horizontal distances (the beam's length times the cosine of its layer), as the trees'.
+        along = self.terrain.raycast(rays_o, dirs, np.full(len(dirs), float(max_range)), **RAY_STEPS)
+        cosines = np.repeat([math.cos(math.radians(e)) for e in elevations], len(o) * SCAN_BINS)
+        ground = (along * cosines).reshape(len(elevations), len(o), SCAN_BINS).min(axis=0)
         trees = np.stack([self.forest.sector_distances(float(p[0]), float(p[1]), float(p[2]),
                                                        scan_headings_deg(float(yw)), SCAN_STEP_DEG / 2.0,
-                                                       float(max_range))
+                                                       float(max_range), elevations)
                           for p, yw in zip(o, yaws)])
         t = np.minimum(ground, trees)
         return np.where(np.isfinite(t), np.minimum(t, max_range), max_range)

@@ -75,3 +75,22 @@ def test_straight_down_reads_what_a_downward_ray_meets():
     assert np.all(np.abs(exact - cast)[outside] < 0.05), np.max(np.abs(exact - cast)[outside])
     over_trees = exact[:len(trees)]
     assert np.all(over_trees < pts[:len(trees), 2] - world.terrain_height(pts[:len(trees), 0], pts[:len(trees), 1]) - 1.0)
+
+
+def test_layers_below_the_horizon_see_a_tree_top_ahead_and_below():
+    """A conifer's tip 0.8 m below the sensor, 3 m ahead: the level layer passes over it; the layer
+    tilted down (the default LiDAR: 0 and -15 degrees) sees it, under 3 m away (horizontally)."""
+    from d3arc.config import Config
+    from flight_sim.world import World
+
+    world = World.from_config(Config())
+    f = world.forest
+    k = int(f.height.argmax())
+    ax, ay, apex = float(f.x[k]), float(f.y[k]), float(f.z[k] + f.height[k])
+    origin = (ax, ay - 3.0, apex + 0.8)          # 3 m south of the axis, looking north (bin 0 at yaw 0)
+    level = world.lidar_scans([origin], [0.0], 40.0)[0]
+    tilted = world.lidar_scans([origin], [0.0], 40.0, (0.0, -15.0))[0]
+    assert level[0] > 10.0, level[0]
+    assert 2.0 < tilted[0] < 3.0, tilted[0]
+    # Each bin reads the nearest over the layers: never farther than the level layer.
+    assert np.all(tilted <= level + 1e-9)
