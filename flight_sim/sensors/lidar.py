@@ -10,6 +10,13 @@ Six single beams would leave 55-degree gaps in which a crown stays unseen until 
 it; even one ray per bin missed a conifer's tip at the sensor's height (a disc 0.2 m wide) until
 the vehicle was in it. Ranges are exact geometry; no noise is added, so tests can check them against
 known obstacles.
+
+Beam layers (``elevations_deg``, the scenario's ``sensing.lidar_elevations_deg``: level and 15 degrees
+down by default): a bin reads the nearest surface any layer reaches, as its horizontal distance (PX4
+projects a 3-D sensor's points onto its obstacle map the same way). A level plane alone passes over
+a tree top just below the vehicle: seed 1's mission lost a robot that flew into a tip 0.5 m below
+and 1.9 m beside it. Straight down, the vehicle's downward distance sensor reads the terrain or the
+tree top below it (``down_world``).
 """
 
 from __future__ import annotations
