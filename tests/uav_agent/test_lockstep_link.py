@@ -104,6 +104,31 @@ def test_transport_decodes_what_the_link_listens_to_and_drops_a_corrupt_frame_wi
         transport.close()
 
 
+def test_transport_withholds_from_mavsdk_the_telemetry_only_the_link_reads():
+    from uav_agent.autopilot.transport import UdpRawTransport
+
+    sink = RecordingMavsdk()
+    port = _free_udp_port()
+    transport = UdpRawTransport(sink, "127.0.0.1", port)
+    got: list = []
+    transport.listen({0, 32}, got.extend, withhold_ids={32})
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        position = mav.local_position_ned_encode(100, 1.0, 2.0, -3.0, 0, 0, 0).pack(mav)
+        heartbeat = mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav)
+        vehicle.sendto(position + heartbeat, ("127.0.0.1", port))
+        vehicle.sendto(position, ("127.0.0.1", port))
+        assert transport.wait_input(lambda: len(got) == 3 and not transport.input_pending(), 5.0)
+        # The link hears all of it; MAVSDK only the heartbeat (a datagram of withheld frames only is not passed).
+        assert [name for name, *_ in got] == ["LOCAL_POSITION_NED", "HEARTBEAT", "LOCAL_POSITION_NED"]
+        assert sink.passed == [heartbeat]
+        assert transport.received[(1, 32)] == 2 and transport.received[(1, 0)] == 1
+    finally:
+        vehicle.close()
+        transport.close()
+
+
 def _offline_link():
     """A PX4 link that has not connected, with its loop-side state as connect() leaves it."""
     from uav_agent.autopilot.px4 import Px4Link

@@ -7,9 +7,9 @@ the current simulated time, and MAVSDK's Telemetry structs drop the stamp), DIST
 OBSTACLE_DISTANCE, position setpoints sent when the vehicle's clock says so, and the command and
 parameter protocols, answered and repeated on the vehicle's clock (MAVSDK's action plugin repeats a
 command after 0.5 s of the wall clock: on a loaded machine a lockstep vehicle got a second take-off).
-On a ``udpin`` URL the link's own socket (``transport.py``) hands MAVSDK every datagram and decodes
-the messages the link acts on itself (pymavlink): MavlinkDirect would pass them on as JSON through
-two more threads, a cost paid for every message of every lockstep step.
+On a ``udpin`` URL the link's own socket (``transport.py``) decodes the messages the link acts on
+itself (pymavlink) and hands MAVSDK the rest: MavlinkDirect would pass them on as JSON through two
+more threads, a cost paid for every message of every lockstep step.
 
 Link-health guards (how long to wait for a heartbeat, an ack, a connection) run on the wall clock;
 what the vehicle does (how long a move took) is measured on its own clock, ``time_boot_ms``.
@@ -54,6 +54,10 @@ SUBSCRIBED = {"HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30
               "DISTANCE_SENSOR": 132, "HOME_POSITION": 242, "EXTENDED_SYS_STATE": 245, "STATUSTEXT": 253,
               "GIMBAL_DEVICE_ATTITUDE_STATUS": 285, "OBSTACLE_DISTANCE": 330, "PARAM_VALUE": 22,
               "COMMAND_ACK": 77}
+# Telemetry only the link reads (no MAVSDK plugin is used but MavlinkDirect): with the link's own
+# transport MAVSDK is not given these at all. It still gets what its core answers or watches
+# (HEARTBEAT, COMMAND_ACK, PARAM_VALUE, STATUSTEXT, AUTOPILOT_VERSION, TIMESYNC, and anything unknown).
+TELEMETRY_ONLY = frozenset({1, 2, 24, 30, 31, 32, 33, 42, 74, 132, 141, 147, 242, 245, 281, 285, 330})
 MAV_RESULT_IN_PROGRESS = 5
 MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
               5: "IN_PROGRESS", 6: "CANCELLED"}
@@ -208,7 +212,7 @@ class AutopilotLink(abc.ABC):
         self._sysid = await self._system.get_system_id()
         self._direct = MavlinkDirect(self._system._system)
         if self._transport is not None:
-            self._transport.listen(SUBSCRIBED.values(), self._on_decoded)
+            self._transport.listen(SUBSCRIBED.values(), self._on_decoded, withhold_ids=TELEMETRY_ONLY)
         else:
             for name in SUBSCRIBED:
                 self._subscribe(name)

@@ -109,6 +109,7 @@ class UdpRawTransport:
         self._closed = False
         self._listener: Callable[[list[Decoded]], None] | None = None
         self._listen_ids: frozenset[int] = frozenset()
+        self._withhold_ids: frozenset[int] = frozenset()
         self._parser = mavlink_common.MAVLink(None)
         self._handle = mavsdk_raw.subscribe_raw_bytes_to_be_sent(self._outgoing)
         self._thread = threading.Thread(target=self._incoming, name=f"mavlink-udp-{port}", daemon=True)
@@ -165,18 +166,28 @@ class UdpRawTransport:
         except OSError as exc:
             log.debug("MAVLink send to %s failed: %s", peer, exc)
 
-    def listen(self, message_ids: Iterable[int], listener: Callable[[list[Decoded]], None]) -> None:
+    def listen(self, message_ids: Iterable[int], listener: Callable[[list[Decoded]], None],
+               withhold_ids: Iterable[int] = ()) -> None:
         """Decode the messages ``message_ids`` of every datagram that arrives from now on (pymavlink, on
         the receive thread, before the next datagram is read) and pass each datagram's to ``listener``.
 
-        Why, beside MAVSDK (which still gets every datagram): MAVSDK passes a subscribed message on
+        Why, beside MAVSDK (which still gets every datagram but ``withhold_ids``): MAVSDK passes a subscribed message on
         only as JSON, through two more threads of its own, then the listener's; in lockstep each of
         those wake-ups happened for every message of every step, and the agents spent more CPU on that
         than on their decisions. Here a step's messages are in the listener's hands once
-        :meth:`input_pending` says the socket is empty."""
+        :meth:`input_pending` says the socket is empty.
+
+        ``withhold_ids``: messages MAVSDK is not given at all (telemetry only the listener reads: MAVSDK
+        parses every message it gets and turns each into JSON for its MavlinkDirect plugin).
+        """
         with self._rx_lock:
             self._listen_ids = frozenset(message_ids)
+            self._withhold_ids = frozenset(withhold_ids)
             self._listener = listener
+
+    def _for_mavsdk(self, data: bytes) -> bytes:
+        withhold = self._withhold_ids
+        return b"".join(data[start:end] for start, end, _seq, _sysid, msgid in frames(data) if msgid not in withhold)
 
     def _decode(self, data: bytes) -> list[Decoded]:
         out: list[Decoded] = []
@@ -231,7 +242,9 @@ class UdpRawTransport:
                     continue
                 self.peer = addr
                 self.received.update((sysid, m) for _, sysid, m in packet_headers(data))
-                self._mavsdk.pass_received_raw_bytes(data)
+                for_mavsdk = self._for_mavsdk(data) if self._withhold_ids else data
+                if for_mavsdk:
+                    self._mavsdk.pass_received_raw_bytes(for_mavsdk)
                 listener = self._listener
                 if listener is not None:
                     decoded = self._decode(data)
