@@ -52,6 +52,34 @@ def test_timers_ticks_and_pacing(zenoh_net):
     assert wall >= 2.0 / 10.0 - 0.02                  # paced at 10x
 
 
+def test_a_participant_still_waiting_is_not_sent_the_grants_that_do_not_end_its_request(zenoh_net):
+    """Grants go to the participants whose requests they end (clock/grant/<pid>); the clock's progress
+    on ``clock`` is shown to everyone only a few times per wall second, and its stop."""
+    router, client = zenoh_net
+    keys = Keys("targeted")
+    master = TimeMaster(router, keys, ["rc", "uav/0"], max_step_s=0.1)
+    rc, uav = LockstepClock(client(), keys, "rc"), LockstepClock(client(), keys, "uav/0")
+    heard = {"rc": [], "uav/0": [], "progress": []}
+    watcher = client()
+    subs = [watcher.declare_subscriber(key, lambda sample, into=into: into.append(1))
+            for key, into in ((keys.clock_grant("rc"), heard["rc"]), (keys.clock_grant("uav/0"), heard["uav/0"]),
+                              (keys.clock(), heard["progress"]))]
+    master.start()
+    run_threads(lambda: (rc.sleep_until(5.0), rc.close()),
+                lambda: ([uav.sleep(0.1) for _ in range(50)], uav.close()))
+    epochs = master.epoch
+    time.sleep(0.2)
+    master.close()
+    time.sleep(0.2)
+    for sub in subs:
+        sub.undeclare()
+    assert epochs >= 50
+    assert len(heard["uav/0"]) >= 50                 # every grant ended one of its requests
+    assert len(heard["rc"]) <= 2                     # the RC asked once, until 5.0 (a resend may repeat it)
+    assert 1 <= len(heard["progress"]) < epochs      # progress now and then, and the stop
+    assert rc.now() == 5.0 and uav.now() == pytest.approx(5.0)
+
+
 def test_participants_may_start_before_the_master(zenoh_net):
     router, client = zenoh_net
     keys = Keys("latemaster")
