@@ -44,7 +44,8 @@ INPUT_WALL_S = 1.0      # wall seconds a step's MAVLink may take to get through 
 BRAKE_M_S2 = 3.0        # horizontal braking the in-flight guard counts on (PX4's MPC_ACC_HOR default)
 # Vertical braking it counts on for the downward sensor: well under PX4's MPC_ACC_DOWN_MAX (3 m/s^2),
 # because a position controller shapes its approach to a goal more gently (flight-sim's at 1.2 m/s^2):
-# counted at 3, a descent stopped 0.6 m above a tree top instead of sd_min.
+# counted at 3, a descent onto a tree top stopped 0.6 m above it, at 1 it stops 1.3 m above it (the e2e
+# test, on a 4x wall clock).
 BRAKE_DOWN_M_S2 = 1.0
 
 
@@ -221,7 +222,7 @@ class Vehicle:
             return
         if not self.link.wait_input_taken_in(INPUT_WALL_S):
             short = self.link.forget_untaken_input()
-            log.warning("MAVLink messages %s handed to MAVSDK never reached the link within %.1f s (wall): "
+            log.warning("MAVLink messages %s received never reached the link within %.1f s (wall): "
                         "taken as dropped", short, INPUT_WALL_S)
         self.runner.settle()
 
@@ -357,6 +358,7 @@ def stopping_distance_m(speed_m_s: float, brake_m_s2: float, latency_s: float) -
 def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float, tilt_deg: float, *,
         safety_distance_m: float, time_limit_s: float, sector_half_fov_deg: float = 0.0, arrive_m: float = 0.5,
         arrive_yaw_deg: float = 5.0, settle_speed_m_s: float = 0.5, brake_m_s2: float = BRAKE_M_S2,
+        brake_down_m_s2: float = BRAKE_DOWN_M_S2,
         lidar_period_s: float = 0.1, stop: Callable[[], bool] | None = None) -> MoveOutcome:
     """Fly to ``target_ned`` (local NED m) with heading ``yaw_deg`` and gimbal ``tilt_deg``.
 
@@ -405,7 +407,7 @@ def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float
         latency_s = vehicle.tick_s + lidar_period_s
         guard = safety_distance_m + stopping_distance_m(math.hypot(sample.v_north_m_s, sample.v_east_m_s),
                                                         brake_m_s2, latency_s)
-        guard_vertical = safety_distance_m + stopping_distance_m(abs(sample.v_down_m_s), BRAKE_DOWN_M_S2, latency_s)
+        guard_vertical = safety_distance_m + stopping_distance_m(abs(sample.v_down_m_s), brake_down_m_s2, latency_s)
         readings = [r for r in widen(vehicle.ranges().readings, sector_half_fov_deg)
                     if _ends_within(r, remaining, yaw_now, safety_distance_m)]
         check = check_motion(remaining, yaw_now, readings, guard, guard_vertical)

@@ -14,10 +14,11 @@ retries, heartbeats, the PX4 setpoint stream) and lets it go at the next step bo
 the agent's next time request counts it (:meth:`hold` / :meth:`release`, driven by
 ``motion.NotedClock``). Outside lockstep nothing is held.
 
-The other way, the transport counts what it hands to MAVSDK (packets by message id) and says whether
+The other way, the transport counts what it receives (packets by message id), decodes the messages
+the link acts on for the link's listener (:meth:`listen`), hands MAVSDK the rest, and says whether
 any datagram is still waiting in the socket (:meth:`input_pending`). In lockstep the vehicle has put
 a step's datagrams into this socket before the step's grant goes out (loopback UDP is delivered
-within ``sendto``), so once the socket is empty and the link has heard of every packet handed over,
+within ``sendto``), so once the socket is empty and the link has heard of every packet received,
 the agent has seen everything the vehicle said up to the present: no wall-clock wait, however
 loaded the machine (``motion.Vehicle.call``).
 
@@ -84,7 +85,7 @@ def packet_headers(data: bytes) -> list[tuple[int, int, int]]:
 
 # One decoded message as a listener gets it: (name, system id, component id, message id, fields); name
 # and fields are None for a frame that could not be decoded (it is still counted as taken in).
-Decoded = tuple
+Decoded = tuple[str | None, int, int, int, dict | None]
 
 
 class UdpRawTransport:
@@ -102,8 +103,8 @@ class UdpRawTransport:
         self._held: list[bytes] | None = None
         self.requests_handed = 0   # REQUEST_IDS packets MAVSDK has handed over (held or sent)
         self.handed = collections.Counter()  # every packet MAVSDK has handed over, by message id
-        self.received = collections.Counter()  # every packet handed to MAVSDK, by (system id, message id)
-        # Held while a datagram is between the socket and MAVSDK, so that input_pending sees it.
+        self.received = collections.Counter()  # every packet received, by (system id, message id)
+        # Held while a datagram is between the socket and MAVSDK or the listener, so that input_pending sees it.
         self._rx_lock = threading.Lock()
         self._rx_done = threading.Condition()   # notified after each datagram has been handed on
         self._closed = False
@@ -171,11 +172,11 @@ class UdpRawTransport:
         """Decode the messages ``message_ids`` of every datagram that arrives from now on (pymavlink, on
         the receive thread, before the next datagram is read) and pass each datagram's to ``listener``.
 
-        Why, beside MAVSDK (which still gets every datagram but ``withhold_ids``): MAVSDK passes a subscribed message on
-        only as JSON, through two more threads of its own, then the listener's; in lockstep each of
-        those wake-ups happened for every message of every step, and the agents spent more CPU on that
-        than on their decisions. Here a step's messages are in the listener's hands once
-        :meth:`input_pending` says the socket is empty.
+        Why, beside MAVSDK (which still gets every datagram, less ``withhold_ids``): MAVSDK passes a
+        subscribed message on only as JSON, through two more threads of its own, then the listener's;
+        in lockstep each of those wake-ups happened for every message of every step, and the agents
+        spent more CPU on that than on their decisions. Here a step's messages are in the listener's
+        hands once :meth:`input_pending` says the socket is empty.
 
         ``withhold_ids``: messages MAVSDK is not given at all (telemetry only the listener reads: MAVSDK
         parses every message it gets and turns each into JSON for its MavlinkDirect plugin).
