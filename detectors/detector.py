@@ -109,18 +109,6 @@ class Detector:
                 f"{self.params} params, {self.gflops:.3f} GFLOPs/frame)")
 
 
-def set_threads(count: int | None) -> None:
-    """Use ``count`` intra-op threads for every CNN in this process (None: torch's default, one per core).
-
-    Several roles share a machine in simulation (flight-sim, the RC, one agent per drone): each one's
-    CNN taking every core makes their threads contend (and spin in OpenMP barriers) for no gain."""
-    if count is None:
-        return
-    if count < 1:
-        raise ValueError(f"CNN threads must be at least 1, not {count}")
-    torch.set_num_threads(int(count))
-
-
 def weights_path(kind: str, weights_dir: str | Path | None = None) -> Path:
     if kind not in KINDS:
         raise ValueError(f"unknown detector kind {kind!r}: expected one of {', '.join(KINDS)}")

@@ -28,8 +28,6 @@ def build_parser() -> argparse.ArgumentParser:
                         "(real hardware)")
     p.add_argument("--port", type=int, default=None, help="Zenoh router port on loopback (default 7447; "
                                                           "D3ARC_ZENOH_CONNECT overrides)")
-    p.add_argument("--cnn-threads", type=int, metavar="N", help="intra-op threads of the Full CNN (default: torch's, "
-                                                                "one per core)")
     p.add_argument("--log-level", default="INFO", help="Python log level (default INFO)")
     return p
 
@@ -51,11 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         import detectors
-        detectors.set_threads(args.cnn_threads)
         detector = detectors.load("full")
-    except ValueError as exc:
-        print(f"rc-station: --cnn-threads: {exc}", file=sys.stderr)
-        return 2
     except FileNotFoundError as exc:
         print(f"rc-station: cannot start: the RC's remote detection needs the Full CNN: {exc}", file=sys.stderr)
         return 2

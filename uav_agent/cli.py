@@ -47,8 +47,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rc-position", type=_vector, metavar="X,Y,Z",
                    help="the RC's (base station's) world ENU position in metres, for the distance and rate")
     p.add_argument("--models", default="models", help="folder of trained networks (d3arc/d3ar strategies)")
-    p.add_argument("--cnn-threads", type=int, metavar="N", help="intra-op threads of the onboard CNNs (default: "
-                                                                "torch's, one per core)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return p
 
@@ -86,18 +84,12 @@ def run(args, config) -> int:
     from comms.keys import Keys, uav_node
     from comms.session import DEFAULT_PORT, open_client
     from d3arc.decision import needs_networks, robot_policy
-    from detectors import set_threads
 
     from .agent import Agent, onboard_detectors
     from .motion import Vehicle
     from .runner import LinkRunner
     from .sensing import CameraUnavailable, ZenohCamera
 
-    try:
-        set_threads(args.cnn_threads)
-    except ValueError as exc:
-        log.error("--cnn-threads: %s", exc)
-        return 1
     try:
         # Before anything connects: a robot without its networks must not take off.
         if needs_networks(config.mission.strategy):

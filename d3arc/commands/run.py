@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import random
 import signal
 import socket
@@ -96,20 +95,17 @@ def role_commands(config, scenario: Path, out: Path, ports: dict[str, int], *, m
                   python: str = sys.executable) -> list[Role]:
     """flight-sim, rc-station and one uav-agent per robot, as they would be typed in separate terminals."""
     n = config.mission.robots
-    # The roles share this machine's cores: a CNN spreading over all of them in each role only makes
-    # their threads contend.
-    cnn_threads = ["--cnn-threads", str(max(1, (os.cpu_count() or 1) // (n + 2)))]
     sim = Role("flight-sim", [python, "-m", "flight_sim.cli", "--lockstep", "--vehicles", str(n),
                               "--scenario", str(scenario), "--flavour", flavour, "--zenoh-port", str(ports["zenoh"]),
                               "--base-port", str(ports["base"]), "--listen-port", str(ports["listen"]),
                               "--gcs-port", "0", "--tlog-dir", str(out), *(["--spawn", spawn] if spawn else [])])
     rc = Role("rc-station", [python, "-m", "rc_station.cli", "--scenario", str(scenario), "--out", str(out),
-                             "--port", str(ports["zenoh"]), "--models", models, *cnn_threads])
+                             "--port", str(ports["zenoh"]), "--models", models])
     xyz = ",".join(f"{c:.3f}" for c in rc_position)
     agents = [Role(f"uav-agent-{i}", [python, "-m", "uav_agent.cli", "--id", str(i), "--scenario", str(scenario),
                                       "--flavour", flavour, "--zenoh-port", str(ports["zenoh"]),
                                       "--autopilot", f"udpin://127.0.0.1:{ports['base'] + i}",
-                                      "--sysid", str(i + 1), f"--rc-position={xyz}", "--models", models, *cnn_threads],
+                                      "--sysid", str(i + 1), f"--rc-position={xyz}", "--models", models],
                    essential=False)
               for i in range(n)]
     return [sim, rc, *agents]
