@@ -118,5 +118,10 @@ def summarise(records: Iterable[dict]) -> dict:
 
 def write_summary(records: Iterable[dict], path: str | Path) -> dict:
     summary = summarise(records)
-    Path(path).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    save_summary(summary, path)
     return summary
+
+
+def save_summary(summary: dict, path: str | Path) -> None:
+    """summary.json as every writer of it writes it."""
+    Path(path).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")

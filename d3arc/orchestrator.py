@@ -38,6 +38,16 @@ def _tail(path: Path, lines: int = 8) -> str:
         return ""
 
 
+def exit_text(returncode: int) -> str:
+    """``exit status N`` or ``killed by signal NAME``, for a process's return code."""
+    if returncode >= 0:
+        return f"exit status {returncode}"
+    try:
+        return f"killed by signal {signal.Signals(-returncode).name}"
+    except ValueError:
+        return f"killed by signal {-returncode}"
+
+
 class Supervisor:
     """Start roles, watch them, stop them all. Use as a context manager so nothing outlives it."""
 
@@ -65,7 +75,7 @@ class Supervisor:
             if rc is None or role.reported_dead:
                 continue
             role.reported_dead = True
-            why = f"exit status {rc}" if rc >= 0 else f"killed by signal {signal.Signals(-rc).name}"
+            why = exit_text(rc)
             print(f"[d3arc] {role.name} stopped ({why}); its log: {role.log_path}", file=self.out)
             if rc != 0:
                 tail = _tail(role.log_path)

@@ -31,7 +31,8 @@ import time
 from pathlib import Path
 
 from ..config import dumps, load
-from ..orchestrator import JsonlFollower, Role, Supervisor
+from ..metrics import save_summary
+from ..orchestrator import JsonlFollower, Role, Supervisor, exit_text
 from ..config import add_scenario_options
 
 # Wall seconds the roles get to start: flight-sim's router must listen before clients can connect.
@@ -227,7 +228,8 @@ def print_summary(summary: dict, wall_s: float, out=sys.stdout) -> None:
           f"{f(summary.get('computation_time_s'), ' s')}, transmission {f(summary.get('transmission_time_s'), ' s')}; "
           f"{summary.get('timesteps')} timesteps, {summary.get('cfa_calls')} CFA calls", file=out)
     for r, d in sorted((summary.get("robots") or {}).items(), key=lambda kv: int(kv[0])):
-        flags = [w for w, on in (("limited", d.get("limited_detection")), ("lost", d.get("lost"))) if on]
+        lost = f"lost: {d['lost_because']}" if d.get("lost_because") else "lost"
+        flags = [w for w, on in (("limited", d.get("limited_detection")), (lost, d.get("lost"))) if on]
         print(f"  robot {r}{' (' + ', '.join(flags) + ')' if flags else ''}: {d.get('tasks')} tasks, "
               f"{d.get('offloads')} offloaded, {d.get('onboard_full')} full + {d.get('onboard_quantized')} quantized "
               f"on board, max SCS {f(d.get('max_scs'))}, {d.get('cfa_steps')} CFA steps", file=out)
@@ -376,7 +378,7 @@ class MissionRun:
                         pass
                 if previous is not None:
                     signal.signal(signal.SIGTERM, previous)
-        self._report_end()
+        self._report_end(agents)
         return status
 
     def _watch(self, sup: Supervisor, sim: Role, rc: Role, agents: list[Role], progress: Progress,
@@ -447,19 +449,47 @@ class MissionRun:
             if not isinstance(e, KeyboardInterrupt):
                 self._say(f"could not reach the RC: {e}")
 
-    def _report_end(self) -> None:
+    def _report_end(self, agents: list[Role]) -> None:
         path = self.out / "summary.json"
         if path.is_file():
             try:
                 self.summary = json.loads(path.read_text(encoding="utf-8"))
             except (OSError, json.JSONDecodeError) as e:
                 self._say(f"cannot read {path}: {e}")
+        if self.summary is not None and say_why_robots_were_lost(self.summary, agents):
+            # The RC only saw a robot's token go; why it went is known here, from the agent's exit.
+            save_summary(self.summary, path)
         if self.summary is not None:
             print_summary(self.summary, self.wall_s, self.stdout)
             print(f"  wrote {self.out}/mission.jsonl, summary.json, scenario.toml, vehicle*.tlog; role logs in "
                   f"{self.out}/logs/", file=self.stdout, flush=True)
         else:
             self._say(f"no summary.json in {self.out} (after {self.wall_s:.1f} s wall)")
+
+
+# uav-agent's exit statuses (uav_agent/cli.py) that say why a robot left the mission.
+AGENT_EXITS = {1: "configuration error", 2: "could not take off", 3: "agent failure",
+               4: "crashed (the vehicle disarmed in flight)"}
+OUT_OF_MISSION = "is out of the mission: "
+
+
+def say_why_robots_were_lost(summary: dict, agents: list[Role]) -> bool:
+    """Give each robot the summary marks as lost a ``lost_because``: how its agent ended (its exit
+    status, or the signal that killed it) and the agent's own last word on it (a crash names what
+    the autopilot said). Returns whether anything was added."""
+    robots = summary.get("robots") or {}
+    added = False
+    for i, agent in enumerate(agents):
+        details = robots.get(str(i))
+        if not details or not details.get("lost") or agent.process is None or agent.process.returncode is None:
+            continue
+        rc = agent.process.returncode
+        why = AGENT_EXITS.get(rc, exit_text(rc)) if rc != 0 else "agent ended"
+        said = [ln.split(OUT_OF_MISSION, 1)[1].strip() for ln in _read_tail(agent.log_path).splitlines()
+                if OUT_OF_MISSION in ln] if agent.log_path is not None else []
+        details["lost_because"] = why + (f": {said[-1]}" if said else "")
+        added = True
+    return added
 
 
 def _interrupt(_signum, _frame) -> None:

@@ -104,6 +104,9 @@ def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_
     assert later, "robot 0 did nothing after robot 1 was lost"
     s = e2e.summary(out)
     assert s["end_reason"] in ("time_limit", "success") and s["robots"]["1"]["lost"] is True
+    # Why it was lost, from how its agent ended, in the file and in the printed summary.
+    assert s["robots"]["1"]["lost_because"] == "killed by signal SIGKILL"
+    assert "robot 1 (lost: killed by signal SIGKILL)" in log
 
 
 def _spawn_beside_a_tree(config):

@@ -70,3 +70,29 @@ def test_jsonl_follower_reads_only_whole_new_lines(tmp_path):
     with open(path, "a") as f:
         f.write("2}\n")
     assert follower.read() == [{"b": 2}]
+
+
+def test_the_summary_says_why_each_lost_robot_was_lost(tmp_path):
+    import signal
+
+    from d3arc.commands.run import say_why_robots_were_lost
+
+    crash = ("import sys; print('2026-12-15 06:11:14,713 uav/0 ERROR uav_agent: robot 0 is out of the mission: "
+             "the vehicle disarmed in flight, 1.1 m from its goal (autopilot said: Crash detected: collision with "
+             "an obstacle)', flush=True); sys.exit(4)")
+    with Supervisor(tmp_path, out=io.StringIO()) as sup:
+        agents = [sup.start(Role("uav-agent-0", [sys.executable, "-c", crash], essential=False)),
+                  sup.start(Role("uav-agent-1", [sys.executable, "-c", "import time; time.sleep(60)"],
+                                 essential=False)),
+                  sup.start(Role("uav-agent-2", [sys.executable, "-c", "pass"], essential=False))]
+        os.killpg(agents[1].process.pid, signal.SIGKILL)
+        for a in agents:
+            a.process.wait(10)
+    summary = {"robots": {"0": {"lost": True}, "1": {"lost": True}, "2": {"lost": False}}}
+    assert say_why_robots_were_lost(summary, agents)
+    robots = summary["robots"]
+    assert robots["0"]["lost_because"] == ("crashed (the vehicle disarmed in flight): the vehicle disarmed in "
+                                           "flight, 1.1 m from its goal (autopilot said: Crash detected: "
+                                           "collision with an obstacle)")
+    assert robots["1"]["lost_because"] == "killed by signal SIGKILL"
+    assert "lost_because" not in robots["2"]
