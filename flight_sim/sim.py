@@ -181,7 +181,7 @@ class Simulation:
         origins = [o for _, (o, _) in want]
         try:
             # Every vehicle's scan in one world query (the terrain's rays batched), and the downward
-            # sensors' rays in another.
+            # sensors' readings in another.
             scans = scan_world(self.world, origins, [yw for _, (_, yw) in want], self.lidar.max_range,
                                self.lidar.elevations_deg)
             downs = [None] * len(want)

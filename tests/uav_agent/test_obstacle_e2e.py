@@ -9,6 +9,7 @@ move, and the vehicle must come to rest in the air, uncrashed, about sd_min from
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import pytest
@@ -39,14 +40,14 @@ class ScaledClock:
         self.sleep(t - self.now())
 
 
-def test_in_flight_obstacle_check_stops_short_of_a_tree(tmp_path):
-    from d3arc.config import load
+@contextlib.contextmanager
+def airborne(tmp_path, altitude_m: float):
+    """A flight-sim vehicle spawned west of the tree, armed and hovering ``altitude_m`` above home, as
+    the agent's Vehicle on this test's scaled wall clock."""
     from uav_agent.autopilot import open_link
-    from uav_agent.motion import Vehicle, fly
+    from uav_agent.motion import Vehicle
     from uav_agent.runner import LinkRunner
 
-    config = load(None, [])
-    assert config.world.seed == 7, "the tree was picked from world seed 7"
     spawn = f"{SPAWN_XY[0]},{SPAWN_XY[1]}"
     with flight_sim(tmp_path, "--vehicles", "1", "--spawn", spawn, base_port=BASE, listen_port=LISTEN, speed=SPEED):
         runner = LinkRunner()
@@ -55,24 +56,34 @@ def test_in_flight_obstacle_check_stops_short_of_a_tree(tmp_path):
             runner.call(link.connect(), 30)
             runner.call(link.wait_healthy(30), 40)
             runner.call(link.arm(), 40)
-            runner.call(link.takeoff(ALTITUDE_M, timeout_s=60), 70)
+            runner.call(link.takeoff(altitude_m, timeout_s=60), 70)
             vehicle = Vehicle(runner, link, ScaledClock(SPEED))
             vehicle.calibrate(same_clock=False)
-            here = vehicle.sample()
-            sd_min = config.sensing.safety_distance_m
-            half = 180.0 / config.sensing.lidar_count
-            turn = fly(vehicle, here.position, 90.0, 0.0, safety_distance_m=sd_min, time_limit_s=30.0,
-                       sector_half_fov_deg=half)
-            assert turn.reached
-            start = turn.final
-            target = (start.north_m, start.east_m + 35.0, start.down_m)
-            move = fly(vehicle, target, 90.0, 0.0, safety_distance_m=sd_min, time_limit_s=40.0,
-                       sector_half_fov_deg=half)
-            settled = vehicle.sample()
-            ranges = vehicle.ranges()
+            yield vehicle
         finally:
             runner.call(link.close(), 10)
             runner.close()
+
+
+def test_in_flight_obstacle_check_stops_short_of_a_tree(tmp_path):
+    from d3arc.config import load
+    from uav_agent.motion import fly
+
+    config = load(None, [])
+    assert config.world.seed == 7, "the tree was picked from world seed 7"
+    with airborne(tmp_path, ALTITUDE_M) as vehicle:
+        here = vehicle.sample()
+        sd_min = config.sensing.safety_distance_m
+        half = 180.0 / config.sensing.lidar_count
+        turn = fly(vehicle, here.position, 90.0, 0.0, safety_distance_m=sd_min, time_limit_s=30.0,
+                   sector_half_fov_deg=half)
+        assert turn.reached
+        start = turn.final
+        target = (start.north_m, start.east_m + 35.0, start.down_m)
+        move = fly(vehicle, target, 90.0, 0.0, safety_distance_m=sd_min, time_limit_s=40.0,
+                   sector_half_fov_deg=half)
+        settled = vehicle.sample()
+        ranges = vehicle.ranges()
 
     assert move.suppressions, "the tree did not stop the move"
     assert 0 in {r.sensor_id for c in move.suppressions for r in c.blocking}, "LiDAR 0 (the nose) saw it"
@@ -94,9 +105,7 @@ def test_downward_sensor_stops_a_descent_onto_a_tree_top(tmp_path):
     crown's tip and crashes)."""
     from d3arc.config import load
     from flight_sim.world import World
-    from uav_agent.autopilot import open_link
-    from uav_agent.motion import Vehicle, fly
-    from uav_agent.runner import LinkRunner
+    from uav_agent.motion import fly
 
     config = load(None, [])
     world = World.from_config(config)
@@ -105,31 +114,18 @@ def test_downward_sensor_stops_a_descent_onto_a_tree_top(tmp_path):
     apex_above_home = float(f.z[k] + f.height[k] - world.terrain_height(*SPAWN_XY))
     assert 21.0 < apex_above_home < 23.0, "the tree was picked from world seed 7"
     cruise = apex_above_home + 5.0
-    spawn = f"{SPAWN_XY[0]},{SPAWN_XY[1]}"
-    with flight_sim(tmp_path, "--vehicles", "1", "--spawn", spawn, base_port=BASE, listen_port=LISTEN, speed=SPEED):
-        runner = LinkRunner()
-        link = open_link("px4", f"udpin://127.0.0.1:{BASE}", system_id=1)
-        try:
-            runner.call(link.connect(), 30)
-            runner.call(link.wait_healthy(30), 40)
-            runner.call(link.arm(), 40)
-            runner.call(link.takeoff(cruise, timeout_s=60), 70)
-            vehicle = Vehicle(runner, link, ScaledClock(SPEED))
-            vehicle.calibrate(same_clock=False)
-            sd_min = config.sensing.safety_distance_m
-            half = 180.0 / config.sensing.lidar_count
-            here = vehicle.sample()
-            over = fly(vehicle, (here.north_m + float(f.y[k]) - SPAWN_XY[1], here.east_m + float(f.x[k]) - SPAWN_XY[0],
-                                 here.down_m), 90.0, 0.0, safety_distance_m=sd_min, time_limit_s=40.0,
-                       sector_half_fov_deg=half)
-            assert over.reached and not over.suppressions, "something in the way up there"
-            start = over.final
-            down = fly(vehicle, (start.north_m, start.east_m, start.down_m + 12.0), 90.0, 0.0,
-                       safety_distance_m=sd_min, time_limit_s=40.0, sector_half_fov_deg=half)
-            settled = vehicle.sample()
-        finally:
-            runner.call(link.close(), 10)
-            runner.close()
+    with airborne(tmp_path, cruise) as vehicle:
+        sd_min = config.sensing.safety_distance_m
+        half = 180.0 / config.sensing.lidar_count
+        here = vehicle.sample()
+        over = fly(vehicle, (here.north_m + float(f.y[k]) - SPAWN_XY[1], here.east_m + float(f.x[k]) - SPAWN_XY[0],
+                             here.down_m), 90.0, 0.0, safety_distance_m=sd_min, time_limit_s=40.0,
+                   sector_half_fov_deg=half)
+        assert over.reached and not over.suppressions, "something in the way up there"
+        start = over.final
+        down = fly(vehicle, (start.north_m, start.east_m, start.down_m + 12.0), 90.0, 0.0,
+                   safety_distance_m=sd_min, time_limit_s=40.0, sector_half_fov_deg=half)
+        settled = vehicle.sample()
 
     below = config.sensing.lidar_count            # the downward sensor's id: after the LiDARs
     assert down.suppressions, "nothing stopped the descent"

@@ -186,13 +186,13 @@ class UdpRawTransport:
             self._withhold_ids = frozenset(withhold_ids)
             self._listener = listener
 
-    def _for_mavsdk(self, data: bytes) -> bytes:
+    def _for_mavsdk(self, data: bytes, framing: list) -> bytes:
         withhold = self._withhold_ids
-        return b"".join(data[start:end] for start, end, _seq, _sysid, msgid in frames(data) if msgid not in withhold)
+        return b"".join(data[start:end] for start, end, _seq, _sysid, msgid in framing if msgid not in withhold)
 
-    def _decode(self, data: bytes) -> list[Decoded]:
+    def _decode(self, data: bytes, framing: list) -> list[Decoded]:
         out: list[Decoded] = []
-        for start, end, _seq, sysid, msgid in frames(data):
+        for start, end, _seq, sysid, msgid in framing:
             if msgid not in self._listen_ids:
                 continue
             try:
@@ -242,13 +242,14 @@ class UdpRawTransport:
                         return
                     continue
                 self.peer = addr
-                self.received.update((sysid, m) for _, sysid, m in packet_headers(data))
-                for_mavsdk = self._for_mavsdk(data) if self._withhold_ids else data
+                framing = list(frames(data))   # read once per datagram: counted, passed on, decoded
+                self.received.update((sysid, m) for _, _, _, sysid, m in framing)
+                for_mavsdk = self._for_mavsdk(data, framing) if self._withhold_ids else data
                 if for_mavsdk:
                     self._mavsdk.pass_received_raw_bytes(for_mavsdk)
                 listener = self._listener
                 if listener is not None:
-                    decoded = self._decode(data)
+                    decoded = self._decode(data, framing)
                     if decoded:
                         listener(decoded)
             with self._rx_done:
