@@ -345,6 +345,16 @@ class LinkNotice(Message):
     at_s: float
 
 
+@message(8)
+class RobotOut(Message):
+    """Robot -> RC: this robot leaves the mission, and why (its agent's own words: a crash with what
+    the autopilot said, a camera that stopped answering). Sent before its presence token goes, so
+    that the RC's summary says why even when nobody watched the agent's process end."""
+    robot: int
+    reason: str
+    at_s: float
+
+
 @message(20)
 class TimeRequest(Message):
     """Participant -> time master: "I have nothing to do before ``until_s``, or before a message if

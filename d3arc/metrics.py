@@ -93,7 +93,7 @@ def summarise(records: Iterable[dict]) -> dict:
             "transmission_time_s": sum(x["transmission_s"] for x in mine),
             "sensing_time_s": sum(x["sensing_s"] for x in mine),
             "cfa_steps": sum(1 for x in mine if x.get("in_cfa")),
-            **({k: v for k, v in end["robots"].get(str(r), {}).items() if k in ("lost", "cfa_sent", "hovers",
+            **({k: v for k, v in end["robots"].get(str(r), {}).items() if k in ("lost", "lost_because", "cfa_sent", "hovers",
                                                                                "commands")} if end else {}),
         }
     return {

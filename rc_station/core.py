@@ -28,7 +28,7 @@ from comms.messages import Cfa, DetectionResult, MotionCommand, ReadinessReport
 from d3arc.config import Config
 from d3arc.decision import (ActionRanges, Bounds, CfaCall, EarlyCompletion, RcContext, RcState, RegionHistory,
                             RewardTerms, constraint_penalty, cooperative_confidence, hover_candidate,
-                            limited_detection_robots, mechanisms, rc_policy, reached, sample_candidates,
+                            limited_detection_robots, mechanisms, rc_policy, sample_candidates,
                             stream)
 from d3arc.decision.cfa import distance_m
 from d3arc.decision.reward import Normaliser, reward_record
@@ -70,6 +70,7 @@ class Track:
     distance_to_rc_m: float = 0.0
     in_cfa: bool = False
     lost: bool = False
+    lost_because: str = ""       # what the robot said when it left (RobotOut), if it could
     cfa_call: CfaCall | None = None
     last_task: int = -1
     bounds: Bounds | None = None
@@ -213,13 +214,16 @@ class RcCore:
                         active=self.mech.cfa)
         return out
 
-    def on_robot_lost(self, robot: int, t: float) -> Outputs:
+    def on_robot_lost(self, robot: int, t: float, reason: str = "") -> Outputs:
+        """Robot ``robot`` is gone: its token went, or it said so (``reason``: its own words)."""
         out = Outputs()
         tr = self.tracks.get(robot)
+        if tr is not None and reason and not tr.lost_because:
+            tr.lost_because = reason     # also after the end: the summary still says why
         if self.ended or tr is None or tr.lost:
             return out
         tr.lost = True
-        self._log_event("robot_lost", t, robot=robot)
+        self._log_event("robot_lost", t, robot=robot, **({"reason": reason} if reason else {}))
         if all(x.lost for x in self.tracks.values()):
             self.end(t, "no_robots")
             out.ended = True
@@ -329,7 +333,8 @@ class RcCore:
         self.log({"type": "mission_end", "t": t, "reason": reason, "success": self.success,
                   "completed_by": completed_by, "k": self.k, "t_first": self.t_first,
                   "regions_visited": len(self.history),
-                  "robots": {str(r): {"limited": tr.limited, "lost": tr.lost, **tr.stats}
+                  "robots": {str(r): {"limited": tr.limited, "lost": tr.lost,
+                                      **({"lost_because": tr.lost_because} if tr.lost_because else {}), **tr.stats}
                              for r, tr in sorted(self.tracks.items())}})
 
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from comms.keys import Keys, uav_index, uav_node
 from comms.link import BROADCAST, Delivery
-from comms.messages import Cfa, LinkNotice, MissionControl, OffloadBatch, ReadinessReport
+from comms.messages import Cfa, LinkNotice, MissionControl, OffloadBatch, ReadinessReport, RobotOut
 from comms.session import declare_presence, watch_presence
 from d3arc.config import Config
 from d3arc.metrics import summarise, window_fire_share, write_summary
@@ -168,6 +168,9 @@ class RcStation:
             self._execute(self.core.on_remote_detection(msg.robot, msg.timestep, conf, scs, t, share))
         elif isinstance(msg, Cfa):
             self._execute(self.core.on_cfa(msg, t))
+        elif isinstance(msg, RobotOut):
+            log.warning("robot %d is out of the mission at %.2f s: %s", msg.robot, t, msg.reason)
+            self._execute(self.core.on_robot_lost(msg.robot, t, msg.reason))
         elif isinstance(msg, LinkNotice):
             self.mission_log({"type": "link_notice", "t": t, "dest": msg.dest, "topic": msg.topic,
                               "reason": msg.reason})

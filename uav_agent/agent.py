@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from comms.keys import RC, Keys, uav_node
 from comms.link import BROADCAST, Delivery
 from comms.messages import (Cfa, DetectionResult, LinkNotice, MissionControl, MotionCommand, OffloadBatch,
-                            ReadinessReport, decode)
+                            ReadinessReport, RobotOut, decode)
 from comms.session import declare_presence, present, watch_presence
 from d3arc.config import Config
 from d3arc.decision import (Bounds, CfaCall, CfaTracker, RobotAction, cfa_move, choose_detection, detection_times,
@@ -51,6 +51,8 @@ log = logging.getLogger("uav_agent")
 POLL_S = 1.0              # mission seconds between looks at presence and mission state while waiting
 RC_QUERY_WALL_S = 5.0     # wall seconds to ask whether the RC is there at start
 OFFLOAD_RESULT_S = 600.0  # mission seconds an offloaded window may take before the agent gives up on it
+LEAVE_FLUSH_S = 1e-3      # mission seconds a leaving robot waits for its RobotOut to be on its way
+MAX_REASON_CHARS = 400    # of a leaving robot's words to the RC
 
 
 @dataclass
@@ -184,6 +186,16 @@ class Agent:
             self.end_reason = f"{msg.command} ({'success' if msg.success else msg.reason or 'no success'})"
             self.ended.set()
         log.info("mission ended by the RC: %s", self.end_reason)
+
+    def leave(self, reason: str) -> None:
+        """Tell the RC that this robot leaves the mission and why (``RobotOut``, over the radio), and
+        let one instant of mission time pass so that the clock delivers it before this participant
+        goes (a leave alone does not make the time master wait for what was sent)."""
+        try:
+            self.clock.send(RC, "out", RobotOut(self.robot, reason[:MAX_REASON_CHARS], self.clock.now()))
+            self.clock.sleep(LEAVE_FLUSH_S)
+        except Exception as exc:   # the radio or the clock may be what failed
+            log.warning("could not tell the RC why robot %d leaves: %s", self.robot, exc)
 
     def close(self) -> None:
         self._cnn.shutdown(wait=False, cancel_futures=True)

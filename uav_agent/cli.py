@@ -20,6 +20,7 @@ import sys
 
 from d3arc.config import ConfigError, add_scenario_options, load
 
+from . import exits
 from .autopilot import FLAVOURS, AutopilotError, VehicleDown, default_url, open_link
 
 log = logging.getLogger("uav_agent")
@@ -64,18 +65,18 @@ def main(argv: list[str] | None = None) -> int:
         config = load(args.scenario, args.overrides)
     except ConfigError as exc:
         print(f"uav-agent: {exc}", file=sys.stderr)
-        return 1
+        return exits.CONFIG_ERROR
     if not 0 <= args.id < config.mission.robots:
         print(f"uav-agent: --id {args.id} is outside 0..{config.mission.robots - 1} (mission.robots)",
               file=sys.stderr)
-        return 1
+        return exits.CONFIG_ERROR
     # SIGTERM (the mission supervisor, Ctrl-C in a terminal) ends the agent through the same path.
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         return run(args, config)
     except KeyboardInterrupt:
         log.info("interrupted")
-        return 0
+        return exits.OK
 
 
 def run(args, config) -> int:
@@ -96,7 +97,7 @@ def run(args, config) -> int:
             robot_policy(config.mission.strategy, config, args.models)
     except FileNotFoundError as exc:
         log.error("cannot start: %s", exc)
-        return 3
+        return exits.FAILURE
     # The CNNs load (torch and both networks: seconds of CPU) while the link connects, which mostly
     # waits for the vehicle; they are in hand before the robot arms, or it does not take off.
     loader = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="cnn-loader")
@@ -113,12 +114,12 @@ def run(args, config) -> int:
             runner.call(link.connect())
         except AutopilotError as exc:
             log.error("%s", exc)
-            return 2
+            return exits.NO_TAKEOFF
         try:
             detectors = loading.result()
         except FileNotFoundError as exc:
             log.error("cannot start: %s", exc)
-            return 3
+            return exits.FAILURE
         keys = Keys(config.mission.name)
         session = open_client(args.zenoh_port or DEFAULT_PORT)
         node = uav_node(args.id)
@@ -132,22 +133,28 @@ def run(args, config) -> int:
             agent.start(same_clock=lockstep)
         except AutopilotError as exc:
             log.error("could not take off: %s", exc)
-            return 2
+            return exits.NO_TAKEOFF
         try:
             reason = agent.run()
         except VehicleDown as exc:
-            # The process ends, so the RC and the other robots see this robot's token go and carry on.
-            log.error("robot %d is out of the mission: %s", args.id, exc)
-            return 4
+            # The process ends, so the RC and the other robots see this robot's token go and carry on;
+            # the RC hears why first.
+            log.error("robot %d %s%s", args.id, exits.OUT_OF_MISSION, exc)
+            agent.leave(exits.out_reason(exits.CRASHED, str(exc)))
+            return exits.CRASHED
+        except (AutopilotError, CameraUnavailable) as exc:
+            log.error("robot %d %s%s", args.id, exits.OUT_OF_MISSION, exc)
+            agent.leave(exits.out_reason(exits.FAILURE, str(exc)))
+            return exits.FAILURE
         log.info("mission over (%s)", reason)
-        return 0
+        return exits.OK
     except ClockStopped as exc:
         log.info("%s: the agent stops", exc)
-        return 0
+        return exits.OK
     except (AutopilotError, CameraUnavailable, FileNotFoundError) as exc:
         # FileNotFoundError: detector weights or trained networks missing, named in the message.
         log.error("%s", exc)
-        return 3
+        return exits.FAILURE
     finally:
         if agent is not None:
             agent.close()

@@ -30,6 +30,8 @@ import sys
 import time
 from pathlib import Path
 
+from uav_agent import exits
+
 from ..config import dumps, load
 from ..metrics import save_summary
 from ..orchestrator import JsonlFollower, Role, Supervisor, exit_text
@@ -468,26 +470,27 @@ class MissionRun:
 
 
 # uav-agent's exit statuses (uav_agent/cli.py) that say why a robot left the mission.
-AGENT_EXITS = {1: "configuration error", 2: "could not take off", 3: "agent failure",
-               4: "crashed (the vehicle disarmed in flight)"}
-OUT_OF_MISSION = "is out of the mission: "
-
-
 def say_why_robots_were_lost(summary: dict, agents: list[Role]) -> bool:
-    """Give each robot the summary marks as lost a ``lost_because``: how its agent ended (its exit
-    status, or the signal that killed it) and the agent's own last word on it (a crash names what
-    the autopilot said). Returns whether anything was added."""
+    """Give each robot the summary marks as lost a ``lost_because``, unless the RC heard it from the
+    robot itself (``RobotOut``): how its agent ended (its exit status, or the signal that killed it)
+    and the agent's own last word on it (a crash names what the autopilot said). Returns whether
+    anything was added."""
     robots = summary.get("robots") or {}
     added = False
     for i, agent in enumerate(agents):
         details = robots.get(str(i))
-        if not details or not details.get("lost") or agent.process is None or agent.process.returncode is None:
+        if not details or not details.get("lost") or details.get("lost_because") \
+                or agent.process is None or agent.process.returncode is None:
             continue
         rc = agent.process.returncode
-        why = AGENT_EXITS.get(rc, exit_text(rc)) if rc != 0 else "agent ended"
-        said = [ln.split(OUT_OF_MISSION, 1)[1].strip() for ln in _read_tail(agent.log_path).splitlines()
-                if OUT_OF_MISSION in ln] if agent.log_path is not None else []
-        details["lost_because"] = why + (f": {said[-1]}" if said else "")
+        said = [ln.split(exits.OUT_OF_MISSION, 1)[1].strip() for ln in _read_tail(agent.log_path).splitlines()
+                if exits.OUT_OF_MISSION in ln] if agent.log_path is not None else []
+        if rc == 0:
+            details["lost_because"] = "agent ended" + (f": {said[-1]}" if said else "")
+        elif rc in exits.MEANING:
+            details["lost_because"] = exits.out_reason(rc, said[-1] if said else "")
+        else:
+            details["lost_because"] = exit_text(rc) + (f": {said[-1]}" if said else "")
         added = True
     return added
 

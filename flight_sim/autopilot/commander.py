@@ -139,7 +139,6 @@ class Commander:
     # -- per tick --------------------------------------------------------------------------------
     def update(self, dt: float, t: float) -> None:
         v = self.v
-        s = v.body.state
         if not self.gps_ok and t >= GPS_WARMUP_S:
             self.gps_ok = True
             v.on_gps_fix(t)

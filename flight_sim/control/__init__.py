@@ -8,8 +8,6 @@ commands (0..1, PX4 quad-X order).
 
 from __future__ import annotations
 
-import math
-
 from ..physics.model import QuadParams
 from ..physics.quad import BodyState
 from .attitude import AttitudeControl, RateControl, attitude_from_thrust

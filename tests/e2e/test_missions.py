@@ -65,13 +65,19 @@ def test_same_scenario_and_seed_give_an_identical_mission_log(cfa_mission, tmp_p
 
 
 def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_path, stub_env, e2e):
+    """Two robots are lost mid-mission: robot 1's agent is killed (SIGKILL: it cannot say a word), and a
+    ground station terminates robot 2's flight over MAVLink (its agent sees the vehicle disarm in
+    flight and tells the RC why). The mission completes with robot 0, and the summary says why each
+    was lost: robot 1 from how its process ended, robot 2 in its own words, as the RC heard them."""
+    from pymavlink import mavutil
+
     from d3arc.commands.run import MissionRun
     from d3arc.config import load
     from d3arc.orchestrator import JsonlFollower
 
-    config = load(None, [f"mission.time_limit_s={e2e.MISSION_S:g}"])
+    config = load(None, [f"mission.time_limit_s={e2e.MISSION_S:g}", "mission.robots=3"])
     out = tmp_path / "run"
-    killed = {}
+    killed, terminated = {}, {}
     import io
     buf_out, buf_err = io.StringIO(), io.StringIO()
     run = MissionRun(config, out, wall_limit_s=150, env=stub_env, stdout=buf_out, stderr=buf_err)
@@ -79,13 +85,20 @@ def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_
     def killer():
         follow = JsonlFollower(out / "mission.jsonl")
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not killed:
+        while time.monotonic() < deadline and not (killed and terminated):
             for r in follow.read():
-                # Robot 1 has done a task: it is mid-mission.
-                if r["type"] == "report" and r["robot"] == 1 and r["task_k"] >= 1:
+                # A robot that has done a task is mid-mission.
+                if r["type"] == "report" and r["robot"] == 1 and r["task_k"] >= 1 and not killed:
                     agent = next(x for x in run.roles if x.name == "uav-agent-1")
                     os.killpg(agent.process.pid, signal.SIGKILL)
                     killed["t"] = r["t"]
+                if r["type"] == "report" and r["robot"] == 2 and r["task_k"] >= 1 and not terminated:
+                    # MAV_CMD_DO_FLIGHTTERMINATION to vehicle 3 (robot 2) on its MAVLink port.
+                    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{run.ports['listen'] + 2}",
+                                                     source_system=255, source_component=190)
+                    gcs.mav.command_long_send(3, 1, 185, 0, 1, 0, 0, 0, 0, 0, 0)
+                    gcs.close()
+                    terminated["t"] = r["t"]
             time.sleep(0.1)
 
     t = threading.Thread(target=killer, daemon=True)
@@ -93,20 +106,26 @@ def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_
     status = run.run()
     t.join(5)
     log = buf_out.getvalue() + buf_err.getvalue()
-    assert killed, "robot 1 never finished a task:\n" + log[-3000:]
+    assert killed and terminated, "robots 1 and 2 never finished a task:\n" + log[-3000:]
     assert status == 0, log[-3000:]
     assert "uav-agent-1 stopped (killed by signal SIGKILL)" in log
     recs = e2e.records(out)
-    lost = [r for r in recs if r["type"] == "robot_lost"]
-    assert [r["robot"] for r in lost] == [1], lost
-    # Robot 0 went on working after robot 1 was lost, and the mission ended normally.
-    later = [r for r in recs if r["type"] == "report" and r["robot"] == 0 and r["t"] > lost[0]["t"]]
-    assert later, "robot 0 did nothing after robot 1 was lost"
+    lost = {r["robot"]: r for r in recs if r["type"] == "robot_lost"}
+    assert sorted(lost) == [1, 2], lost
+    # Robot 2 said why, over the radio, before its token went; robot 1 could not.
+    assert "Flight termination" in lost[2].get("reason", ""), lost[2]
+    assert "reason" not in lost[1], lost[1]
+    # Robot 0 went on working after the others were lost, and the mission ended normally.
+    later = [r for r in recs if r["type"] == "report" and r["robot"] == 0 and r["t"] > max(x["t"] for x in lost.values())]
+    assert later, "robot 0 did nothing after robots 1 and 2 were lost"
     s = e2e.summary(out)
-    assert s["end_reason"] in ("time_limit", "success") and s["robots"]["1"]["lost"] is True
-    # Why it was lost, from how its agent ended, in the file and in the printed summary.
+    assert s["end_reason"] in ("time_limit", "success") and s["robots"]["1"]["lost"] and s["robots"]["2"]["lost"]
+    # Why each was lost, in the file and in the printed summary.
     assert s["robots"]["1"]["lost_because"] == "killed by signal SIGKILL"
     assert "robot 1 (lost: killed by signal SIGKILL)" in log
+    why = s["robots"]["2"]["lost_because"]
+    assert why.startswith("crashed (the vehicle disarmed in flight): the vehicle disarmed in flight") and \
+        "Flight termination active" in why, why
 
 
 def _spawn_beside_a_tree(config):

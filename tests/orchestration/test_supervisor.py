@@ -88,8 +88,12 @@ def test_the_summary_says_why_each_lost_robot_was_lost(tmp_path):
         os.killpg(agents[1].process.pid, signal.SIGKILL)
         for a in agents:
             a.process.wait(10)
+    said = "crashed (the vehicle disarmed in flight): what the robot told the RC (RobotOut)"
     summary = {"robots": {"0": {"lost": True}, "1": {"lost": True}, "2": {"lost": False}}}
     assert say_why_robots_were_lost(summary, agents)
+    # What the robot itself told the RC stands: the exit status adds nothing to it.
+    told = {"robots": {"0": {"lost": True, "lost_because": said}}}
+    assert not say_why_robots_were_lost(told, agents) and told["robots"]["0"]["lost_because"] == said
     robots = summary["robots"]
     assert robots["0"]["lost_because"] == ("crashed (the vehicle disarmed in flight): the vehicle disarmed in "
                                            "flight, 1.1 m from its goal (autopilot said: Crash detected: "

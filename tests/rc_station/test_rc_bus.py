@@ -11,7 +11,8 @@ from comms.channel import ChannelModel
 from comms.clock import LockstepClock, TimeMaster
 from comms.keys import Keys
 from comms.link import LinkShaper, fixed_positions
-from comms.messages import DetectionResult, Frame, MissionControl, MotionCommand, OffloadBatch, ReadinessReport
+from comms.messages import (DetectionResult, Frame, MissionControl, MotionCommand, OffloadBatch, ReadinessReport,
+                            RobotOut)
 from comms.session import open_client, open_router
 from d3arc.config import load
 from rc_station.station import RcStation
@@ -124,6 +125,32 @@ def dying_agent(clock, session, keys, port):
 def test_mission_ends_when_no_robot_is_left(tmp_path):
     summary, _ = run_mission(tmp_path, "bus2", dying_agent)
     assert summary["end_reason"] == "no_robots" and summary["robots"]["0"]["lost"]
+
+
+CRASH_WORDS = ("crashed (the vehicle disarmed in flight): the vehicle disarmed in flight, 2.0 m from its goal "
+               "(autopilot said: Crash detected: collision with an obstacle)")
+
+
+def crashing_agent(clock, session, keys, port):
+    from uav_agent.agent import Agent
+
+    clock.send("rc", "state", ready(0, 0, clock.now(), (50.0, 10.0, 20.0)))
+    clock.wait_for(MotionCommand, 60)
+    clock.sleep(2.0)
+    # What the agent does when its vehicle goes down: it tells the RC why over the radio, then goes.
+    Agent.leave(type("Robot", (), {"clock": clock, "robot": 0})(), CRASH_WORDS)
+    session.close()
+
+
+def test_a_robot_that_says_why_it_leaves_is_lost_with_its_words(tmp_path):
+    summary, log = run_mission(tmp_path / "a", "bus4", crashing_agent)
+    assert summary["end_reason"] == "no_robots"
+    assert summary["robots"]["0"]["lost"] and summary["robots"]["0"]["lost_because"] == CRASH_WORDS
+    lost = [line for line in log.splitlines() if b'"robot_lost"' in line]
+    assert len(lost) == 1 and b"Crash detected" in lost[0]
+    # Heard over the shaped radio at a mission time, not when the token went: the same log again.
+    _, log2 = run_mission(tmp_path / "b", "bus4", crashing_agent)
+    assert log2 == log
 
 
 def stopping_operator(clock, session, keys, port):

@@ -154,6 +154,21 @@ def test_time_limit_and_lost_robots_end_the_mission():
     assert rc.on_robot_lost(0, 7.0).ended and rc.end_reason == "no_robots"
 
 
+def test_a_robot_lost_with_its_own_words_keeps_them_in_the_summary():
+    rc, log = core()
+    rc.on_report(report(0, 0, 5.0), 5.0)
+    rc.on_report(report(1, 0, 5.0), 5.0)
+    assert not rc.on_robot_lost(1, 6.0, "crashed (the vehicle disarmed in flight): Crash detected").ended
+    assert not rc.on_robot_lost(1, 6.4).ended            # its token goes after it spoke: nothing new
+    lost = [r for r in log.records if r["type"] == "robot_lost"]
+    assert [(r["robot"], r["t"], r.get("reason")) for r in lost] == \
+        [(1, 6.0, "crashed (the vehicle disarmed in flight): Crash detected")]
+    assert rc.on_robot_lost(0, 7.0).ended                 # gone without a word
+    robots = summarise(log.records)["robots"]
+    assert robots["1"]["lost_because"] == "crashed (the vehicle disarmed in flight): Crash detected"
+    assert robots["0"]["lost"] and "lost_because" not in robots["0"]
+
+
 def test_remote_detection_is_capped_for_limited_robots_and_gives_ground_truth():
     cfg = load(overrides=["mission.robots=2", "mission.limited_detection_share=1.0"])
     for seed in range(50):
