@@ -62,6 +62,44 @@ def test_transport_counts_what_it_hands_to_mavsdk_and_says_when_the_socket_is_em
         transport.close()
 
 
+def test_transport_numbers_the_links_packets_and_mavsdks_in_one_sequence():
+    """The link packs its own messages (setpoints, commands) and MAVSDK sends its own (heartbeats),
+    both as system 245 / component 190: the vehicle, and the lockstep gate, unwrap one sequence per
+    source, so the transport gives every packet the next number (and its checksum again)."""
+    from uav_agent.autopilot.transport import UdpRawTransport
+
+    port = _free_udp_port()
+    transport = UdpRawTransport(RecordingMavsdk(), "127.0.0.1", port)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)   # 260 datagrams in one burst
+    vehicle.bind(("127.0.0.1", 0))
+    vehicle.settimeout(2.0)
+    try:
+        vehicle.sendto(mavlink2.MAVLink(None, 1, 1).heartbeat_encode(2, 12, 0, 0, 4).pack(mavlink2.MAVLink(None, 1, 1)),
+                       ("127.0.0.1", port))       # the vehicle speaks first: now the transport knows its peer
+        deadline = time.monotonic() + 5.0
+        while transport.peer is None and time.monotonic() < deadline:
+            time.sleep(0.001)
+        link_side = mavlink2.MAVLink(None, srcSystem=245, srcComponent=190)
+        mavsdk_side = mavlink2.MAVLink(None, srcSystem=245, srcComponent=190)
+        for _ in range(130):
+            mavsdk_side.seq = 77            # MAVSDK's own counter, unrelated to the link's
+            transport._outgoing(mavsdk_side.heartbeat_encode(18, 8, 0, 0, 4).pack(mavsdk_side))
+            transport.send_packed(link_side.set_position_target_local_ned_encode(
+                0, 1, 1, 1, 2552, 1.0, 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0.5, 0).pack(link_side))
+        parser = mavlink2.MAVLink(None)
+        got = []
+        while len(got) < 260:
+            got += [m for m in parser.parse_buffer(vehicle.recv(65535)) or []]
+        assert [m.get_type() for m in got] == ["HEARTBEAT", "SET_POSITION_TARGET_LOCAL_NED"] * 130
+        assert [m.get_seq() for m in got] == [k % 256 for k in range(260)]   # one sequence, every checksum good
+        assert transport.packets_sent == 260
+        assert got[1].x == 1.0 and got[1].z == -3.0 and got[1].yaw == 0.5
+    finally:
+        vehicle.close()
+        transport.close()
+
+
 def _free_udp_port() -> int:
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     probe.bind(("127.0.0.1", 0))

@@ -30,6 +30,7 @@ from typing import Any, Callable
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
+from pymavlink.dialects.v20 import common as mavlink_common
 
 from . import ranges as ranges_mod
 from .transport import UdpRawTransport, parse_udpin
@@ -157,6 +158,7 @@ class AutopilotLink(abc.ABC):
         self._sysid = 0
         self._own_sysid = 245
         self._own_compid = 190
+        self._packer = mavlink_common.MAVLink(None, srcSystem=self._own_sysid, srcComponent=self._own_compid)
         self._history: collections.deque[Telemetry] = collections.deque(maxlen=_HISTORY)
         # The agent's thread reads the history directly (sample_stamped) while the loop appends to it.
         self._history_lock = threading.Lock()
@@ -720,11 +722,15 @@ class AutopilotLink(abc.ABC):
 
     # ------------------------------------------------------------------ outgoing messages
     def send_message(self, name: str, fields: dict) -> None:
-        """Send one MAVLink message to the autopilot now. MAVSDK queues it and its own thread hands it
-        over a moment later; with a counting transport this returns once it has (the transport holds
-        it in lockstep until the next time request counts it).
+        """Send one MAVLink message to the autopilot now.
 
-        Why wait here: the transport's counts by message id include what MAVSDK sends on its own (its
+        With the link's own transport (``udpin``) the message is packed here (pymavlink) and handed to
+        the transport at once, which numbers it in the one sequence it keeps for everything it sends
+        (and holds it in lockstep until the next time request counts it). Otherwise MavlinkDirect
+        queues it and MAVSDK's thread hands it over a moment later; with a counting transport this
+        then returns once it has.
+
+        Why wait there: the transport's counts by message id include what MAVSDK sends on its own (its
         COMMAND_LONG asking for AUTOPILOT_VERSION at connect, say), so "as many handed as started" was
         true before this message was, and now and then a command left a step late (an arm, an
         OFFBOARD switch, a gimbal configure 0.1 s later in 1 run of 4)."""
@@ -734,6 +740,15 @@ class AutopilotLink(abc.ABC):
         transport = self._transport
         handed_before = transport.handed[msgid] if transport is not None and msgid is not None else None
         body = {"target_system": self._sysid, "target_component": 1, **fields}
+        if transport is not None and msgid is not None:
+            # Through MavlinkDirect it went as JSON to MAVSDK's threads and came back as bytes a moment
+            # later, while this loop waited.
+            entry = mavlink_common.mavlink_map[msgid]
+            values = (body.get(f, 0) for f in entry.fieldnames)
+            # char[] fields go as bytes; None (JSON's stand-in for MAVLink's unset NaN) as NaN again.
+            msg = entry(*(v.encode() if isinstance(v, str) else math.nan if v is None else v for v in values))
+            transport.send_packed(msg.pack(self._packer))
+            return
         self._direct.send_message(MavlinkMessage(name, self._own_sysid, self._own_compid, self._sysid, 1,
                                                  json.dumps(body)))
         if handed_before is not None:

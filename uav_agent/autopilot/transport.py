@@ -4,13 +4,15 @@ Why: the lockstep time master lets a step pass only once the vehicle has applied
 sent before asking for time (DESIGN.md, lockstep traps; flight_sim/mission_host.py's gate). The
 agent tells it how far it got with the ``mavlink_seq`` note: the number of MAVLink packets its
 MAVSDK instance has put on the wire, counted as the vehicle counts them (the 8-bit sequence number
-unwrapped, starting at 0). MAVSDK does not expose that count, but with a raw connection every packet
-it sends passes through :meth:`UdpRawTransport._outgoing`, where the count is kept.
+unwrapped, starting at 0). Every packet leaves through :meth:`UdpRawTransport.send_packed`, where the
+count is kept: MAVSDK's (its raw connection hands them to :meth:`_outgoing`) and the link's own, which
+the link packs itself. Both carry the link's system and component ids, and a receiver unwraps one
+sequence per source, so the transport gives each packet the next number of one sequence.
 
 The same count only means something if no packet reaches the vehicle while it steps: a packet that
 arrives in the middle of a grant is applied at whichever physics frame happens to read it. So while
-the agent waits in the lockstep clock the transport *holds* what MAVSDK sends (its own follow-ups,
-retries, heartbeats, the PX4 setpoint stream) and lets it go at the next step boundary, just before
+the agent waits in the lockstep clock the transport *holds* what is sent (MAVSDK's heartbeats and
+follow-ups, the link's retries and its PX4 setpoint stream) and lets it go at the next step boundary, just before
 the agent's next time request counts it (:meth:`hold` / :meth:`release`, driven by
 ``motion.NotedClock``). Outside lockstep nothing is held.
 
@@ -34,6 +36,7 @@ import fcntl
 import logging
 import select
 import socket
+import struct
 import termios
 import threading
 from typing import Callable, Iterable
@@ -100,6 +103,7 @@ class UdpRawTransport:
         self._handed_cond = threading.Condition(self._lock)   # notified whenever MAVSDK hands a packet over
         self._last_seq: int | None = None
         self._sent = 0
+        self._next_seq = 0         # the sequence number the next packet sent gets
         self._held: list[bytes] | None = None
         self.requests_handed = 0   # REQUEST_IDS packets MAVSDK has handed over (held or sent)
         self.handed = collections.Counter()  # every packet MAVSDK has handed over, by message id
@@ -137,7 +141,18 @@ class UdpRawTransport:
             return self._sent
 
     def _outgoing(self, data: bytes) -> None:
+        # MAVSDK's thread: what MAVSDK sends on its own (heartbeats, its requests at connect), and, for a
+        # link without send_packed, everything.
+        self.send_packed(data)
+
+    def send_packed(self, data: bytes) -> None:
+        """Send MAVLink packets packed elsewhere (the link's own, by pymavlink; MAVSDK's), numbered here.
+
+        One sequence for everything this transport sends: MAVSDK's packets and the link's carry the
+        same system and component ids, and a receiver (and the lockstep gate) unwraps one sequence per
+        source. So each packet gets the next number here, and its checksum again."""
         with self._lock:
+            data = self._renumber(data)
             ids = [m for _, _, m in packet_headers(data)]
             self.handed.update(ids)
             self.requests_handed += sum(1 for m in ids if m in REQUEST_IDS)
@@ -146,6 +161,27 @@ class UdpRawTransport:
             else:
                 self._send(data)
             self._handed_cond.notify_all()
+
+    def _renumber(self, data: bytes) -> bytes:
+        out = bytearray(data)
+        for start, end, _seq, _sysid, msgid in frames(data):
+            if end > len(out):
+                break
+            entry = mavlink_common.mavlink_map.get(msgid)
+            if entry is None:
+                log.warning("MAVLink message %d is not in the common dialect: sent with its own sequence number",
+                            msgid)
+                continue
+            v2 = out[start] == MAVLINK_V2_STX
+            if v2 and out[start + 2] & 0x01:
+                continue   # a signed packet: its signature covers the sequence number
+            seq_at, crc_at = (start + 4, start + 10 + out[start + 1]) if v2 else (start + 2, start + 6 + out[start + 1])
+            out[seq_at] = self._next_seq & 0xFF
+            self._next_seq += 1
+            crc = mavlink_common.x25crc(bytes(out[start + 1:crc_at]))
+            crc.accumulate(struct.pack("B", entry.crc_extra))
+            out[crc_at], out[crc_at + 1] = crc.crc & 0xFF, crc.crc >> 8
+        return bytes(out)
 
     def wait_handed(self, message_id: int, more_than: int, timeout_s: float) -> bool:
         """Wait (wall clock) until MAVSDK has handed over more than ``more_than`` packets of
