@@ -95,6 +95,15 @@ def test_transport_numbers_the_links_packets_and_mavsdks_in_one_sequence():
         assert [m.get_seq() for m in got] == [k % 256 for k in range(260)]   # one sequence, every checksum good
         assert transport.packets_sent == 260
         assert got[1].x == 1.0 and got[1].z == -3.0 and got[1].yaw == 0.5
+        # A message of another dialect (ArduPilot's AHRS): its CRC_EXTRA is found from its own checksum.
+        from pymavlink.dialects.v20 import ardupilotmega
+        other = ardupilotmega.MAVLink(None, srcSystem=245, srcComponent=190)
+        other.seq = 9
+        transport._outgoing(other.ahrs_encode(0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7).pack(other))
+        transport._outgoing(other.ahrs_encode(0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7).pack(other))
+        parser = ardupilotmega.MAVLink(None)
+        more = [m for _ in range(2) for m in parser.parse_buffer(vehicle.recv(65535)) or []]
+        assert [(m.get_type(), m.get_seq()) for m in more] == [("AHRS", 260 % 256), ("AHRS", 261 % 256)]
     finally:
         vehicle.close()
         transport.close()

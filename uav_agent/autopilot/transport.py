@@ -91,6 +91,13 @@ def packet_headers(data: bytes) -> list[tuple[int, int, int]]:
 Decoded = tuple[str | None, int, int, int, dict | None]
 
 
+def _x25(buf, begin: int, end: int, extra: int) -> int:
+    """MAVLink's checksum (X.25) of ``buf[begin:end]`` and the message's CRC_EXTRA byte."""
+    crc = mavlink_common.x25crc(bytes(buf[begin:end]))
+    crc.accumulate(struct.pack("B", extra))
+    return crc.crc
+
+
 class UdpRawTransport:
     def __init__(self, mavsdk_raw, host: str, port: int):
         self._mavsdk = mavsdk_raw
@@ -104,6 +111,7 @@ class UdpRawTransport:
         self._last_seq: int | None = None
         self._sent = 0
         self._next_seq = 0         # the sequence number the next packet sent gets
+        self._crc_extras: dict[int, int | None] = {}   # of messages the common dialect lacks
         self._held: list[bytes] | None = None
         self.requests_handed = 0   # REQUEST_IDS packets MAVSDK has handed over (held or sent)
         self.handed = collections.Counter()  # every packet MAVSDK has handed over, by message id
@@ -167,21 +175,34 @@ class UdpRawTransport:
         for start, end, _seq, _sysid, msgid in frames(data):
             if end > len(out):
                 break
-            entry = mavlink_common.mavlink_map.get(msgid)
-            if entry is None:
-                log.warning("MAVLink message %d is not in the common dialect: sent with its own sequence number",
-                            msgid)
-                continue
             v2 = out[start] == MAVLINK_V2_STX
             if v2 and out[start + 2] & 0x01:
                 continue   # a signed packet: its signature covers the sequence number
             seq_at, crc_at = (start + 4, start + 10 + out[start + 1]) if v2 else (start + 2, start + 6 + out[start + 1])
+            extra = self._crc_extra(msgid, out, start, crc_at)
+            if extra is None:
+                continue
             out[seq_at] = self._next_seq & 0xFF
             self._next_seq += 1
-            crc = mavlink_common.x25crc(bytes(out[start + 1:crc_at]))
-            crc.accumulate(struct.pack("B", entry.crc_extra))
-            out[crc_at], out[crc_at + 1] = crc.crc & 0xFF, crc.crc >> 8
+            crc = _x25(out, start + 1, crc_at, extra)
+            out[crc_at], out[crc_at + 1] = crc & 0xFF, crc >> 8
         return bytes(out)
+
+    def _crc_extra(self, msgid: int, buf: bytearray, start: int, crc_at: int) -> int | None:
+        """The CRC_EXTRA of ``msgid``: from the common dialect, or, for a message it lacks (MAVSDK may
+        speak another dialect's), the one value that gives the packet the checksum it came with."""
+        entry = mavlink_common.mavlink_map.get(msgid)
+        if entry is not None:
+            return entry.crc_extra
+        if msgid in self._crc_extras:
+            return self._crc_extras[msgid]
+        sent = buf[crc_at] | buf[crc_at + 1] << 8
+        found = next((e for e in range(256) if _x25(buf, start + 1, crc_at, e) == sent), None)
+        if found is None:
+            log.warning("MAVLink message %d: no CRC_EXTRA gives its checksum; sent with its own sequence number",
+                        msgid)
+        self._crc_extras[msgid] = found
+        return found
 
     def wait_handed(self, message_id: int, more_than: int, timeout_s: float) -> bool:
         """Wait (wall clock) until MAVSDK has handed over more than ``more_than`` packets of
