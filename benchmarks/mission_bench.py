@@ -71,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
     ap.add_argument("--out", default=None, help="mission folder (default: a temporary one)")
     ap.add_argument("--wall-limit", type=float, default=900.0)
+    ap.add_argument("--no-prefork", dest="prefork", action="store_false",
+                    help="start the RC and the agents as fresh interpreters (d3arc run --no-prefork)")
     args = ap.parse_args(argv)
 
     from d3arc.commands.run import MissionRun
@@ -95,7 +97,8 @@ def main(argv: list[str] | None = None) -> int:
         weights = "untrained stub (no shipped weights)"
 
     progress = io.StringIO()
-    run = MissionRun(config, out, wall_limit_s=args.wall_limit, env=env, stdout=progress, stderr=progress)
+    run = MissionRun(config, out, wall_limit_s=args.wall_limit, env=env, stdout=progress, stderr=progress,
+                     prefork=args.prefork)
     cpu: dict[str, float] = {}
     done = threading.Event()
 
@@ -105,6 +108,10 @@ def main(argv: list[str] | None = None) -> int:
             for role in run.roles:
                 if role.process is not None and role.process.poll() is None:
                     cpu[role.name] = max(cpu.get(role.name, 0.0), groups.get(role.process.pid, 0.0))
+            launcher = run.supervisor.launcher if run.supervisor is not None else None
+            if launcher is not None:
+                # The imports the forked roles did not have to do (d3arc.prefork).
+                cpu["role-launcher"] = max(cpu.get("role-launcher", 0.0), groups.get(launcher.pid, 0.0))
             done.wait(0.5)
 
     sampler = threading.Thread(target=sample, daemon=True)

@@ -16,17 +16,23 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, TextIO
+from typing import TYPE_CHECKING, Callable, TextIO
+
+if TYPE_CHECKING:
+    from d3arc.prefork import ForkedProcess, Launcher
 
 
 @dataclass
 class Role:
-    """One process of the mission. ``essential``: the mission cannot go on without it."""
+    """One process of the mission. ``essential``: the mission cannot go on without it. ``preloaded``:
+    it may be forked from the supervisor's launcher (``d3arc.prefork``) when there is one; its argv is
+    then ``[python, "-m", module, arg...]``."""
 
     name: str
     argv: list[str]
     essential: bool = True
-    process: subprocess.Popen | None = field(default=None, repr=False)
+    preloaded: bool = False
+    process: "subprocess.Popen | ForkedProcess | None" = field(default=None, repr=False)
     log_path: Path | None = None
     reported_dead: bool = False
 
@@ -51,19 +57,33 @@ def exit_text(returncode: int) -> str:
 class Supervisor:
     """Start roles, watch them, stop them all. Use as a context manager so nothing outlives it."""
 
-    def __init__(self, log_dir: Path, *, out: TextIO = sys.stderr, env: dict[str, str] | None = None):
+    def __init__(self, log_dir: Path, *, out: TextIO = sys.stderr, env: dict[str, str] | None = None,
+                 preload_python: str | None = None):
         self.log_dir = log_dir
         self.out = out
         self.env = {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}
         self.roles: list[Role] = []
+        self.launcher: Launcher | None = None
+        if preload_python:
+            from d3arc import prefork
+            # Started now so that its imports run while the caller starts the other roles.
+            self.launcher = prefork.Launcher(preload_python, self.env)
 
     def start(self, role: Role) -> Role:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         role.log_path = self.log_dir / f"{role.name}.log"
-        log = open(role.log_path, "wb")
-        role.process = subprocess.Popen(role.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                        env=self.env, start_new_session=True)
-        log.close()
+        role.process = None
+        if role.preloaded and self.launcher is not None and role.argv[:2] == [self.launcher.python, "-m"]:
+            try:
+                role.process = self.launcher.spawn(role.argv[2:], self.env, role.log_path)
+            except RuntimeError as e:
+                print(f"[d3arc] {e}; starting {role.name} and the rest as fresh interpreters", file=self.out)
+                self.launcher.close()
+                self.launcher = None
+        if role.process is None:
+            with open(role.log_path, "wb") as log:
+                role.process = subprocess.Popen(role.argv, stdout=log, stderr=subprocess.STDOUT,
+                                                stdin=subprocess.DEVNULL, env=self.env, start_new_session=True)
         self.roles.append(role)
         return role
 
@@ -103,8 +123,14 @@ class Supervisor:
     def __enter__(self) -> "Supervisor":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def close(self) -> None:
+        """Stop every role, then the launcher (which reports its roles' exits until they are gone)."""
         self.stop_all()
+        if self.launcher is not None:
+            self.launcher.close()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 class JsonlFollower:

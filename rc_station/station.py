@@ -119,10 +119,13 @@ class RcStation:
                 delivery = self.clock.wait_for(None, max(0.0, wait))
                 if delivery is not None:
                     self._handle(delivery)
-                self._drain_lost()
+                # The stop first: the agents leave on the same stop, and their presence going away
+                # may reach this loop in the same wait; the mission ended because it was stopped.
                 if self._stop_requested and not self.core.ended:
                     self.core.end(self.clock.now(), "stopped")
                     self._announce_end()
+                if not self.core.ended:
+                    self._drain_lost()
                 if not self.core.ended:
                     self._execute(self.core.on_time(self.clock.now()))
             # One more clock call before the caller leaves the lockstep: it tells the time master how many

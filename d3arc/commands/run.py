@@ -102,14 +102,16 @@ def role_commands(config, scenario: Path, out: Path, ports: dict[str, int], *, m
                               "--scenario", str(scenario), "--flavour", flavour, "--zenoh-port", str(ports["zenoh"]),
                               "--base-port", str(ports["base"]), "--listen-port", str(ports["listen"]),
                               "--gcs-port", "0", "--tlog-dir", str(out), *(["--spawn", spawn] if spawn else [])])
+    # The RC and the agents load the CNNs (torch): they may be forked from a launcher that imported it
+    # once. flight-sim needs no torch and starts on its own at once.
     rc = Role("rc-station", [python, "-m", "rc_station.cli", "--scenario", str(scenario), "--out", str(out),
-                             "--port", str(ports["zenoh"]), "--models", models])
+                             "--port", str(ports["zenoh"]), "--models", models], preloaded=True)
     xyz = ",".join(f"{c:.3f}" for c in rc_position)
     agents = [Role(f"uav-agent-{i}", [python, "-m", "uav_agent.cli", "--id", str(i), "--scenario", str(scenario),
                                       "--flavour", flavour, "--zenoh-port", str(ports["zenoh"]),
                                       "--autopilot", f"udpin://127.0.0.1:{ports['base'] + i}",
                                       "--sysid", str(i + 1), f"--rc-position={xyz}", "--models", models],
-                   essential=False)
+                   essential=False, preloaded=True)
               for i in range(n)]
     return [sim, rc, *agents]
 
@@ -283,7 +285,7 @@ class MissionRun:
 
     def __init__(self, config, out: Path, *, models: str = "models", flavour: str = "px4",
                  wall_limit_s: float | None = None, spawn: str | None = None, stdout=sys.stdout,
-                 stderr=sys.stderr, python: str = sys.executable, env: dict | None = None):
+                 stderr=sys.stderr, python: str = sys.executable, env: dict | None = None, prefork: bool = True):
         self.config, self.out = config, out
         self.spawn = spawn
         self.roles: list[Role] = []
@@ -291,6 +293,8 @@ class MissionRun:
         self.models, self.flavour = models, flavour
         self.stdout, self.stderr = stdout, stderr
         self.python, self.env = python, env or {}
+        self.prefork = prefork
+        self.supervisor: Supervisor | None = None
         self.summary: dict | None = None
         self.wall_s = 0.0
         self.ports: dict[str, int] = {}
@@ -349,7 +353,9 @@ class MissionRun:
         self._say(f"mission {cfg.mission.name!r}, {cfg.mission.robots} robots, strategy {cfg.mission.strategy}, "
                   f"seed {cfg.mission.seed} -> {out}/ (Zenoh port {self.ports['zenoh']}, MAVLink udp "
                   f"{self.ports['base']}+i / {self.ports['listen']}+i, base station {_xyz(bs)})")
-        with Supervisor(out / "logs", out=self.stderr, env=env) as sup:
+        with Supervisor(out / "logs", out=self.stderr, env=env,
+                        preload_python=self.python if self.prefork else None) as sup:
+            self.supervisor = sup
             try:
                 # All at once: the roles' start-up (Python, torch, the CNNs) is CPU work that fills the
                 # second core while flight-sim builds its world; their Zenoh clients wait for its router
@@ -370,7 +376,7 @@ class MissionRun:
                 self.wall_s = time.monotonic() - wall0
                 for rec in follower.read():
                     progress.feed(rec)
-                sup.stop_all()
+                sup.close()
                 if self._clock is not None:
                     self._clock.close()
                 if self._session is not None:
@@ -512,7 +518,7 @@ def _run(args: argparse.Namespace) -> int:
     config = load(args.scenario, args.overrides)
     out = Path(args.out) if args.out else default_out(config)
     return MissionRun(config, out, models=args.models, flavour=args.flavour, wall_limit_s=args.wall_limit,
-                      spawn=args.spawn).run()
+                      spawn=args.spawn, prefork=args.prefork).run()
 
 
 def register(sub) -> None:
@@ -528,4 +534,7 @@ def register(sub) -> None:
                    help="where the vehicles stand at the start, world ENU metres (default: near the base station)")
     p.add_argument("--wall-limit", type=float, default=None, metavar="S",
                    help="give up after S wall seconds (the RC is asked to stop and write its summary; exit 1)")
+    p.add_argument("--no-prefork", dest="prefork", action="store_false",
+                   help="start the RC and the agents as fresh interpreters, each importing torch itself, instead "
+                        "of forking them from one launcher that imported it once (d3arc.prefork)")
     p.set_defaults(func=_run)
