@@ -29,6 +29,8 @@ from .sensors.lidar import down_world, scan_world
 log = logging.getLogger("flight_sim")
 
 DT = 1.0 / 200.0
+# At most this many frames' packets wait for a datagram on a long step_until (100 ms simulated).
+TX_FRAMES = 20
 VEHICLE_RADIUS_M = 0.3    # rotor tips of an Iris-class frame from its centre
 
 
@@ -131,9 +133,10 @@ class Simulation:
                     log.debug("keepalive: %s", e)
 
     # -- the step loop ---------------------------------------------------------------------------
-    def step(self) -> None:
-        # What a frame sends goes out at its end, in order and several packets to a datagram: a
-        # sendto per packet was most of the link's cost. The step returns after all of it has left.
+    def step(self, flush: bool = True) -> None:
+        """One physics frame. What it sends is queued, in order and several packets to a datagram (a
+        sendto per packet was most of the link's cost), and leaves at its end; with ``flush=False`` it
+        waits for a later frame's flush (``step_until``)."""
         endpoints = self.endpoints
         for ep in endpoints:
             ep.hold()
@@ -150,8 +153,9 @@ class Simulation:
                     self._next_lidar = self.t + self._lidar_period
                 self._cast_lidar()
         finally:
-            for ep in endpoints:
-                ep.flush()
+            if flush:
+                for ep in endpoints:
+                    ep.flush()
 
     def _check_collisions(self) -> None:
         """Two airframes closer than two body radii have hit each other: both crash."""
@@ -170,9 +174,19 @@ class Simulation:
                         v.commander.crash(self.t, f"collision with vehicle {other.sysid}")
 
     def step_until(self, t_sim: float) -> None:
-        """Run physics, autopilots and MAVLink I/O in whole frames until the clock reaches t_sim."""
-        while self.t + 0.5 * self.dt < t_sim:
-            self.step()
+        """Run physics, autopilots and MAVLink I/O in whole frames until the clock reaches t_sim.
+
+        What the frames send leaves when the call returns, and every ``TX_FRAMES`` frames on a long
+        call. Nobody on the wire can tell: a lockstep client's time cannot pass t_sim before the call
+        returns, the packets carry the times they were made at, and the call takes a few milliseconds
+        of wall time. One datagram burst per call instead of one per frame is a fraction of the
+        sendto calls here and of the wake-ups of every client's receive thread."""
+        try:
+            while self.t + 0.5 * self.dt < t_sim:
+                self.step(flush=self._frame % TX_FRAMES == TX_FRAMES - 1)
+        finally:
+            for ep in self.endpoints:
+                ep.flush()
 
     def _cast_lidar(self) -> None:
         want = [(v, pose) for v in self.vehicles if (pose := v.lidar_pose()) is not None]
