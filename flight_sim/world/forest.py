@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import ray_samples
+from .kernels import sector_scan
 
 
 @dataclass(frozen=True)
@@ -133,15 +134,6 @@ class Forest:
         return float(np.maximum(crown, trunk).max())
 
     # -- level sector scans (LiDAR) -----------------------------------------------------------------
-    def slice_radii(self, k: np.ndarray, z: float) -> np.ndarray:
-        """Radius of trees ``k``'s horizontal cross-section at height ``z`` (0 where the plane misses
-        them): the trunk, over the same height span as :meth:`raycast` gives it, and the crown cone."""
-        z0, H, cb = self.z[k], self.height[k], self.crown_base[k]
-        trunk = np.where((z >= z0 - 1.0) & (z <= z0 + cb + 0.5), self.trunk_radius[k], 0.0)
-        in_crown = (z >= z0 + cb) & (z <= z0 + H)
-        crown = np.where(in_crown, self.crown_radius[k] * (z0 + H - z) / np.maximum(H - cb, 1e-6), 0.0)
-        return np.maximum(trunk, crown)
-
     def sector_distances(self, x: float, y: float, z: float, headings_deg: np.ndarray, half_width_deg: float,
                          max_range: float, elevations_deg=(0.0,)) -> np.ndarray:
         """Horizontal distance from (x, y, z) to the nearest tree surface within each sector that the
@@ -161,41 +153,10 @@ class Forest:
         heads = np.radians(np.asarray(headings_deg, np.float64))
         out = np.full(len(heads), np.inf)
         k = self.near_point(x, y, max_range + float(self.crown_radius.max(initial=0.0)) + 1.0)
-        if k.size == 0:
-            return out
-        D = np.hypot(self.x[k] - x, self.y[k] - y)
-        r = np.zeros(len(k))
-        for e in elevations_deg:
-            e = float(e)
-            if e == 0.0:
-                layer = self.slice_radii(k, z)
-            else:
-                rise = math.tan(math.radians(e))
-                layer = self.slice_radii(k, z + rise * D)
-                layer = self.slice_radii(k, z + rise * np.maximum(D - layer, 0.0))
-            # Beyond the beams' reach the layer sees nothing of the tree.
-            layer = np.where(D - layer <= max_range * math.cos(math.radians(e)), layer, 0.0)
-            np.maximum(r, layer, out=r)
-        keep = r > 0
-        k, r, D = k[keep], r[keep], D[keep]
-        if k.size == 0:
-            return out
-        theta = np.arctan2(self.x[k] - x, self.y[k] - y)             # NED heading of each disc's centre
-        half = math.radians(half_width_deg)
-        # Signed angle from each sector's centre to each disc's centre, in (-pi, pi]: (sectors, discs).
-        delta = np.angle(np.exp(1j * (theta[None, :] - heads[:, None])))
-        inside = np.abs(delta) <= half
-        # Off-centre: the nearer edge of the sector, at angle |delta| - half from the disc's centre.
-        off = np.maximum(np.abs(delta) - half, 0.0)
-        proj = D[None, :] * np.cos(off)
-        perp2 = (D[None, :] * np.sin(off)) ** 2
-        r2 = (r * r)[None, :]
-        with np.errstate(invalid="ignore"):
-            edge = np.where((perp2 <= r2) & (proj > 0), proj - np.sqrt(np.maximum(r2 - perp2, 0.0)), np.inf)
-        dist = np.where(inside, np.broadcast_to(D - r, inside.shape), edge)
-        dist = np.where(D[None, :] <= r[None, :], 0.0, dist)          # the sensor is inside the disc
-        out = dist.min(axis=1)
-        out[out > max_range] = np.inf
+        if k.size:
+            sector_scan(float(x), float(y), float(z), heads, math.radians(half_width_deg), float(max_range),
+                        np.radians(np.asarray(elevations_deg, np.float64)), k, self.x, self.y, self.z,
+                        self.height, self.crown_base, self.crown_radius, self.trunk_radius, out)
         return out
 
     # -- ray intersection ----------------------------------------------------------------------------

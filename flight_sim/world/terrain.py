@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from .geometry import ray_samples
+from .kernels import march
 
 
 def _smooth_noise(rng: np.random.Generator, n: int, cell: int) -> np.ndarray:
@@ -185,8 +186,8 @@ class Terrain:
         minimum step is refined by bisection. ``t_start`` lets a caller that knows the ray is clear up
         to some distance (a coarser pass) begin there.
         """
-        o = np.asarray(origins, np.float64).reshape(-1, 3)
-        d = np.asarray(dirs, np.float64).reshape(-1, 3)
+        o = np.ascontiguousarray(np.asarray(origins, np.float64).reshape(-1, 3))
+        d = np.ascontiguousarray(np.asarray(dirs, np.float64).reshape(-1, 3))
         n = len(o)
         max_t = np.broadcast_to(np.asarray(max_t, np.float64), (n,)).copy()
         clear = np.zeros(n, bool)
@@ -205,70 +206,10 @@ class Terrain:
         never = (above & ~down) | (self.lipschitz * a_all - d[:, 2] <= 0) & (o[:, 2] > self.height(o[:, 0], o[:, 1]))
         never |= clear
         result = np.full(n, np.inf)
-        t_prev = t0.copy()
-        t_last = t0.copy()
         idx = np.nonzero(~never & (t0 <= max_t))[0]
-        # Working state in grid units (x, y) and metres (z), compacted as rays finish.
-        inv = 1.0 / self.spacing
-        gx = ((o[idx, 0] - self.x0) * inv).astype(np.float32)
-        gy = ((o[idx, 1] - self.y0) * inv).astype(np.float32)
-        oz = o[idx, 2].astype(np.float32)
-        dxg = (d[idx, 0] * inv).astype(np.float32)
-        dyg = (d[idx, 1] * inv).astype(np.float32)
-        dz = d[idx, 2].astype(np.float32)
-        a = a_all[idx].astype(np.float32)
-        t = t0[idx].astype(np.float32)
-        tp = t.copy()
-        tmax = max_t[idx].astype(np.float32)
-        ny, nx = self.heights.shape
-        span = np.float32(2 * self._block_m)
-        hmax = np.float32(self.h_max)
-        smax = (span / np.maximum(a, 1e-3)).astype(np.float32)
-        for _ in range(max_iter):
-            if idx.size == 0:
-                break
-            px = gx + t * dxg
-            py = gy + t * dyg
-            hs = remap_points(self._height_slope, px, py)
-            c = oz + t * dz - hs[:, 0]
-            ra = hs[:, 1] * a - dz
-            hit = c <= 0.02 + 0.0005 * t
-            out = (px < 0) | (px > nx - 1) | (py < 0) | (py > ny - 1) | (t > tmax)
-            out |= (dz >= 0) & (c + hs[:, 0] > hmax)
-            done = hit | out
-            if done.any():
-                hidx = idx[hit]
-                result[hidx] = np.where(c[hit] < 0, -1.0, t[hit])  # -1 marks "needs bisection"
-                t_prev[hidx] = tp[hit]
-                t_last[hidx] = t[hit]
-                keep = ~done
-                idx = idx[keep]
-                gx, gy, oz, dxg, dyg, dz, a, t, tmax, c, ra, smax = (
-                    v[keep] for v in (gx, gy, oz, dxg, dyg, dz, a, t, tmax, c, ra, smax))
-            # A ray that climbs faster than the slope bound (ra <= 0) gets a huge step, capped below.
-            step = c / np.maximum(ra, np.float32(1e-9))
-            step *= np.float32(0.95)
-            np.minimum(step, smax, out=step)
-            np.maximum(step, abs_step + rel_step * t, out=step)
-            tp = t
-            t = t + step
         if idx.size:
-            t_last[idx] = t
-            t_prev[idx] = tp
-            self._finish_by_sampling(o, d, t_last, t_prev, max_t, idx, result, abs_step)
-        # Rays that crossed below the surface on a minimum step: bisect between the last two samples.
-        cross = np.nonzero(result < 0)[0]
-        if cross.size:
-            lo, hi = t_prev[cross].copy(), t_last[cross].copy()
-            oc, dc = o[cross], d[cross]
-            for _ in range(10):
-                mid = 0.5 * (lo + hi)
-                p = oc + mid[:, None] * dc
-                below = p[:, 2] - self.lookup32(p[:, 0], p[:, 1]) <= 0
-                hi = np.where(below, mid, hi)
-                lo = np.where(below, lo, mid)
-            result[cross] = hi
-        result[result > max_t] = np.inf
+            march(self._height_slope, self.x0, self.y0, self.spacing, self.h_max, o, d, t0, max_t, idx,
+                  float(abs_step), float(rel_step), int(max_iter), 2.0 * self._block_m, result)
         return result
 
     # Rays up to this long (LiDAR beams) are first checked for clearing all ground near them; longer
@@ -285,16 +226,3 @@ class Terrain:
         by = np.clip((o[ray, 1] + s * d[ray, 1] - self.y0) // self._block_m, 0, nby - 1).astype(np.int64)
         top = np.maximum.reduceat(self._block_top[by, bx], first)
         return np.minimum(o[:, 2], o[:, 2] + L * d[:, 2]) > top + 1.0
-
-    def _finish_by_sampling(self, o, d, t, t_prev, max_t, active, result, step) -> None:
-        """Rays the marcher did not settle (grazing a cliff): dense samples from where they stopped."""
-        step = max(step, 0.1)
-        for i in active:
-            s = np.arange(t[i], max_t[i] + step, step)
-            p = o[i] + s[:, None] * d[i]
-            below = np.nonzero(p[:, 2] - self.lookup32(p[:, 0], p[:, 1]) <= 0)[0]
-            if below.size:
-                k = below[0]
-                t_prev[i] = s[k - 1] if k else t_prev[i]
-                t[i] = s[k]
-                result[i] = -1.0
