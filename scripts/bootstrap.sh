@@ -19,7 +19,7 @@ if [ "$(cat "$STAMP" 2>/dev/null)" != "$WANT" ]; then
   "$VENV/bin/pip" install --quiet --disable-pip-version-check -e "$ROOT[test]"
   # The world's compiled loops (numba), into their cache beside the source, once rather than in the
   # first mission's start-up.
-  "$VENV/bin/python" -m flight_sim.world.kernels
+  "$VENV/bin/python" -c "from flight_sim.world.kernels import compile_all; compile_all()"
   echo "$WANT" > "$STAMP"
 fi
 export PATH="$VENV/bin:$PATH"

@@ -157,8 +157,8 @@ def sector_scan(x, y, z, headings_rad, half_width_rad, max_range, elevations_rad
 
 
 def compile_all() -> None:
-    """Compile (or load from the cache) every kernel: ``python -m flight_sim.world.kernels`` does it once
-    at install, so that the first mission does not spend its start-up on it."""
+    """Compile (or load from the cache) every kernel: ``scripts/bootstrap.sh`` calls it once at install, so
+    that the first mission does not spend its start-up on it."""
     grid = np.zeros((4, 4, 2), np.float32)
     one = np.zeros(1)
     march(grid, 0.0, 0.0, 1.0, 1.0, np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), one, np.ones(1),
@@ -166,7 +166,3 @@ def compile_all() -> None:
     tree = np.ones(1)
     sector_scan(0.0, 0.0, 1.0, np.zeros(36), 0.1, 40.0, np.zeros(1), np.zeros(1, np.int64), tree, tree, one, tree,
                 one, tree, tree, np.full(36, np.inf))
-
-
-if __name__ == "__main__":
-    compile_all()
