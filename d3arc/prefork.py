@@ -6,7 +6,10 @@ status or signal. Only its parent differs: a *launcher* (``python -m d3arc.prefo
 the modules every role of a mission needs and that take long to import (torch and the detectors:
 0.7 s of CPU each time on this machine, four times per mission, while the machine's two cores also
 build flight-sim's world), then forks one child per role asked for. The children share those
-imports' memory until they write to it.
+imports' memory until they write to it. A role ends as an interpreter does: Ctrl-C (SIGINT) is a
+KeyboardInterrupt, and at its end the non-daemon threads are joined and the exit hooks run (Zenoh
+sessions close there). The launcher runs with the environment its roles get, so what the preloaded
+modules read from it at import (sitecustomize, OMP_NUM_THREADS for torch) is what a fresh role reads.
 
 Safe to fork: the launcher runs one thread and imports nothing that starts threads (not Zenoh, not
 MAVSDK: the roles import those themselves); torch has run no operation, so it has no thread pool yet.
@@ -76,8 +79,15 @@ def _spawn(request: dict, out: int, stdin: int, children: set[int]) -> None:
         code = 1
         try:
             code = _become_role(request, (out, stdin))
-        finally:
-            os._exit(code)
+        except KeyboardInterrupt:
+            raise         # the interpreter ends on it as python -m does (killed by SIGINT)
+        except BaseException:
+            import traceback
+            traceback.print_exc()
+        # The role ends as under ``python -m``: SystemExit unwinds to the interpreter, which runs
+        # threading's exit hooks (comms.session closes its Zenoh sessions there, flushing what was
+        # put), joins the non-daemon threads, runs atexit and flushes its streams.
+        raise SystemExit(code)
     children.add(pid)
     _say(out, {"pid": pid})
 
@@ -99,7 +109,9 @@ def _become_role(request: dict, launcher_fds: tuple[int, ...]) -> int:
     sys.stderr = open(2, "w", buffering=1, closefd=False)
     os.environ.clear()
     os.environ.update(request["env"])
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD):
+    # An interpreter's own: Ctrl-C (and d3arc run's first stop signal) is a KeyboardInterrupt.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    for sig in (signal.SIGTERM, signal.SIGCHLD):
         signal.signal(sig, signal.SIG_DFL)
     if request.get("cwd"):
         os.chdir(request["cwd"])
@@ -112,17 +124,10 @@ def _become_role(request: dict, launcher_fds: tuple[int, ...]) -> int:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
         if not isinstance(exc.code, (int, type(None))):
             print(exc.code, file=sys.stderr)
-    except KeyboardInterrupt:
-        code = 130
-    except BaseException:
+    except Exception:
         import traceback
         traceback.print_exc()
         code = 1
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except Exception:
-            pass
     return code
 
 

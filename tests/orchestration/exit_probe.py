@@ -12,3 +12,9 @@ if what == "message":
     sys.exit("a role's own error message")
 if what == "sleep":
     time.sleep(60)
+if what == "finalize":
+    import atexit
+    import threading
+
+    atexit.register(lambda: print("atexit ran", flush=True))
+    threading.Thread(target=lambda: (time.sleep(0.3), print("thread finished", flush=True))).start()

@@ -54,6 +54,18 @@ def test_exit_statuses_signals_and_tracebacks_come_back(tmp_path, launcher):
     assert sleeper.poll() is None
     os.killpg(sleeper.pid, signal.SIGKILL)       # its own process group, as a Popen role's
     assert sleeper.wait(timeout=30) == -signal.SIGKILL
+    interrupted = start("sleep", "interrupted")
+    time.sleep(0.3)
+    os.killpg(interrupted.pid, signal.SIGINT)    # a KeyboardInterrupt, as in any interpreter
+    assert interrupted.wait(timeout=30) == -signal.SIGINT
+    assert "KeyboardInterrupt" in (tmp_path / "interrupted.log").read_text()
+
+
+def test_a_role_ends_as_an_interpreter_does(tmp_path, launcher):
+    """Its non-daemon threads are joined and its atexit hooks run (Zenoh sessions close there)."""
+    proc = launcher.spawn(["tests.orchestration.exit_probe", "finalize"], ENV, tmp_path / "f.log", cwd=str(ROOT))
+    assert proc.wait(timeout=30) == 0
+    assert (tmp_path / "f.log").read_text().splitlines()[-2:] == ["thread finished", "atexit ran"]
 
 
 def test_an_unknown_module_fails_as_python_m_would(tmp_path, launcher):
