@@ -33,12 +33,17 @@ import threading
 import time
 from pathlib import Path
 
+import setproctitle
+
 PRELOAD = ("numpy", "cv2", "torch", "detectors", "pymavlink.dialects.v20.common")
 READY_WALL_S = 60.0
 
 
 # ------------------------------------------------------------------------------------------ the launcher
 def _serve() -> int:
+    # Set once here, before any fork or change to the environment: it claims the room its children
+    # need for their own titles.
+    setproctitle.setproctitle(f"{sys.executable} -m d3arc.prefork (role launcher)")
     for module in PRELOAD:
         __import__(module)
     # The roles' Ctrl-C comes from d3arc run (they are in their own sessions); the launcher ends
@@ -96,6 +101,8 @@ def _become_role(request: dict, launcher_fds: tuple[int, ...]) -> int:
     import runpy
 
     os.setsid()
+    # What ps, top and pgrep -f show: the command a fresh interpreter of the role would have had.
+    setproctitle.setproctitle(" ".join([sys.executable, "-m", *request["argv"]]))
     log = os.open(request["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     null = os.open(os.devnull, os.O_RDONLY)
     os.dup2(null, 0)

@@ -52,6 +52,8 @@ def test_exit_statuses_signals_and_tracebacks_come_back(tmp_path, launcher):
     sleeper = start("sleep", "sleep")
     time.sleep(0.3)
     assert sleeper.poll() is None
+    with open(f"/proc/{sleeper.pid}/cmdline", "rb") as f:     # what ps and pgrep -f show
+        assert f.read().rstrip(b"\0") == f"{sys.executable} -m tests.orchestration.exit_probe sleep".encode()
     os.killpg(sleeper.pid, signal.SIGKILL)       # its own process group, as a Popen role's
     assert sleeper.wait(timeout=30) == -signal.SIGKILL
     interrupted = start("sleep", "interrupted")
