@@ -408,8 +408,9 @@ def fly(vehicle: Vehicle, target_ned: tuple[float, float, float], yaw_deg: float
         guard = safety_distance_m + stopping_distance_m(math.hypot(sample.v_north_m_s, sample.v_east_m_s),
                                                         brake_m_s2, latency_s)
         guard_vertical = safety_distance_m + stopping_distance_m(abs(sample.v_down_m_s), brake_down_m_s2, latency_s)
-        readings = [r for r in widen(vehicle.ranges().readings, sector_half_fov_deg)
-                    if _ends_within(r, remaining, yaw_now, safety_distance_m)]
+        # Widened after the cut (which does not depend on a reading's width): most readings are far.
+        near = [r for r in vehicle.ranges().readings if _ends_within(r, remaining, yaw_now, safety_distance_m)]
+        readings = widen(near, sector_half_fov_deg)
         check = check_motion(remaining, yaw_now, readings, guard, guard_vertical)
         if check.suppressed and check.suppressed_m > arrive_m:
             goal = _add(sample.position, check.allowed)
