@@ -86,3 +86,27 @@ def test_packet_headers_for_the_lockstep_counts():
     v1 = mavlink1.MAVLink(None, srcSystem=3, srcComponent=1)
     v1.seq = 7
     assert packet_headers(hb + v1.heartbeat_encode(2, 12, 0, 0, 4).pack(v1)) == [(1, 245, 0), (7, 3, 0)]
+
+
+def test_the_link_reads_obstacle_messages_when_asked_as_if_on_arrival():
+    """The link turns OBSTACLE_DISTANCE messages into readings only when its ranges are asked for;
+    what it then holds is what applying each message on arrival gives (a slot the newest leaves
+    unused keeps the last value another message gave it), also past the bound on unread messages."""
+    from uav_agent.autopilot.px4 import Px4Link
+
+    import asyncio
+
+    link = Px4Link("udpin://127.0.0.1:14540")
+    link._new_ranges = asyncio.Event()            # what connect() sets up
+    expected = {}
+    for k in range(20):
+        distances = [100 + k + i for i in range(72)]
+        if k % 3:
+            distances[k] = UINT16_MAX            # a slot this message leaves unused
+        msg = od(distances=distances, time_usec=1_000_000 * (k + 1), increment_f=5.0)
+        link._yaw_deg = 10.0 * k
+        link._on_obstacle_distance(1, msg)
+        expected.update({r.sensor_id: r for r in from_obstacle_distance(msg, yaw_deg=10.0 * k)})
+        if k in (2, 19):
+            got = {r.sensor_id: r for r in link.obstacle_ranges().readings}
+            assert got == expected

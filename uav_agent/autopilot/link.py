@@ -68,6 +68,7 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+OBSTACLE_PENDING_MAX = 16  # OBSTACLE_DISTANCE messages kept unread before they are applied anyway
 HANDOVER_WALL_S = 0.5    # wall seconds MAVSDK may take to hand a queued message to the transport
 MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
 MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
@@ -191,6 +192,11 @@ class AutopilotLink(abc.ABC):
         self._speed_baseline: dict[str, float] | None = None
         self._heartbeat_wall = 0.0
         self._ranges: dict[int, RangeReading] = {}
+        # OBSTACLE_DISTANCE messages not yet turned into readings, oldest first, with the yaw each came
+        # at: built when the ranges are asked for (a check every LiDAR period in flight, none while
+        # the robot senses or computes), 36 readings a message.
+        self._obstacle_pending: list[tuple[dict, float]] = []
+        self._ranges_lock = threading.Lock()
         self._status_texts: collections.deque[str] = collections.deque(maxlen=20)
         self._on_sample: list[Callable[[Telemetry], None]] = []
 
@@ -514,14 +520,34 @@ class AutopilotLink(abc.ABC):
     def _on_distance_sensor(self, _compid: int, f: dict) -> None:
         reading = ranges_mod.from_distance_sensor(f, default_half_fov_deg=self.default_half_fov_deg)
         if reading is not None:
-            self._ranges[reading.sensor_id] = reading
+            with self._ranges_lock:
+                self._ranges[reading.sensor_id] = reading
             self._ranges_changed()
 
     def _on_obstacle_distance(self, _compid: int, f: dict) -> None:
         yaw = self._yaw_deg if math.isfinite(self._yaw_deg) else 0.0
-        for reading in ranges_mod.from_obstacle_distance(f, yaw_deg=yaw):
-            self._ranges[reading.sensor_id] = reading
+        with self._ranges_lock:
+            self._obstacle_pending.append((f, yaw))
+            if len(self._obstacle_pending) > OBSTACLE_PENDING_MAX:
+                # Nobody has asked for a while (on the ground, holding): apply them, to bound the list.
+                self._apply_pending_obstacles()
         self._ranges_changed()
+
+    def _current_readings(self) -> tuple[RangeReading, ...]:
+        """Every sensor's newest reading, the pending OBSTACLE_DISTANCE messages applied as if each had
+        been on arrival: newest first, each filling only the slots no newer message used."""
+        with self._ranges_lock:
+            self._apply_pending_obstacles()
+            return tuple(self._ranges.values())
+
+    def _apply_pending_obstacles(self) -> None:
+        pending, self._obstacle_pending = self._obstacle_pending, []
+        filled: set[int] = set()
+        for f, yaw in reversed(pending):
+            for reading in ranges_mod.from_obstacle_distance(f, yaw_deg=yaw):
+                if reading.sensor_id not in filled:
+                    filled.add(reading.sensor_id)
+                    self._ranges[reading.sensor_id] = reading
 
     def _ranges_changed(self) -> None:
         self._new_ranges.set()
@@ -693,8 +719,7 @@ class AutopilotLink(abc.ABC):
 
     def obstacle_ranges(self) -> ObstacleRanges:
         """The newest reading of every range sensor heard so far."""
-        # tuple() first: the agent's thread may call this while the loop updates the readings.
-        readings = tuple(sorted(tuple(self._ranges.values()), key=lambda r: r.sensor_id))
+        readings = tuple(sorted(self._current_readings(), key=lambda r: r.sensor_id))
         stamp = min((r.time_boot_ms for r in readings), default=0)
         return ObstacleRanges(stamp, readings)
 
