@@ -157,7 +157,8 @@ class Agent:
                     log.info("the RC is %s", "back" if self._rc_was_gone else "here")
                 self.rc_present.set()
             elif self.rc_present.is_set():
-                log.warning("the RC is gone: holding position until it comes back")
+                if not self.ended.is_set():    # at the mission's end the RC leaves, as it should
+                    log.warning("the RC is gone: holding position until it comes back")
                 self._rc_was_gone = True
                 self.rc_present.clear()
 

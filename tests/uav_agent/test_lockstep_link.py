@@ -338,3 +338,24 @@ def test_a_wait_for_the_vehicle_says_so_while_it_waits_and_answers_are_counted()
         return waiting, since_then, after, link.answers_heard() - heard
 
     assert asyncio.run(scenario()) == (True, False, False, 1)
+
+
+def test_a_closed_link_drops_what_was_queued_and_refuses_to_send():
+    """Telemetry queued before close() is not dispatched after it (its hooks would answer on a link
+    that is gone: a setpoint stream once raised in every agent at the mission's end), and a send
+    says the link is closed."""
+    from uav_agent.autopilot.types import AutopilotError
+
+    async def scenario():
+        link = _offline_link()
+        _sample(link, 1000, 5.0)
+        dispatched = []
+        link._dispatch = lambda *item: dispatched.append(item)
+        link._incoming.append(("LOCAL_POSITION_NED", link._sysid, 1, {"time_boot_ms": 1100}))
+        await link.close()
+        link._drain()
+        with pytest.raises(AutopilotError, match="closed"):
+            link.send_message("SET_POSITION_TARGET_LOCAL_NED", {"time_boot_ms": 0})
+        return dispatched
+
+    assert asyncio.run(scenario()) == []

@@ -312,6 +312,8 @@ class AutopilotLink(abc.ABC):
         with self._incoming_lock:
             batch, self._incoming = self._incoming, []
             self._drain_scheduled = False
+        if self._direct is None and self._transport is None:
+            return   # closed since they were queued: their handlers would answer on a link that is gone
         for item in batch:
             self._dispatch(*item)
 
@@ -774,6 +776,8 @@ class AutopilotLink(abc.ABC):
             msg = entry(*(v.encode() if isinstance(v, str) else math.nan if v is None else v for v in values))
             transport.send_packed(msg.pack(self._packer))
             return
+        if self._direct is None:
+            raise AutopilotError(f"{self.url}: the link is closed; {name} not sent")
         self._direct.send_message(MavlinkMessage(name, self._own_sysid, self._own_compid, self._sysid, 1,
                                                  json.dumps(body)))
         if handed_before is not None:
