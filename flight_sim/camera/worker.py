@@ -58,6 +58,11 @@ def render_window(cam: Camera, pose: CameraPose, t0: float, n: int, fps: float) 
 
 class RenderWorker:
     def __init__(self, cameras: list[Camera], close_fds: tuple[int, ...] = (), warm_up: CameraPose | None = None):
+        from flight_sim.world.kernels import compile_all
+
+        # The world's compiled ray loops (numba's import and their load, ~0.4 s and ~90 MiB) once, in
+        # the parent, shared with the child rather than loaded again in each.
+        compile_all()
         self._lock = threading.Lock()
         ours, theirs = multiprocessing.Pipe()
         pid = os.fork()

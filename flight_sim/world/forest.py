@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import ray_samples
-from .kernels import sector_scan
 
 
 @dataclass(frozen=True)
@@ -154,6 +153,8 @@ class Forest:
         out = np.full(len(heads), np.inf)
         k = self.near_point(x, y, max_range + float(self.crown_radius.max(initial=0.0)) + 1.0)
         if k.size:
+            from .kernels import sector_scan   # numba on first use (terrain.Terrain.raycast says why)
+
             sector_scan(float(x), float(y), float(z), heads, math.radians(half_width_deg), float(max_range),
                         np.radians(np.asarray(elevations_deg, np.float64)), k, self.x, self.y, self.z,
                         self.height, self.crown_base, self.crown_radius, self.trunk_radius, out)

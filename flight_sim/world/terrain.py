@@ -13,7 +13,6 @@ import cv2
 import numpy as np
 
 from .geometry import ray_samples
-from .kernels import march
 
 
 def _smooth_noise(rng: np.random.Generator, n: int, cell: int) -> np.ndarray:
@@ -208,6 +207,10 @@ class Terrain:
         result = np.full(n, np.inf)
         idx = np.nonzero(~never & (t0 <= max_t))[0]
         if idx.size:
+            # Imported here, not with the module: numba's import (0.3-0.5 s, ~90 MiB) is for processes
+            # that cast rays, not for every one that builds a world (d3arc run, for the base station).
+            from .kernels import march
+
             march(self._height_slope, self.x0, self.y0, self.spacing, self.h_max, o, d, t0, max_t, idx,
                   float(abs_step), float(rel_step), int(max_iter), 2.0 * self._block_m, result)
         return result
