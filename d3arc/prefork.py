@@ -3,9 +3,10 @@
 Each role stays what it is when typed in a terminal: its own OS process in its own session, its own
 log, ``python -m <module> <args>`` run as ``__main__`` with the environment it is given, its exit
 status or signal. Only its parent differs: a *launcher* (``python -m d3arc.prefork``) that imported
-the modules every role of a mission needs and that take long to import (torch and the detectors:
-0.7 s of CPU each time on this machine, four times per mission, while the machine's two cores also
-build flight-sim's world), then forks one child per role asked for. The children share those
+the modules every role of a mission needs and that take long to import (torch and the detectors;
+the launcher spends 2.3-3.2 s of CPU on them here, which each of a 3-robot mission's four forked
+roles would otherwise spend again while the two cores also build flight-sim's world), then forks one
+child per role asked for. The children share those
 imports' memory until they write to it. A role ends as an interpreter does: Ctrl-C (SIGINT) is a
 KeyboardInterrupt, and at its end the non-daemon threads are joined and the exit hooks run (Zenoh
 sessions close there). The launcher runs with the environment its roles get, so what the preloaded
@@ -154,7 +155,8 @@ def _reap(out: int, children: set[int]) -> None:
 
 # ------------------------------------------------------------------------------------------ d3arc's side
 class ForkedProcess:
-    """A role forked by the launcher, with the part of ``subprocess.Popen`` the supervisor uses."""
+    """A role forked by the launcher, with the part of ``subprocess.Popen`` the supervisor uses (it
+    signals a role's process group, ``os.killpg(pid, ...)``, as for a Popen role)."""
 
     def __init__(self, launcher: "Launcher", pid: int):
         self._launcher, self.pid = launcher, pid
@@ -167,22 +169,10 @@ class ForkedProcess:
         return self.returncode
 
     def wait(self, timeout: float | None = None) -> int:
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while self.returncode is None:
-            if deadline is not None and time.monotonic() > deadline:
-                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
-            time.sleep(0.01)
-        return self.returncode
-
-    def send_signal(self, sig: int) -> None:
-        if self.returncode is None:
-            os.kill(self.pid, sig)
-
-    def terminate(self) -> None:
-        self.send_signal(signal.SIGTERM)
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
+        code = self._launcher.wait(self.pid, timeout)
+        if code is None:
+            raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
+        return code
 
 
 class Launcher:
@@ -253,6 +243,18 @@ class Launcher:
                     self._exits[pid] = -signal.SIGKILL
                     return self._exits[pid]
             return None
+
+    def wait(self, pid: int, timeout: float | None) -> int | None:
+        """Role ``pid``'s return code once it has ended, None if it has not within ``timeout`` s. A role
+        whose launcher went away is looked at every half second (nobody reports its end any more)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._lock:
+            while (code := self.returncode(pid)) is None:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return None
+                self._lock.wait(0.5 if left is None else min(left, 0.5))
+            return code
 
     def close(self) -> None:
         """End the launcher once its roles have ended (their exit statuses are read until then)."""

@@ -126,7 +126,7 @@ class RcStation:
                     self._announce_end()
                 if not self.core.ended:
                     self._drain_lost()
-                if not self.core.ended:
+                if not self.core.ended:     # (a lost robot may have been the last one)
                     self._execute(self.core.on_time(self.clock.now()))
             # One more clock call before the caller leaves the lockstep: it tells the time master how many
             # envelopes the RC has sent, so the terminate is delivered before time moves on (a leave alone

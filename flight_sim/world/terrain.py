@@ -157,10 +157,6 @@ class Terrain:
         bot = h(j + 1, i) * (1 - fx) + h(j + 1, i + 1) * fx
         return top * (1 - fy) + bot * fy
 
-    def lookup32(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Fast float32 bilinear height for the ray marcher (OpenCV remap on a 1 x N map)."""
-        return remap_points(self.heights, (x - self.x0) * (1.0 / self.spacing), (y - self.y0) * (1.0 / self.spacing))
-
     def normal(self, x, y):
         """Unit upward normal(s) of the surface at (x, y), shape (..., 3)."""
         e = self.spacing

@@ -91,7 +91,7 @@ def test_packet_headers_for_the_lockstep_counts():
 def test_the_link_reads_obstacle_messages_when_asked_as_if_on_arrival():
     """The link turns OBSTACLE_DISTANCE messages into readings only when its ranges are asked for;
     what it then holds is what applying each message on arrival gives (a slot the newest leaves
-    unused keeps the last value another message gave it), also past the bound on unread messages."""
+    unused keeps the last value another message gave it)."""
     from uav_agent.autopilot.px4 import Px4Link
 
     import asyncio
@@ -110,3 +110,27 @@ def test_the_link_reads_obstacle_messages_when_asked_as_if_on_arrival():
         if k in (2, 19):
             got = {r.sensor_id: r for r in link.obstacle_ranges().readings}
             assert got == expected
+
+
+def test_unread_obstacle_messages_are_bounded_and_a_covered_one_is_dropped_unread():
+    import asyncio
+
+    from uav_agent.autopilot.link import OBSTACLE_PENDING_MAX
+    from uav_agent.autopilot.px4 import Px4Link
+
+    link = Px4Link("udpin://127.0.0.1:14540")
+    link._new_ranges = asyncio.Event()
+    full = [300] * 72
+    link._on_obstacle_distance(1, od(distances=full, increment_f=5.0, time_usec=1_000_000))
+    link._on_obstacle_distance(1, od(distances=full, increment_f=5.0, time_usec=2_000_000))
+    assert len(link._obstacle_pending) == 1          # the first is overwritten in every slot
+    expected = {r.sensor_id: r for r in from_obstacle_distance(od(distances=full, increment_f=5.0,
+                                                                  time_usec=2_000_000))}
+    for k in range(OBSTACLE_PENDING_MAX + 4):         # each uses a slot of its own: none covers another
+        distances = [UINT16_MAX] * 72
+        distances[k] = 100 + k
+        msg = od(distances=distances, increment_f=5.0, time_usec=3_000_000 + k)
+        link._on_obstacle_distance(1, msg)
+        expected.update({r.sensor_id: r for r in from_obstacle_distance(msg)})
+        assert len(link._obstacle_pending) <= OBSTACLE_PENDING_MAX
+    assert {r.sensor_id: r for r in link.obstacle_ranges().readings} == expected

@@ -68,7 +68,7 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
-OBSTACLE_PENDING_MAX = 16  # OBSTACLE_DISTANCE messages kept unread before they are applied anyway
+OBSTACLE_PENDING_MAX = 16  # OBSTACLE_DISTANCE messages with slots of their own kept unread, at most
 HANDOVER_WALL_S = 0.5    # wall seconds MAVSDK may take to hand a queued message to the transport
 MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
 MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
@@ -193,9 +193,10 @@ class AutopilotLink(abc.ABC):
         self._heartbeat_wall = 0.0
         self._ranges: dict[int, RangeReading] = {}
         # OBSTACLE_DISTANCE messages not yet turned into readings, oldest first, with the yaw each came
-        # at: built when the ranges are asked for (a check every LiDAR period in flight, none while
-        # the robot senses or computes), 36 readings a message.
-        self._obstacle_pending: list[tuple[dict, float]] = []
+        # at and the slots it uses: built when the ranges are asked for (a check every LiDAR period
+        # in flight, none while the robot senses or computes), 36 readings a message. One that a
+        # newer message overwrites in every slot is dropped unread.
+        self._obstacle_pending: list[tuple[dict, float, frozenset[int]]] = []
         self._ranges_lock = threading.Lock()
         self._status_texts: collections.deque[str] = collections.deque(maxlen=20)
         self._on_sample: list[Callable[[Telemetry], None]] = []
@@ -528,9 +529,12 @@ class AutopilotLink(abc.ABC):
 
     def _on_obstacle_distance(self, _compid: int, f: dict) -> None:
         yaw = self._yaw_deg if math.isfinite(self._yaw_deg) else 0.0
+        slots = ranges_mod.obstacle_slots(f)
         with self._ranges_lock:
-            self._obstacle_pending.append((f, yaw))
-            if len(self._obstacle_pending) > OBSTACLE_PENDING_MAX:
+            pending = [p for p in self._obstacle_pending if not p[2] <= slots]
+            pending.append((f, yaw, slots))
+            self._obstacle_pending = pending
+            if len(pending) > OBSTACLE_PENDING_MAX:
                 # Nobody has asked for a while (on the ground, holding): apply them, to bound the list.
                 self._apply_pending_obstacles()
         self._ranges_changed()
@@ -545,7 +549,7 @@ class AutopilotLink(abc.ABC):
     def _apply_pending_obstacles(self) -> None:
         pending, self._obstacle_pending = self._obstacle_pending, []
         filled: set[int] = set()
-        for f, yaw in reversed(pending):
+        for f, yaw, _slots in reversed(pending):
             for reading in ranges_mod.from_obstacle_distance(f, yaw_deg=yaw):
                 if reading.sensor_id not in filled:
                     filled.add(reading.sensor_id)

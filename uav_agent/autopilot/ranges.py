@@ -75,13 +75,25 @@ def from_distance_sensor(fields: Mapping[str, Any], *, default_half_fov_deg: flo
     )
 
 
+def _increment_deg(fields: Mapping[str, Any]) -> float:
+    return float(fields.get("increment_f", 0.0) or 0.0) or float(fields.get("increment", 0) or 0)
+
+
+def obstacle_slots(fields: Mapping[str, Any]) -> frozenset[int]:
+    """The slots of one OBSTACLE_DISTANCE message that :func:`from_obstacle_distance` turns into
+    readings (slot i is sensor ``sensor_id_base + i``); none when the message's geometry is unusable."""
+    if _increment_deg(fields) <= 0.0:
+        return frozenset()
+    return frozenset(i for i, value in enumerate(fields.get("distances", ())) if int(value) != UINT16_MAX)
+
+
 def from_obstacle_distance(fields: Mapping[str, Any], *, yaw_deg: float = 0.0,
                            sensor_id_base: int = 1000) -> list[RangeReading]:
     """Every used slot of one OBSTACLE_DISTANCE message, as horizontal readings.
 
     ``yaw_deg`` (the vehicle's NED heading) is needed only when the message is north-aligned.
     """
-    increment = float(fields.get("increment_f", 0.0) or 0.0) or float(fields.get("increment", 0) or 0)
+    increment = _increment_deg(fields)
     if increment <= 0.0:
         return []
     offset = float(fields.get("angle_offset", 0.0) or 0.0)
