@@ -23,6 +23,13 @@ Lockstep protocol (time-advance request / grant, as HLA and FMI masters do, and 
    Its request is *consumed* when ``t >= until_s`` or something was delivered to it; then it runs and
    later sends a new request. A request not consumed stays standing on both sides (no reply needed).
 
+Early release (``advance_releasing``): a world made of parts that only their own participant looks at
+(flight-sim's vehicles, each seen by its agent alone) may hand out a participant's grant as soon as its
+part has reached ``t``, while the other parts still step: every transfer due by ``t`` was sent before
+the step and is delivered first, and what a released participant sends meanwhile waits in the shaper
+until the step is over (so that it is shaped with every node where ``t`` has it). Nothing a
+participant can see differs from the grant at the end; it only arrives sooner.
+
 So simulated time never passes a participant that is still working, a message due at t is in its
 receiver's hands before time passes t, and the run depends on simulated time only: a slow CNN on a
 loaded machine changes nothing but the wall time. Guards on the health of a link belong on the wall
@@ -336,6 +343,10 @@ class TimeMaster:
     what ``request.notes`` says the participant sent on another channel; ``shaper`` is the radio medium
     (``LinkShaper``), without it participants cannot send. ``max_step_s`` bounds each grant (a physics
     tick); ``realtime_factor`` paces grants against the wall clock (None: as fast as the work allows).
+    ``advance_releasing(t_from, t_to, woken, release)``, in place of ``advance``, steps a world in parts
+    (module docstring, early release): ``woken`` are the participants this grant wakes, and the world
+    calls ``release(pid)`` once the part ``pid`` sees has reached ``t_to``; whoever it does not release
+    gets the grant at the end. Not with ``realtime_factor`` (a paced grant waits for the wall clock).
     A participant whose presence token disappears without leaving (its process died) is dropped with an
     error line and passed to ``on_lost(pid)``; time goes on for the others.
     """
@@ -345,10 +356,14 @@ class TimeMaster:
                  shaper: LinkShaper | None = None,
                  gate: Callable[[str, TimeRequest], bool] | None = None,
                  max_step_s: float | None = None, realtime_factor: float | None = None, t0: float = 0.0,
-                 on_lost: Callable[[str], None] | None = None):
+                 on_lost: Callable[[str], None] | None = None,
+                 advance_releasing: Callable[[float, float, list[str], Callable[[str], None]], None] | None = None):
+        if advance is not None and advance_releasing is not None:
+            raise ValueError("TimeMaster: give advance or advance_releasing, not both")
         self.session, self.keys = session, keys
         self.participants = {check_node(p) for p in participants}
         self.advance, self.shaper, self.gate = advance, shaper, gate
+        self.advance_releasing = advance_releasing
         self.max_step_s, self.realtime_factor = max_step_s, realtime_factor
         self.t, self.epoch = float(t0), 0
         self._t0, self._wall0 = float(t0), None
@@ -444,7 +459,9 @@ class TimeMaster:
 
     def step(self, wall_timeout_s: float = 0.05) -> bool:
         """One grant if every participant is ready within ``wall_timeout_s``; False otherwise."""
+        _w0 = time.perf_counter()
         reqs = self._ready(wall_timeout_s)
+        self._hack_wait = getattr(self, "_hack_wait", 0.0) + time.perf_counter() - _w0
         if reqs is None:
             return False
         t_next = min((r.until_s for r in reqs.values()), default=math.inf)
@@ -459,8 +476,13 @@ class TimeMaster:
                 self._cond.wait(wall_timeout_s)
             return False
         t_next = max(t_next, self.t)
+        if t_next > self.t and self.advance_releasing is not None and not self.realtime_factor:
+            self._step_releasing(reqs, t_next)
+            return True
         if t_next > self.t and self.advance is not None:
             self.advance(self.t, t_next)
+        elif t_next > self.t and self.advance_releasing is not None:
+            self.advance_releasing(self.t, t_next, [], lambda _pid: None)
         if self.realtime_factor:
             if self._wall0 is None:
                 self._wall0 = time.monotonic()
@@ -468,6 +490,15 @@ class TimeMaster:
             if lag > 0:
                 time.sleep(lag)
         self.t = t_next
+        grant, ended = self._deliver_and_consume(reqs, t_next)
+        for p in ended:
+            self._send_grant(p, grant)
+        self._show_progress(grant)
+        return True
+
+    def _deliver_and_consume(self, reqs: dict[str, TimeRequest], t_next: float) -> tuple[bytes, list[str]]:
+        """Deliver what is due by ``t_next``; the grant to ``t_next`` and the participants it wakes (their
+        requests consumed: a request that arrives from now on is their next)."""
         delivered: dict[str, int] = {}
         if self.shaper is not None:
             self.shaper.set_now(t_next)
@@ -475,18 +506,43 @@ class TimeMaster:
         with self._cond:
             self.epoch += 1
             grant = TimeGrant(epoch=self.epoch, t_s=t_next, delivered=delivered).encode()
-            ended = [p for p, r in reqs.items() if t_next >= r.until_s or delivered.get(p, 0) > r.received]
+            ended = sorted(p for p, r in reqs.items() if t_next >= r.until_s or delivered.get(p, 0) > r.received)
             for p in ended:
                 self._requests[p] = None
                 self._min_epoch[p] = self.epoch
             self._last_grant = grant
-        for p in ended:
-            self._send_grant(p, grant)
+        return grant, ended
+
+    def _step_releasing(self, reqs: dict[str, TimeRequest], t_next: float) -> None:
+        """One grant with early release (module docstring): deliveries first, then the world steps and
+        releases the participants whose parts are done; the rest get the grant at the end."""
+        t_from = self.t
+        if self.shaper is not None:
+            self.shaper.hold_arrivals()
+        try:
+            grant, ended = self._deliver_and_consume(reqs, t_next)
+            unsent = set(ended)
+
+            def release(pid: str) -> None:
+                if pid in unsent:
+                    unsent.discard(pid)
+                    self._send_grant(pid, grant)
+
+            self.advance_releasing(t_from, t_next, list(ended), release)
+            self.t = t_next
+            for p in ended:
+                if p in unsent:
+                    self._send_grant(p, grant)
+        finally:
+            if self.shaper is not None:
+                self.shaper.release_arrivals()
+        self._show_progress(grant)
+
+    def _show_progress(self, grant: bytes) -> None:
         wall = time.monotonic()
         if wall - self._progress_wall >= PROGRESS_EVERY_S:
             self._progress_wall = wall
             self._put(self._grant_pub, grant)
-        return True
 
     def _send_grant(self, pid: str, grant: bytes) -> None:
         with self._pub_lock:
@@ -538,6 +594,7 @@ class TimeMaster:
         self._put(self._grant_pub, TimeGrant(epoch=self.epoch + 1, t_s=self.t, delivered={}, stopped=True).encode())
 
     def close(self) -> None:
+        log.warning("HACK master waited %.2f s in _ready", getattr(self, "_hack_wait", 0.0))
         if not self._stop:
             self.stop()
         self._req_sub.undeclare()

@@ -240,6 +240,10 @@ class LinkShaper:
 
     ``attach_local(node, handler)`` makes a node of the master's own process (flight-sim's ``sim``):
     its deliveries are handed to ``handler`` on the master's thread before the grant that carries them.
+
+    ``hold_arrivals`` / ``release_arrivals`` (the master's early release, comms/clock.py): while the
+    world steps, a released participant may already send; its envelopes are counted on arrival but
+    shaped only once the step is over and every node is where the present time has it.
     """
 
     def __init__(self, session: zenoh.Session, keys: Keys, model: ChannelModel,
@@ -258,6 +262,7 @@ class LinkShaper:
         self._outage: set[str] = set()
         self._free_at: dict[str, float] = {}
         self._pending: list[_Pending] = []
+        self._held_arrivals: list[RadioEnvelope] | None = None
         # Re-entrant: a local node's handler (flight-sim) may call set_outage from inside deliver_until.
         self._lock = threading.RLock()
         self._arrived = threading.Condition(self._lock)
@@ -289,6 +294,19 @@ class LinkShaper:
     def set_now(self, t: float) -> None:
         with self._lock:
             self.now = float(t)
+
+    def hold_arrivals(self) -> None:
+        """Shape nothing that arrives from now on until :meth:`release_arrivals`."""
+        with self._lock:
+            if self._held_arrivals is None:
+                self._held_arrivals = []
+
+    def release_arrivals(self) -> None:
+        """Shape, in arrival order and at the present time, what arrived since :meth:`hold_arrivals`."""
+        with self._lock:
+            held, self._held_arrivals = self._held_arrivals or [], None
+            for env in held:
+                self._shape(env)
 
     def deliver_until(self, t: float) -> dict[str, int]:
         """Hand over, in (due, sender, seq) order, every transfer due at or before ``t``; returns the
@@ -330,12 +348,18 @@ class LinkShaper:
             if env.seq != self.received_from[env.src]:
                 log.warning("envelope %s#%d arrived as number %d: a sender's envelopes were lost or reordered",
                             env.src, env.seq, self.received_from[env.src])
-            try:
-                self._queue(env)
-            except Exception:
-                log.exception("shaping %s#%d failed; the sender is told", env.src, env.seq)
-                self._fail(env, "shaper-error")
+            if self._held_arrivals is not None:
+                self._held_arrivals.append(env)
+            else:
+                self._shape(env)
             self._arrived.notify_all()
+
+    def _shape(self, env: RadioEnvelope) -> None:
+        try:
+            self._queue(env)
+        except Exception:
+            log.exception("shaping %s#%d failed; the sender is told", env.src, env.seq)
+            self._fail(env, "shaper-error")
 
     def _queue(self, env: RadioEnvelope) -> None:
         t = self.now

@@ -10,8 +10,12 @@ Parts (comms/README.md, "Flight-sim (the master's owner)"):
 - the Zenoh **router** every agent and the RC connect to (``comms.session.open_router``);
 - the **LinkShaper** (the radio medium), with each robot at its vehicle's position and the RC at the
   world's base station; the simulator's own node ``sim`` hears what the RC broadcasts;
-- the **TimeMaster**: participants ``rc`` and ``uav/<i>`` for every vehicle; ``advance`` steps the
-  physics (``Simulation.step_until``);
+- the **TimeMaster**: participants ``rc`` and ``uav/<i>`` for every vehicle; it steps the physics
+  (``Simulation.step_until``) with early release: each woken agent's vehicle first, and that agent's
+  grant goes out as soon as its vehicle has reached the granted time (its pose recorded, its MAVLink
+  sent), so that the agent works on the other core while the other vehicles step. Vehicles that could
+  meet within a grant step interleaved, and their agents get the grant at its end (comms/clock.py,
+  "Early release");
 - one **camera queryable** per vehicle on ``uav/<i>/frames`` (``uav_agent/sensing.py``'s ``ZenohCamera``):
   parameters ``t0``, ``n``, ``fps``; the reply is an ``OffloadBatch`` of ``Frame`` records (JPEG + sim time,
   position, attitude, gimbal, ground-truth fire share), rendered with the world camera at the CNN input
@@ -137,12 +141,13 @@ class MissionHost:
         self.frames_served = 0
         self.failed = False
         self.physics_wall_s = self.render_wall_s = 0.0
+        self.physics_cpu_s = 0.0    # the master thread's own CPU in the steps (below its wall: preempted)
         self.grants = 0
         self.gate_polls = 0         # steps the MAVLink gate held until a vehicle took in what was sent
         try:
             self.shaper = LinkShaper(self.session, self.keys, ChannelModel.from_config(config), self._positions)
             self.shaper.attach_local(SIM, lambda d: self._on_control(d.msg), MissionControl)
-            self.master = TimeMaster(self.session, self.keys, [RC] + self.nodes, advance=self._advance,
+            self.master = TimeMaster(self.session, self.keys, [RC] + self.nodes, advance_releasing=self._advance,
                                      gate=self._gate, shaper=self.shaper, max_step_s=max_step_s, t0=sim.t,
                                      on_lost=self._on_lost)
             for i in range(self.n):
@@ -163,9 +168,12 @@ class MissionHost:
         return pos
 
     def _record_poses(self, t: float) -> None:
-        for i, v in enumerate(self.sim.vehicles):
-            self._poses[i].append(pose_of(v, t))
-            self._pose_times[i].append(float(t))
+        for i in range(self.n):
+            self._record_pose(i, t)
+
+    def _record_pose(self, i: int, t: float) -> None:
+        self._poses[i].append(pose_of(self.sim.vehicles[i], t))
+        self._pose_times[i].append(float(t))
 
     def pose_at(self, i: int, t: float) -> PoseSample:
         """The pose vehicle ``i`` had at mission time ``t`` (the last sample at or before it; samples are
@@ -226,18 +234,25 @@ class MissionHost:
         return handle
 
     # -- the clock ------------------------------------------------------------------------------------
-    def _advance(self, t_from: float, t_to: float) -> None:
-        w0 = time.perf_counter()
+    def _advance(self, t_from: float, t_to: float, woken: list[str], release) -> None:
+        w0, c0 = time.perf_counter(), time.thread_time()
+
+        def done(i: int) -> None:
+            # Before the agent can ask its camera for a window starting now.
+            self._record_pose(i, t_to)
+            release(self.nodes[i])
+
+        first = [i for p in woken if (i := uav_index(p)) is not None and i < self.n]
         try:
             with self._sim_lock:
-                self.sim.step_until(t_to)
+                self.sim.step_until(t_to, order=first, on_vehicle_done=done)
         except Exception:
             # The master's thread ends with this; the mission cannot go on without its physics.
             log.exception("the simulation failed stepping from %.3f s to %.3f s", t_from, t_to)
             self.failed = True
             raise
-        self._record_poses(t_to)
         self.physics_wall_s += time.perf_counter() - w0
+        self.physics_cpu_s += time.thread_time() - c0
         self.grants += 1
 
     def _gate(self, pid: str, req: TimeRequest) -> bool:
@@ -321,9 +336,9 @@ class MissionHost:
         self.master.stop()
         wall = time.monotonic() - wall0
         log.info("mission clock stopped at %.3f s after %.1f s wall (%.1fx real time): %d steps, physics %.1f s "
-                 "wall; %d frames rendered in %.1f s wall; MAVLink gate took in input %d times",
+                 "wall (%.1f s CPU); %d frames rendered in %.1f s wall; MAVLink gate took in input %d times",
                  self.master.t, wall, self.master.t / max(wall, 1e-9), self.grants, self.physics_wall_s,
-                 self.frames_served, self.render_wall_s, self.gate_polls)
+                 self.physics_cpu_s, self.frames_served, self.render_wall_s, self.gate_polls)
         return self.master.t
 
     def close(self) -> None:

@@ -5,6 +5,12 @@ MAVLink I/O in fixed frames of ``dt`` up to simulated time ``t``. Free-running (
 the wall clock times a speed factor, or as fast as the CPU allows; a lockstep time master can drive the
 same method with the times it grants.
 
+Vehicles meet only through collisions between their airframes. When a call to ``step_until`` is short
+enough that no two vehicles can come near each other within it (``_cannot_meet``), the lockstep master
+may have each vehicle run the call's frames alone (``order`` / ``on_vehicle_done``): every vehicle then
+goes through exactly the frames, LiDAR casts and packets it would have had interleaved with the others,
+and the master can let that vehicle's agent go on while the next vehicle steps.
+
 Step rate: 200 Hz. The motors' time constants are 12.5/25 ms and the rate loop's bandwidth is about
 20 rad/s; 5 ms frames keep >= 2.5 frames per motor time constant and 60 per rate-loop period, and the
 gear springs (about 45 rad/s) integrate stably. 200 Hz also divides into PX4's 50 Hz module rate.
@@ -18,6 +24,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 
 from .autopilot import flavour as F
@@ -32,6 +39,9 @@ DT = 1.0 / 200.0
 # At most this many frames' packets wait for a datagram on a long step_until (100 ms simulated).
 TX_FRAMES = 20
 VEHICLE_RADIUS_M = 0.3    # rotor tips of an Iris-class frame from its centre
+G = 9.80665
+# Stepped alone, two vehicles must stay this much further apart than their rotor tips could reach.
+APART_MARGIN_M = 1.0
 
 
 @dataclass
@@ -173,23 +183,92 @@ class Simulation:
                     for v, other in ((a, b), (b, a)):
                         v.commander.crash(self.t, f"collision with vehicle {other.sysid}")
 
-    def step_until(self, t_sim: float) -> None:
+    def step_until(self, t_sim: float, order: list[int] | None = None,
+                   on_vehicle_done: Callable[[int], None] | None = None) -> None:
         """Run physics, autopilots and MAVLink I/O in whole frames until the clock reaches t_sim.
 
         What the frames send leaves when the call returns, and every ``TX_FRAMES`` frames on a long
         call. Nobody on the wire can tell: a lockstep client's time cannot pass t_sim before the call
         returns, the packets carry the times they were made at, and the call takes a few milliseconds
         of wall time. One datagram burst per call instead of one per frame is a fraction of the
-        sendto calls here and of the wake-ups of every client's receive thread."""
+        sendto calls here and of the wake-ups of every client's receive thread.
+
+        ``on_vehicle_done(i)`` is called once vehicle ``i`` has reached t_sim and its packets have left.
+        When no two vehicles can meet before t_sim, the vehicles run their frames one after the other,
+        in ``order`` (every vehicle, those not in it after it), each ``on_vehicle_done`` as early as
+        its vehicle is done; otherwise they run interleaved and every call comes at the end."""
+        n, casts, next_lidar, t_end = self._frames_until(t_sim)
+        if on_vehicle_done is not None and n and self._cannot_meet(t_end - self.t):
+            first = [i for i in (order or []) if 0 <= i < len(self.vehicles)]
+            for i in dict.fromkeys(first + list(range(len(self.vehicles)))):
+                self._run_alone(i, n, casts)
+                on_vehicle_done(i)
+            self.t, self._frame, self._next_lidar = t_end, self._frame + n, next_lidar
+            return
         try:
             while self.t + 0.5 * self.dt < t_sim:
                 self.step(flush=self._frame % TX_FRAMES == TX_FRAMES - 1)
         finally:
             for ep in self.endpoints:
                 ep.flush()
+        if on_vehicle_done is not None:
+            for i in range(len(self.vehicles)):
+                on_vehicle_done(i)
 
-    def _cast_lidar(self) -> None:
-        want = [(v, pose) for v in self.vehicles if (pose := v.lidar_pose()) is not None]
+    def _frames_until(self, t_sim: float) -> tuple[int, frozenset[int], float, float]:
+        """The frames a step to ``t_sim`` runs: how many, which of them (1 = the first) cast the LiDAR,
+        and the LiDAR's next due time and the clock after them; the same arithmetic as ``step``."""
+        t, next_lidar, n, casts = self.t, self._next_lidar, 0, []
+        while t + 0.5 * self.dt < t_sim:
+            t += self.dt
+            n += 1
+            if t >= next_lidar:
+                next_lidar += self._lidar_period
+                if next_lidar <= t:
+                    next_lidar = t + self._lidar_period
+                casts.append(n)
+        return n, frozenset(casts), next_lidar, t
+
+    def _run_alone(self, i: int, n: int, casts: frozenset[int]) -> None:
+        """Vehicle ``i``'s next ``n`` frames, as ``step`` would run them for it, its packets sent at the end."""
+        v, ep = self.vehicles[i], self.endpoints[i]
+        try:
+            for k in range(1, n + 1):
+                ep.hold()
+                v.step()
+                if k in casts:
+                    self._cast_lidar([v])
+                if (self._frame + k - 1) % TX_FRAMES == TX_FRAMES - 1:
+                    ep.flush()
+        finally:
+            ep.flush()
+
+    def _cannot_meet(self, duration_s: float) -> bool:
+        """Whether no two vehicles can come within two rotor radii of each other in the next ``duration_s``: each can cover at most its present speed times the time plus what full
+        thrust and gravity could add to it (no wind in this world; drag only slows)."""
+        vs = self.vehicles
+        if len(vs) < 2:
+            return True
+        T = max(0.0, duration_s)
+        reach, where = [], []
+        for v in vs:
+            s = v.body.state
+            speed = math.sqrt(s.vx * s.vx + s.vy * s.vy + s.vz * s.vz)
+            accel = v.qp.max_thrust_n * len(v.qp.rotors) / v.qp.mass_kg + G
+            if not math.isfinite(speed):
+                return False
+            reach.append(speed * T + 0.5 * accel * T * T)
+            where.append(v.position())
+        lim = 2.0 * VEHICLE_RADIUS_M + APART_MARGIN_M
+        for a in range(len(vs)):
+            for b in range(a + 1, len(vs)):
+                if math.dist(where[a], where[b]) <= lim + reach[a] + reach[b]:
+                    return False
+        return True
+
+    def _cast_lidar(self, vehicles=None) -> None:
+        want = [(v, pose) for v in (self.vehicles if vehicles is None else vehicles)
+                if (pose := v.lidar_pose()) is not None]
         if not want:
             return
         origins = [o for _, (o, _) in want]

@@ -248,3 +248,58 @@ def test_handlers_run_at_the_delivery_time(zenoh_net):
 
     mission.run(uav_0=uav, rc=rc)
     assert len(seen) == 1 and seen[0][0] == seen[0][1] == pytest.approx(1.0 + WINDOW * 8 / hand_rate(100.0))
+
+
+def test_early_release_grants_a_part_while_the_rest_steps_and_shapes_its_messages_after(zenoh_net):
+    """advance_releasing (comms/clock.py, early release): uav/0's grant goes out while the world still
+    steps; what it sends meanwhile is shaped once the step is over, with the positions the end of the
+    step gives, and reaches the RC at the time a grant at the end would have given it."""
+    router, client = zenoh_net
+    keys = Keys("early")
+    world = {"t": 0.0, "stepping": False}
+    released_while_stepping, shaped_while_stepping = [], []
+    sent_during_step = threading.Event()
+
+    def positions(_t):
+        shaped_while_stepping.append(world["stepping"])
+        return {"rc": (0.0, 0.0, 0.0), "uav/0": (100.0 + world["t"], 0.0, 0.0)}
+
+    def advance(t_from, t_to, woken, release):
+        world["stepping"] = True
+        if "uav/0" in woken:
+            release("uav/0")
+            # The released participant runs on and sends while the rest of the world steps; its
+            # envelope reaches the shaper before the step ends.
+            released_while_stepping.append(sent_during_step.wait(10.0) and shaper.has_received("uav/0", 1, 10.0))
+        world["t"], world["stepping"] = t_to, False
+
+    shaper = LinkShaper(router, keys, fixed_channel(), positions)
+    master = TimeMaster(router, keys, ["rc", "uav/0"], shaper=shaper, advance_releasing=advance, max_step_s=0.5)
+    uav, rc = LockstepClock(client(), keys, "uav/0"), LockstepClock(client(), keys, "rc")
+    got = []
+
+    def uav_body():
+        uav.sleep_until(1.0)
+        uav.send("rc", "w", window_batch(0, 1.0), charged_bytes=WINDOW)
+        sent_during_step.set()
+        uav.sleep_until(3.0)
+        uav.close()
+
+    def rc_body():
+        d = rc.wait_for(None, timeout_s=20.0)
+        got.append((d.topic, rc.now(), d.sent_at_s))
+        rc.close()
+
+    master.start()
+    threads = [threading.Thread(target=b) for b in (uav_body, rc_body)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    master.close()
+    shaper.close()
+    assert not any(t.is_alive() for t in threads)
+    assert released_while_stepping and released_while_stepping[0]    # the grant came before the step ended
+    assert shaped_while_stepping == [False]                            # one message, shaped after its step
+    # Sent at 1.0 s from 101 m (where the step that ended at 1.0 s put uav/0).
+    assert got == [("w", pytest.approx(1.0 + WINDOW * 8 / hand_rate(101.0)), 1.0)]

@@ -45,17 +45,22 @@ def test_vehicles_spawn_on_the_world_terrain():
         sim.close()
 
 
+def take_off_all(sim, altitude_m: float) -> None:
+    """Arm every vehicle after 1.5 s on the ground (GPS and estimator settled) and start its take-off."""
+    from flight_sim.autopilot import flavour as F
+    sim.step_until(1.5)
+    for v in sim.vehicles:
+        v.params.set("MIS_TAKEOFF_ALT", altitude_m)
+        assert v.commander.arm(sim.t, False) == 0
+        v.commander.set_mode(F.TAKEOFF, sim.t)
+
+
 def test_two_vehicles_that_meet_both_crash():
     from .conftest import FlatWorld
-    from flight_sim.autopilot import flavour as F
     from flight_sim.sim import Simulation
     sim = Simulation(Config(), 2, world=FlatWorld(0.0), network=False, spawn=[(40.0, 40.0), (46.0, 40.0)])
     try:
-        sim.step_until(1.5)
-        for v in sim.vehicles:
-            v.params.set("MIS_TAKEOFF_ALT", 5.0)
-            assert v.commander.arm(sim.t, False) == 0
-            v.commander.set_mode(F.TAKEOFF, sim.t)
+        take_off_all(sim, 5.0)
         sim.step_until(10.0)
         a, b = sim.vehicles
         a.navigator.reposition(46.0, 40.0, 5.0, math.nan, math.nan)     # into the other one
@@ -102,5 +107,73 @@ def test_without_a_downward_sensor_none_is_cast():
     try:
         sim.step_until(1.0)
         assert sim.vehicles[0].range_down is None
+    finally:
+        sim.close()
+
+
+def _fly_three(alone: bool):
+    """Three vehicles in the real world taking off, then two flying into each other among the trees and
+    the third away, stepped in 0.1 s calls: the trace of every vehicle's state and LiDAR, the calls in
+    which the vehicles were stepped one by one, and what each vehicle said last."""
+    from flight_sim.sim import Simulation
+    sim = Simulation(Config(), 3, network=False)
+    trace, alone_calls, done = [], 0, []
+    try:
+        take_off_all(sim, 8.0)
+        goals = [(-20.0, 0.0), (5.0, -20.0), (0.0, 20.0)]
+        for k in range(200):
+            if k == 90:
+                for v, (dx, dy) in zip(sim.vehicles, goals):
+                    x, y, z = v.position()
+                    v.navigator.reposition(x + dx, y + dy, z + 20.0, math.nan, math.nan)
+            t_to = round(sim.t + 0.1, 6)
+            if alone:
+                done.clear()
+                frame = sim._frame
+                sim.step_until(t_to, order=[2, 0], on_vehicle_done=lambda i: done.append((i, sim.vehicles[i].t)))
+                assert sim._frame == frame + 20 and sim.t == pytest.approx(t_to)
+                assert sorted(i for i, _ in done) == [0, 1, 2]
+                assert all(t == pytest.approx(t_to) for _, t in done)
+                alone_calls += done[:2] == [(2, done[0][1]), (0, done[1][1])]
+            else:
+                sim.step_until(t_to)
+            for v in sim.vehicles:
+                s = v.body.state
+                trace.append((s.x, s.y, s.z, s.vx, s.vy, s.vz, s.roll, s.pitch, s.yaw, tuple(v.lidar_scan),
+                              v.range_down, v.commander.crashed))
+        last_words = [v.statustexts[-1][1] for v in sim.vehicles]
+    finally:
+        sim.close()
+    return trace, alone_calls, last_words
+
+
+def test_vehicles_stepped_one_by_one_move_exactly_as_interleaved():
+    """The lockstep master's early release (flight_sim/mission_host.py) steps each vehicle alone
+    through a grant's frames when they cannot meet: the very same states, frame for frame, and the same
+    collision when two of them do meet (stepped interleaved as they close in)."""
+    interleaved, _, said = _fly_three(alone=False)
+    alone, alone_calls, said_alone = _fly_three(alone=True)
+    assert alone == interleaved
+    assert said_alone == said
+    assert "collision with vehicle 2" in said[0] and "collision with vehicle 1" in said[1]
+    assert "Crash" not in said[2]
+    # Apart for most calls (stepped one by one, in the order asked), not while the two closed in.
+    assert 150 < alone_calls < 200
+
+
+def test_vehicles_that_could_meet_are_stepped_interleaved():
+    from .conftest import FlatWorld
+    from flight_sim.sim import Simulation
+    sim = Simulation(Config(), 2, world=FlatWorld(0.0), network=False, spawn=[(40.0, 40.0), (43.0, 40.0)])
+    try:
+        assert sim._cannot_meet(0.1)          # 3 m apart, at rest: 0.14 m of reach each in 0.1 s
+        assert not sim._cannot_meet(0.4)      # but 2.3 m each in 0.4 s
+        sim.vehicles[0].body.state.vx = 12.0  # 1.2 m more in 0.1 s: within the 1 m margin
+        assert not sim._cannot_meet(0.1)
+        sim.vehicles[0].body.state.vx = 0.0
+        calls = []
+        sim.step_until(0.4, order=[1], on_vehicle_done=lambda i: calls.append((i, sim.vehicles[0].t, sim.vehicles[1].t)))
+        # Interleaved: both at the end, every vehicle already there when the first is released.
+        assert [c[0] for c in calls] == [0, 1] and all(c[1:] == pytest.approx((0.4, 0.4)) for c in calls)
     finally:
         sim.close()
