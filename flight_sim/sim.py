@@ -273,8 +273,8 @@ class Simulation:
             return
         origins = [o for _, (o, _) in want]
         try:
-            # Every vehicle's scan in one world query (the terrain's rays batched), and the downward
-            # sensors' readings in another.
+            # The vehicles' scans in one world query (a compiled call per vehicle inside), and the
+            # downward sensors' readings in another.
             scans = scan_world(self.world, origins, [yw for _, (_, yw) in want], self.lidar.max_range,
                                self.lidar.elevations_deg)
             downs = [None] * len(want)

@@ -39,6 +39,8 @@ class Forest:
         self.trunk_radius = np.asarray(trunk_radius, np.float64).ravel()
         # Highest point of each tree: the crown's apex, or the trunk's top where it pokes into the crown.
         self._top = self.z + np.maximum(self.height, self.crown_base + 0.5)
+        self.crown_max = float(self.crown_radius.max(initial=0.0))
+        self._kernel_arrays: tuple | None = None
         if len(self) and self.crown_radius.max() > self.CELL:
             raise ValueError(f"crown radius {self.crown_radius.max():.1f} m exceeds the grid cell {self.CELL} m")
         self._build_index()
@@ -76,6 +78,14 @@ class Forest:
         cell = self._cell_of(self.x, self.y)
         self._order = np.argsort(cell, kind="stable")
         self._start = np.searchsorted(cell[self._order], np.arange(self._nx * self._ny + 1))
+
+    def kernel_arrays(self) -> tuple:
+        """The trees and their grid index as ``kernels`` takes them (one tuple, built once)."""
+        if self._kernel_arrays is None:
+            self._kernel_arrays = (float(self._gx0), float(self._gy0), float(self.CELL), int(self._nx), int(self._ny),
+                                   self._start.astype(np.int64), self._order.astype(np.int64), self.x, self.y,
+                                   self.z, self.height, self.crown_base, self.crown_radius, self.trunk_radius)
+        return self._kernel_arrays
 
     def _cell_of(self, x, y):
         ci = np.clip(((np.asarray(x) - self._gx0) // self.CELL).astype(np.int64), 0, self._nx - 1)

@@ -12,7 +12,6 @@ import math
 import cv2
 import numpy as np
 
-from .geometry import ray_samples
 
 
 def _smooth_noise(rng: np.random.Generator, n: int, cell: int) -> np.ndarray:
@@ -79,6 +78,7 @@ class Terrain:
         # Bound on |grad h| of the bilinear surface: the safe step of the ray marcher relies on it.
         self.lipschitz = float(math.hypot(gx, gy)) + 1e-3
         self._build_slope_blocks()
+        self._kernel_arrays: tuple | None = None
 
     BLOCK = 8  # grid steps per block of the local slope bound
 
@@ -185,43 +185,27 @@ class Terrain:
         d = np.ascontiguousarray(np.asarray(dirs, np.float64).reshape(-1, 3))
         n = len(o)
         max_t = np.broadcast_to(np.asarray(max_t, np.float64), (n,)).copy()
-        clear = np.zeros(n, bool)
-        short = np.nonzero(max_t <= self.CLEAR_CHECK_M)[0]
-        if short.size:
-            clear[short] = self._clear_above(o[short], d[short], max_t[short])
-            if clear.all():
-                return np.full(n, np.inf)
-        above = o[:, 2] > self.h_max
-        down = d[:, 2] < -1e-12
-        # Start where the ray enters the slab below the highest peak.
-        t0 = np.where(above & down, (o[:, 2] - self.h_max) / np.where(down, -d[:, 2], 1.0), 0.0)
-        if t_start is not None:
-            t0 = np.maximum(t0, np.asarray(t_start, np.float64))
-        a_all = np.hypot(d[:, 0], d[:, 1])
-        never = (above & ~down) | (self.lipschitz * a_all - d[:, 2] <= 0) & (o[:, 2] > self.height(o[:, 0], o[:, 1]))
-        never |= clear
-        result = np.full(n, np.inf)
-        idx = np.nonzero(~never & (t0 <= max_t))[0]
-        if idx.size:
+        start = np.full(n, -np.inf) if t_start is None else np.broadcast_to(np.asarray(t_start, np.float64), (n,)).copy()
+        result = np.empty(n)
+        if n:
             # Imported here, not with the module: numba's import (0.3-0.5 s, ~90 MiB) is for processes
             # that cast rays, not for every one that builds a world (d3arc run, for the base station).
-            from .kernels import march
+            from .kernels import cast
 
-            march(self._height_slope, self.x0, self.y0, self.spacing, self.h_max, o, d, t0, max_t, idx,
-                  float(abs_step), float(rel_step), int(max_iter), 2.0 * self._block_m, result)
+            cast(self.kernel_arrays(), o, d, max_t, start, float(abs_step), float(rel_step), int(max_iter),
+                 self.CLEAR_CHECK_M, result)
         return result
 
-    # Rays up to this long (LiDAR beams) are first checked for clearing all ground near them; longer
-    # ones (camera sight lines) seldom do and would cost more to check than to march.
+    # Rays up to this long (LiDAR beams) are first checked for clearing all ground near them (every half
+    # block, each sample bounded by the highest ground of its block's 3 x 3 neighbourhood, a metre
+    # under the segment): the level beams over the canopy skip the marcher. Longer ones (camera sight
+    # lines) seldom clear and would cost more to check than to march.
     CLEAR_CHECK_M = 200.0
 
-    def _clear_above(self, o, d, L) -> np.ndarray:
-        """Rays whose whole segment stays a metre or more above the highest ground near it (level
-        beams over the canopy): the marcher could not find a hit on them, so they skip it. Samples
-        every half block, each bounded by its block's 3 x 3 neighbourhood, cover the segment."""
-        ray, first, s = ray_samples(L, 0.5 * self._block_m)
-        nby, nbx = self._block_top.shape
-        bx = np.clip((o[ray, 0] + s * d[ray, 0] - self.x0) // self._block_m, 0, nbx - 1).astype(np.int64)
-        by = np.clip((o[ray, 1] + s * d[ray, 1] - self.y0) // self._block_m, 0, nby - 1).astype(np.int64)
-        top = np.maximum.reduceat(self._block_top[by, bx], first)
-        return np.minimum(o[:, 2], o[:, 2] + L * d[:, 2]) > top + 1.0
+    def kernel_arrays(self) -> tuple:
+        """The grid as ``kernels`` takes it (one tuple, built once)."""
+        if self._kernel_arrays is None:
+            self._kernel_arrays = (self.heights, self._height_slope, self._block_top, float(self.x0), float(self.y0),
+                                   float(self.spacing), float(self.h_max), float(self.lipschitz),
+                                   float(self._block_m))
+        return self._kernel_arrays

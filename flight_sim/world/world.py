@@ -22,6 +22,7 @@ from .terrain import Terrain
 SCENERY_MARGIN = 260.0  # m of land generated around the world box, only ever seen by cameras
 # Smallest terrain ray-march steps for ranges and lines of sight (0.2 % of the distance, at least 3 cm).
 RAY_STEPS = {"rel_step": 0.002, "abs_step": 0.03}
+RAY_MAX_ITER = 200    # Terrain.raycast's default
 
 
 @dataclass(frozen=True)
@@ -141,34 +142,47 @@ class World:
     def lidar_scans(self, origins, yaws_deg, max_range: float, elevations_deg=(0.0,)) -> np.ndarray:
         """LiDAR scans, (N, SCAN_BINS): for each origin (ENU) and body yaw, the horizontal distance to the
         nearest terrain or tree surface in each 10-degree bin (``sensors.lidar``) that the beam layers at
-        ``elevations_deg`` (0: level) reach, ``max_range`` when nothing is within it. Trees by
-        ``Forest.sector_distances`` (exact on the level layer); the terrain, smooth, is ray-marched
-        along each bin's centre in each layer, all origins in one query."""
+        ``elevations_deg`` (0: level) reach, ``max_range`` when nothing is within it. Trees as
+        ``Forest.sector_distances`` (exact on the level layer); the terrain, smooth, ray-marched as
+        ``Terrain.raycast`` along each bin's centre in each layer. One compiled call per origin
+        (``kernels.lidar_scan``): what both would give, without their set-up on every scan."""
         o = np.asarray(origins, float).reshape(-1, 3)
         yaws = np.asarray(yaws_deg, float).reshape(-1)
         elevations = [float(e) for e in elevations_deg]
-        dirs = np.concatenate([scan_directions(float(yw), e) for e in elevations for yw in yaws])
-        rays_o = np.tile(np.repeat(o, SCAN_BINS, axis=0), (len(elevations), 1))
-        # Horizontal distances (the beam's length times the cosine of its layer), as the trees'.
-        along = self.terrain.raycast(rays_o, dirs, np.full(len(dirs), float(max_range)), **RAY_STEPS)
-        cosines = np.repeat([math.cos(math.radians(e)) for e in elevations], len(o) * SCAN_BINS)
-        ground = (along * cosines).reshape(len(elevations), len(o), SCAN_BINS).min(axis=0)
-        trees = np.stack([self.forest.sector_distances(float(p[0]), float(p[1]), float(p[2]),
-                                                       scan_headings_deg(float(yw)), SCAN_STEP_DEG / 2.0,
-                                                       float(max_range), elevations)
-                          for p, yw in zip(o, yaws)])
-        t = np.minimum(ground, trees)
-        return np.where(np.isfinite(t), np.minimum(t, max_range), max_range)
+        cosines = np.array([math.cos(math.radians(e)) for e in elevations])
+        elevations_rad = np.radians(np.asarray(elevations, np.float64))
+        out = np.empty((len(o), SCAN_BINS))
+        if not len(o):
+            return out
+        from .kernels import lidar_scan   # numba on first use (terrain.Terrain.raycast says why)
+
+        terrain, forest = self.terrain.kernel_arrays(), self.forest.kernel_arrays()
+        trees = np.empty(len(self.forest), np.int64)
+        tree_radius = float(max_range) + self.forest.crown_max + 1.0
+        for p, yw, row in zip(o, yaws, out):
+            dirs = np.concatenate([scan_directions(float(yw), e) for e in elevations])
+            lidar_scan(terrain, forest, float(p[0]), float(p[1]), float(p[2]), dirs, cosines,
+                       np.radians(scan_headings_deg(float(yw))), math.radians(SCAN_STEP_DEG / 2.0), elevations_rad,
+                       float(max_range), tree_radius, RAY_STEPS["abs_step"], RAY_STEPS["rel_step"], RAY_MAX_ITER,
+                       self.terrain.CLEAR_CHECK_M, trees, row)
+        return out
 
     def down_distances(self, origins, max_range: float) -> np.ndarray:
         """For each origin (ENU), the distance straight down to the terrain or a tree top, ``max_range``
         when nothing is within it (0 for an origin inside a crown): a downward rangefinder's reading,
-        exact (a vertical line meets the terrain at its height there)."""
+        exact (a vertical line meets the terrain at its height there, a crown as ``Forest.top_below``)."""
         o = np.asarray(origins, float).reshape(-1, 3)
-        ground = np.asarray(self.terrain.height(o[:, 0], o[:, 1]), float).reshape(-1)
-        tops = np.array([self.forest.top_below(float(x), float(y)) for x, y in o[:, :2]])
-        d = np.maximum(o[:, 2] - np.maximum(ground, tops), 0.0)
-        return np.minimum(d, float(max_range))
+        out = np.empty(len(o))
+        if not len(o):
+            return out
+        from .kernels import down_range
+
+        terrain, forest = self.terrain.kernel_arrays(), self.forest.kernel_arrays()
+        trees = np.empty(len(self.forest), np.int64)
+        for k, p in enumerate(o):
+            out[k] = down_range(terrain, forest, float(p[0]), float(p[1]), float(p[2]), float(max_range),
+                                self.forest.crown_max, trees)
+        return out
 
     def ray_distance(self, origin_xyz, direction_xyz, max_range: float) -> float:
         """Distance from ``origin_xyz`` along ``direction_xyz`` (any length) to the nearest terrain or

@@ -94,3 +94,33 @@ def test_layers_below_the_horizon_see_a_tree_top_ahead_and_below():
     assert 2.0 < tilted[0] < 3.0, tilted[0]
     # Each bin reads the nearest over the layers: never farther than the level layer.
     assert np.all(tilted <= level + 1e-9)
+
+
+def test_one_compiled_scan_is_exactly_the_terrain_cast_and_the_tree_sectors():
+    """``World.lidar_scans`` and ``down_distances`` do in one compiled call per origin what the separate
+    queries do: the terrain cast along each bin's centre (``Terrain.raycast``), the trees' sectors
+    (``Forest.sector_distances``), the tree tops below (``Forest.top_below``); to the last bit."""
+    from d3arc.config import Config
+    from flight_sim.sensors.lidar import SCAN_STEP_DEG, scan_directions
+    from flight_sim.world.world import RAY_STEPS
+
+    world = World.from_config(Config())
+    rng = np.random.default_rng(3)
+    bx, by = world.base_station[:2]
+    xy = np.column_stack([bx + rng.uniform(-150, 150, 40), by + rng.uniform(-150, 150, 40)])
+    ground = world.terrain_height(xy[:, 0], xy[:, 1])
+    origins = np.column_stack([xy, ground + rng.choice([0.5, 3.0, 12.0, 40.0], 40)])
+    yaws = rng.uniform(0, 360, 40)
+    layers = (-10.0, 0.0, 10.0)
+    scans = world.lidar_scans(origins, yaws, 40.0, layers)
+    downs = world.down_distances(origins, 40.0)
+    f = world.forest
+    for p, yaw, scan, down in zip(origins, yaws, scans, downs):
+        along = [world.terrain.raycast(np.tile(p, (36, 1)), scan_directions(yaw, e), 40.0, **RAY_STEPS)
+                 * math.cos(math.radians(e)) for e in layers]
+        trees = f.sector_distances(*p, scan_headings_deg(yaw), SCAN_STEP_DEG / 2.0, 40.0, layers)
+        t = np.minimum(np.min(along, axis=0), trees)
+        assert np.array_equal(scan, np.where(np.isfinite(t), np.minimum(t, 40.0), 40.0))
+        top = max(float(world.terrain_height(p[0], p[1])), f.top_below(p[0], p[1]))
+        assert down == min(max(p[2] - top, 0.0), 40.0)
+    assert (scans < 40.0).any() and (scans == 40.0).any() and (downs < 40.0).sum() > 20

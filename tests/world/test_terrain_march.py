@@ -1,4 +1,4 @@
-"""The compiled terrain ray marcher (flight_sim.world.kernels.march, behind Terrain.raycast) against
+"""The compiled terrain ray marcher (flight_sim.world.kernels.cast, behind Terrain.raycast) against
 dense samples of the exact bilinear surface: same hits and misses, and the hit where the ground is."""
 
 import numpy as np
