@@ -139,11 +139,11 @@ def main(argv: list[str] | None = None) -> int:
           f"whole wall time")
     print(f"  timesteps {s.get('timesteps')}, tasks {sum(r.get('tasks', 0) for r in (s.get('robots') or {}).values())}"
           f", offloads {sum(r.get('offloads', 0) for r in (s.get('robots') or {}).values())}")
-    m = re.search(r"(\d+) steps, physics ([\d.]+) s wall \(([\d.]+) s CPU\); (\d+) frames rendered in ([\d.]+) s wall",
-                  sim_log)
+    m = re.search(r"(\d+) steps, physics ([\d.]+) s wall \(([\d.]+) s CPU\), ([\d.]+) s wall waiting for requests; "
+                  r"(\d+) frames rendered in ([\d.]+) s wall", sim_log)
     if m:
-        print(f"  flight-sim: {m.group(1)} grants, physics {m.group(2)} s wall ({m.group(3)} s CPU), {m.group(4)} "
-              f"frames rendered in {m.group(5)} s wall")
+        print(f"  flight-sim: {m.group(1)} grants, physics {m.group(2)} s wall ({m.group(3)} s CPU), {m.group(4)} s "
+              f"waiting for requests, {m.group(5)} frames rendered in {m.group(6)} s wall")
     print("  CPU seconds per role: " + ", ".join(f"{k} {v:.1f}" for k, v in sorted(cpu.items())))
     target = 20.0
     ratio = dur / wall if wall else 0.0

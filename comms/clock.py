@@ -366,6 +366,7 @@ class TimeMaster:
         self.advance_releasing = advance_releasing
         self.max_step_s, self.realtime_factor = max_step_s, realtime_factor
         self.t, self.epoch = float(t0), 0
+        self.wait_wall_s = 0.0      # wall time spent waiting for the participants' requests (and the gate)
         self._t0, self._wall0 = float(t0), None
         self._requests: dict[str, TimeRequest | None] = {}
         self._min_epoch: dict[str, int] = {}
@@ -459,9 +460,9 @@ class TimeMaster:
 
     def step(self, wall_timeout_s: float = 0.05) -> bool:
         """One grant if every participant is ready within ``wall_timeout_s``; False otherwise."""
-        _w0 = time.perf_counter()
+        w0 = time.perf_counter()
         reqs = self._ready(wall_timeout_s)
-        self._hack_wait = getattr(self, "_hack_wait", 0.0) + time.perf_counter() - _w0
+        self.wait_wall_s += time.perf_counter() - w0
         if reqs is None:
             return False
         t_next = min((r.until_s for r in reqs.values()), default=math.inf)
@@ -594,7 +595,6 @@ class TimeMaster:
         self._put(self._grant_pub, TimeGrant(epoch=self.epoch + 1, t_s=self.t, delivered={}, stopped=True).encode())
 
     def close(self) -> None:
-        log.warning("HACK master waited %.2f s in _ready", getattr(self, "_hack_wait", 0.0))
         if not self._stop:
             self.stop()
         self._req_sub.undeclare()

@@ -336,9 +336,10 @@ class MissionHost:
         self.master.stop()
         wall = time.monotonic() - wall0
         log.info("mission clock stopped at %.3f s after %.1f s wall (%.1fx real time): %d steps, physics %.1f s "
-                 "wall (%.1f s CPU); %d frames rendered in %.1f s wall; MAVLink gate took in input %d times",
-                 self.master.t, wall, self.master.t / max(wall, 1e-9), self.grants, self.physics_wall_s,
-                 self.physics_cpu_s, self.frames_served, self.render_wall_s, self.gate_polls)
+                 "wall (%.1f s CPU), %.1f s wall waiting for requests; %d frames rendered in %.1f s wall; MAVLink "
+                 "gate took in input %d times", self.master.t, wall, self.master.t / max(wall, 1e-9), self.grants,
+                 self.physics_wall_s, self.physics_cpu_s, self.master.wait_wall_s, self.frames_served,
+                 self.render_wall_s, self.gate_polls)
         return self.master.t
 
     def close(self) -> None:
