@@ -31,17 +31,33 @@ SCAN_BINS = 36
 SCAN_STEP_DEG = 360.0 / SCAN_BINS
 
 
+_BIN_OFFSETS_DEG = np.arange(SCAN_BINS) * SCAN_STEP_DEG
+
+
 def scan_headings_deg(yaw_deg: float) -> np.ndarray:
     """NED heading of each scan ray for a body yaw (ray 0 straight ahead, then clockwise), [0, 360)."""
-    return np.mod(yaw_deg + np.arange(SCAN_BINS) * SCAN_STEP_DEG, 360.0)
+    return np.mod(yaw_deg + _BIN_OFFSETS_DEG, 360.0)
 
 
 def scan_directions(yaw_deg: float, elevation_deg: float = 0.0) -> np.ndarray:
     """Unit ENU direction of each scan ray for a body yaw, level or ``elevation_deg`` above the horizon
     (below, if negative), (SCAN_BINS, 3)."""
+    return scan_beams(yaw_deg, (elevation_deg,))[1]
+
+
+def scan_beams(yaw_deg: float, elevations_deg) -> tuple[np.ndarray, np.ndarray]:
+    """(NED heading of each scan ray in radians, (layers * SCAN_BINS, 3) unit ENU directions, layer by
+    layer): what the LiDAR casts for a body yaw, its trigonometry done once for every layer."""
     h = np.radians(scan_headings_deg(yaw_deg))
-    c, s = math.cos(math.radians(elevation_deg)), math.sin(math.radians(elevation_deg))
-    return np.stack([c * np.sin(h), c * np.cos(h), np.full_like(h, s)], axis=1)
+    sin_h, cos_h = np.sin(h), np.cos(h)
+    dirs = np.empty((len(elevations_deg) * SCAN_BINS, 3))
+    for k, e in enumerate(elevations_deg):
+        c, s = math.cos(math.radians(e)), math.sin(math.radians(e))
+        layer = dirs[k * SCAN_BINS:(k + 1) * SCAN_BINS]
+        layer[:, 0] = c * sin_h
+        layer[:, 1] = c * cos_h
+        layer[:, 2] = s
+    return h, dirs
 
 
 @functools.lru_cache(maxsize=None)

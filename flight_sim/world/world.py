@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sensors.lidar import SCAN_BINS, SCAN_STEP_DEG, scan_directions, scan_headings_deg
+from ..sensors.lidar import SCAN_BINS, SCAN_STEP_DEG, scan_beams
 from .fire import Fire
 from .forest import Forest, Tree, generate_forest
 from .geometry import CameraPose, project
@@ -160,11 +160,11 @@ class World:
         trees = np.empty(len(self.forest), np.int64)
         tree_radius = float(max_range) + self.forest.crown_max + 1.0
         for p, yw, row in zip(o, yaws, out):
-            dirs = np.concatenate([scan_directions(float(yw), e) for e in elevations])
-            lidar_scan(terrain, forest, float(p[0]), float(p[1]), float(p[2]), dirs, cosines,
-                       np.radians(scan_headings_deg(float(yw))), math.radians(SCAN_STEP_DEG / 2.0), elevations_rad,
-                       float(max_range), tree_radius, RAY_STEPS["abs_step"], RAY_STEPS["rel_step"], RAY_MAX_ITER,
-                       self.terrain.CLEAR_CHECK_M, trees, row)
+            heads, dirs = scan_beams(float(yw), elevations)
+            lidar_scan(terrain, forest, float(p[0]), float(p[1]), float(p[2]), dirs, cosines, heads,
+                       math.radians(SCAN_STEP_DEG / 2.0), elevations_rad, float(max_range), tree_radius,
+                       RAY_STEPS["abs_step"], RAY_STEPS["rel_step"], RAY_MAX_ITER, self.terrain.CLEAR_CHECK_M, trees,
+                       row)
         return out
 
     def down_distances(self, origins, max_range: float) -> np.ndarray:
