@@ -91,6 +91,50 @@ def packet_headers(data: bytes) -> list[tuple[int, int, int]]:
 Decoded = tuple[str | None, int, int, int, dict | None]
 
 
+class FieldDecoder:
+    """pymavlink's ``decode(frame).to_dict()`` for one MAVLink 2 frame, from pymavlink's own tables of the
+    message (its struct layout, field order and array lengths, CRC_EXTRA), without building the message
+    object: a quarter of the cost, for the telemetry every step brings. Messages with text fields, signed
+    frames and anything that does not check out are left to pymavlink (:meth:`fields` returns None),
+    which decodes them or says what is wrong."""
+
+    def __init__(self):
+        self._plans: dict[int, tuple | None] = {}
+
+    def _plan(self, msgid: int):
+        if msgid not in self._plans:
+            cls = mavlink_common.mavlink_map.get(msgid)
+            plan = None
+            if cls is not None and not any(t.startswith("char") for t in cls.fieldtypes):
+                lengths = cls.lengths
+                fields = tuple((name, sum(lengths[:order]), lengths[order])
+                               for name, order in zip(cls.fieldnames, cls.orders))
+                plan = (cls.msgname, cls.crc_extra, cls.unpacker, fields)
+            self._plans[msgid] = plan
+        return self._plans[msgid]
+
+    def fields(self, data: bytes, start: int, end: int, msgid: int) -> dict | None:
+        if data[start] != MAVLINK_V2_STX or data[start + 2] & 0x01 or end > len(data) \
+                or end - start != 12 + data[start + 1]:
+            return None
+        plan = self._plan(msgid)
+        if plan is None:
+            return None
+        name, extra, unpacker, fields = plan
+        crc = mavlink_common.x25crc(data[start + 1:end - 2] + bytes((extra,))).crc
+        if crc != data[end - 2] | data[end - 1] << 8:
+            return None
+        payload = data[start + 10:end - 2]
+        size = unpacker.size
+        # MAVLink 2 drops the payload's trailing zeros; the layout wants them back.
+        payload = payload + bytes(size - len(payload)) if len(payload) < size else payload[:size]
+        t = unpacker.unpack(payload)
+        out = {"mavpackettype": name}
+        for field, tip, length in fields:
+            out[field] = t[tip] if length == 1 else list(t[tip:tip + length])
+        return out
+
+
 def _x25(buf, begin: int, end: int, extra: int) -> int:
     """MAVLink's checksum (X.25) of ``buf[begin:end]`` and the message's CRC_EXTRA byte."""
     crc = mavlink_common.x25crc(bytes(buf[begin:end]))
@@ -124,6 +168,7 @@ class UdpRawTransport:
         self._listen_ids: frozenset[int] = frozenset()
         self._withhold_ids: frozenset[int] = frozenset()
         self._parser = mavlink_common.MAVLink(None)
+        self._fields = FieldDecoder()
         self._handle = mavsdk_raw.subscribe_raw_bytes_to_be_sent(self._outgoing)
         self._thread = threading.Thread(target=self._incoming, name=f"mavlink-udp-{port}", daemon=True)
         self._thread.start()
@@ -226,8 +271,9 @@ class UdpRawTransport:
 
     def listen(self, message_ids: Iterable[int], listener: Callable[[list[Decoded]], None],
                withhold_ids: Iterable[int] = ()) -> None:
-        """Decode the messages ``message_ids`` of every datagram that arrives from now on (pymavlink, on
-        the receive thread, before the next datagram is read) and pass each datagram's to ``listener``.
+        """Decode the messages ``message_ids`` of every datagram that arrives from now on (``FieldDecoder``
+        from pymavlink's tables, pymavlink itself for the rest; on the receive thread, before the next
+        datagram is read) and pass each datagram's to ``listener``.
 
         Why, beside MAVSDK (which still gets every datagram, less ``withhold_ids``): MAVSDK passes a
         subscribed message on only as JSON, through two more threads of its own, then the listener's;
@@ -251,6 +297,10 @@ class UdpRawTransport:
         out: list[Decoded] = []
         for start, end, _seq, sysid, msgid in framing:
             if msgid not in self._listen_ids:
+                continue
+            fields = self._fields.fields(data, start, end, msgid)
+            if fields is not None:
+                out.append((fields["mavpackettype"], sysid, data[start + 6], msgid, fields))
                 continue
             try:
                 if end > len(data):
