@@ -17,9 +17,9 @@ if [ "$(cat "$STAMP" 2>/dev/null)" != "$WANT" ]; then
   # torch first and pinned: 2.13.0 is the CPU build here; letting a resolver pick torch pulls CUDA.
   "$VENV/bin/pip" install --quiet --disable-pip-version-check "torch==2.13.0"
   "$VENV/bin/pip" install --quiet --disable-pip-version-check -e "$ROOT[test]"
-  # The world's compiled loops (numba), into their cache beside the source, once rather than in the
-  # first mission's start-up.
-  "$VENV/bin/python" -c "from flight_sim.world.kernels import compile_all; compile_all()"
+  # The world's and the flight controller's compiled loops (numba), into their cache beside the
+  # source, once rather than in the first mission's start-up.
+  "$VENV/bin/python" -c "import flight_sim.world.kernels as w, flight_sim.control.kernels as c; w.compile_all(); c.compile_all()"
   echo "$WANT" > "$STAMP"
 fi
 export PATH="$VENV/bin:$PATH"

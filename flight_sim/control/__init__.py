@@ -8,8 +8,11 @@ commands (0..1, PX4 quad-X order).
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..physics.model import QuadParams
 from ..physics.quad import BodyState
+from . import kernels
 from .attitude import AttitudeControl, RateControl, attitude_from_thrust
 from .limits import ControlLimits
 from .mathutil import quat_from_euler, wrap_pi
@@ -39,6 +42,10 @@ class FlightController:
         self.off = [0.0] * n
         self.yaw_sp = 0.0
         self.thrust_n = 0.0   # last collective, for the land detector
+        # What kernels.frame takes: the held thrust vector and attitude setpoint, the rotor commands.
+        self._thrust_array = np.zeros(3)
+        self._q_sp_array = np.array(self._q_sp, float)
+        self._rotors = np.zeros(n)
 
     def reset(self, yaw: float) -> None:
         self.pos.reset()
@@ -79,20 +86,19 @@ class FlightController:
             self._thrust_vec = self.pos.update(pdt, s.y, s.x, -s.z, s.vy, s.vx, -s.vz, sp)
             self._q_sp = attitude_from_thrust(*self._thrust_vec, self.yaw_sp)
             self._yaw_ff = yaw_ff
+            self._thrust_array[:] = self._thrust_vec
+            self._q_sp_array[:] = self._q_sp
         self._frame += 1
-        fn, fe, fd = self._thrust_vec
-        q = quat_from_euler(s.roll, s.pitch, s.yaw)
-        rate_sp = self.att.update(q, self._q_sp, self._yaw_ff)
-        torque = self.rate.update(dt, (s.p, s.q, s.r), rate_sp)
-        # Thrust along the current body z axis (third column of the body->NED rotation), as PX4
-        # does, so a vehicle still rotating towards its setpoint does not gain or lose height meanwhile.
-        w, x, y, z = q
-        zn = 2.0 * (x * z + w * y)
-        ze = 2.0 * (y * z - w * x)
-        zd = 1.0 - 2.0 * (x * x + y * y)
-        thrust = max(0.0, -(fn * zn + fe * ze + fd * zd))
-        self.thrust_n = thrust
-        return self.mixer.mix(thrust, *torque)
+        # Attitude -> rates -> torques -> rotors in one compiled call (kernels.frame), the thrust along
+        # the current body z axis, as PX4 does, so a vehicle still rotating towards its setpoint does
+        # not gain or lose height meanwhile.
+        rate, mixer, att, lim = self.rate, self.mixer, self.att, self.limits
+        self.thrust_n = kernels.frame(dt, s.roll, s.pitch, s.yaw, s.p, s.q, s.r, self._q_sp_array, self._yaw_ff,
+                                      self._thrust_array, att.k_rp, att.k_yaw, lim.rollpitch_rate_max,
+                                      lim.yaw_rate_max, rate.inertia, rate.kp, rate.ki, rate.kd, rate.integ, rate.prev,
+                                      mixer.col_t[0], mixer.col_rp_array, mixer.col_y_array, mixer.tmin, mixer.tmax,
+                                      self._rotors)
+        return self._rotors.tolist()
 
     def _attitude_offboard(self, dt: float, s: BodyState, sp: Setpoint) -> list[float]:
         """PX4's offboard attitude / rate modes: the caller flies the thrust and the attitude."""

@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from . import kernels
 from .limits import ControlLimits
-from .mathutil import Quat, quat_conj, quat_from_matrix, quat_mul
+from .mathutil import Quat, quat_from_matrix
 
 
 def attitude_from_thrust(fn: float, fe: float, fd: float, yaw: float) -> Quat:
@@ -33,46 +36,27 @@ class AttitudeControl:
         self.k_rp, self.k_yaw = 6.5, 2.8   # MC_ROLL_P / MC_PITCH_P, MC_YAW_P
 
     def update(self, q: Quat, q_sp: Quat, yaw_rate_ff: float = 0.0) -> tuple[float, float, float]:
-        w, x, y, z = quat_mul(quat_conj(q), q_sp)
-        if w < 0.0:
-            w, x, y, z = -w, -x, -y, -z
         lim = self.limits
-        p = max(-lim.rollpitch_rate_max, min(lim.rollpitch_rate_max, 2.0 * self.k_rp * x))
-        qr = max(-lim.rollpitch_rate_max, min(lim.rollpitch_rate_max, 2.0 * self.k_rp * y))
-        r = max(-lim.yaw_rate_max, min(lim.yaw_rate_max, 2.0 * self.k_yaw * z + yaw_rate_ff))
-        return p, qr, r
+        return kernels.attitude_rates(*q, *q_sp, yaw_rate_ff, self.k_rp, self.k_yaw, lim.rollpitch_rate_max,
+                                      lim.yaw_rate_max)
 
 
 class RateControl:
-    """Rate PI with derivative on measurement; output is a torque, scaled by the inertia."""
+    """Rate PI with derivative on measurement; output is a torque, scaled by the inertia (``kernels``)."""
 
     def __init__(self, inertia: tuple[float, float, float]):
-        self.inertia = inertia
-        self.kp = (18.0, 18.0, 8.0)
-        self.ki = (8.0, 8.0, 2.0)
-        self.kd = (0.25, 0.25, 0.0)
-        self.reset()
+        self.inertia = np.array(inertia, float)
+        self.kp = np.array([18.0, 18.0, 8.0])
+        self.ki = np.array([8.0, 8.0, 2.0])
+        self.kd = np.array([0.25, 0.25, 0.0])
+        self.integ = np.zeros(3)
+        self.prev = np.zeros(3)      # the rates of the last update (derivative on measurement)
 
     def reset(self) -> None:
-        self.integ = [0.0, 0.0, 0.0]
-        self._prev = (0.0, 0.0, 0.0)
+        self.integ[:] = 0.0
+        self.prev[:] = 0.0
 
     def update(self, dt: float, rates: tuple[float, float, float], sp: tuple[float, float, float],
                integrate: bool = True) -> tuple[float, float, float]:
-        ix, iy, iz = self.inertia
-        p, q, r = rates
-        # The three axes written out: this runs every physics frame, where a loop over lists costs
-        # more than the arithmetic.
-        kp, ki, kd, integ = self.kp, self.ki, self.kd, self.integ
-        pp, pq, pr = self._prev
-        ep, eq, er = sp[0] - p, sp[1] - q, sp[2] - r
-        if integrate:
-            integ[0] = max(-3.0, min(3.0, integ[0] + ki[0] * ep * dt))
-            integ[1] = max(-3.0, min(3.0, integ[1] + ki[1] * eq * dt))
-            integ[2] = max(-3.0, min(3.0, integ[2] + ki[2] * er * dt))
-        ux = kp[0] * ep + integ[0] - kd[0] * ((p - pp) / dt)
-        uy = kp[1] * eq + integ[1] - kd[1] * ((q - pq) / dt)
-        uz = kp[2] * er + integ[2] - kd[2] * ((r - pr) / dt)
-        self._prev = rates
-        # Gyroscopic term w x I w keeps fast yawing from coupling into roll/pitch.
-        return (ix * ux + (iz - iy) * q * r, iy * uy + (ix - iz) * p * r, iz * uz + (iy - ix) * p * q)
+        return kernels.rate_torques(dt, rates[0], rates[1], rates[2], sp[0], sp[1], sp[2], self.kp, self.ki, self.kd,
+                                    self.inertia, self.integ, self.prev, integrate)

@@ -3,9 +3,9 @@ roll/pitch first, then collective, then yaw."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from . import kernels
 
 
 class Mixer:
@@ -25,36 +25,12 @@ class Mixer:
         self.col_y = [float(v) for v in inv[:, 3]]
         self.tmax = rotor_max_thrust_n
         self.tmin = rotor_max_thrust_n * idle_command * idle_command
+        # As ``kernels.mix`` takes them.
+        self.col_rp_array = np.array(self.col_rp, float).reshape(self.n, 2)
+        self.col_y_array = np.array(self.col_y, float)
+        self._out = np.zeros(self.n)
 
     def mix(self, thrust_n: float, tx: float, ty: float, tz: float) -> list[float]:
-        tmin, tmax = self.tmin, self.tmax
-        rp = [tx * a + ty * b for a, b in self.col_rp]
-        lo_rp, hi_rp = min(rp), max(rp)
-        span = hi_rp - lo_rp
-        room = tmax - tmin
-        if span > room:
-            k = room / span
-            rp = [v * k for v in rp]
-            lo_rp, hi_rp = lo_rp * k, hi_rp * k
-        # Shift the collective so roll/pitch fit between idle and full thrust (col_t is uniform).
-        base = thrust_n * self.col_t[0]
-        base = max(tmin - lo_rp, min(tmax - hi_rp, base))
-        # Yaw gets what headroom is left.
-        s = 1.0
-        out = []
-        for r, c in zip(rp, self.col_y):
-            t = base + r
-            v = tz * c
-            if v > 0.0:
-                if t + v > tmax:
-                    s = min(s, max(0.0, (tmax - t) / v))
-            elif v < 0.0 and t + v < tmin:
-                s = min(s, max(0.0, (tmin - t) / v))
-            out.append((t, v))
-        inv = 1.0 / tmax
-        sq = math.sqrt
-        res = []
-        for t, v in out:
-            f = (t + s * v) * inv
-            res.append(sq(f) if 0.0 < f < 1.0 else (1.0 if f >= 1.0 else 0.0))
-        return res
+        kernels.mix(thrust_n, tx, ty, tz, self.col_t[0], self.col_rp_array, self.col_y_array, self.tmin, self.tmax,
+                    self._out)
+        return self._out.tolist()
