@@ -22,6 +22,7 @@ from . import flavour as F
 from . import mission as M
 from .commander import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED
 from .links import Tlog, UdpLink
+from .packing import FastPacking
 
 log = logging.getLogger("flight_sim")
 
@@ -88,7 +89,8 @@ class MavlinkEndpoint:
         self.tlog = tlog
         self.epoch_unix = time.time() if epoch_unix is None else epoch_unix
         self.sysid = vehicle.sysid
-        self.mav = mavlink.MAVLink(_Wire(self), srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPID)
+        # pymavlink's, with the streams' messages packed from its tables (packing.py: the same bytes).
+        self.mav = FastPacking(mavlink.MAVLink(_Wire(self), srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPID))
         self.parsers = []
         for _ in links:
             p = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPID)

@@ -7,28 +7,9 @@ import random
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from tests.mavlink_random import has_text, random_fields
 from uav_agent.autopilot.link import SUBSCRIBED
 from uav_agent.autopilot.transport import FieldDecoder, frames
-
-_RANGES = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
-           "uint32_t": (0, 2**32 - 1), "int32_t": (-2**31, 2**31 - 1), "uint64_t": (0, 2**64 - 1),
-           "int64_t": (-2**63, 2**63 - 1)}
-
-
-def _value(rng: random.Random, ftype: str):
-    if ftype in ("float", "double"):
-        return rng.choice([0.0, 1.5, -3.25, rng.uniform(-1e4, 1e4)])
-    lo, hi = _RANGES[ftype]
-    return rng.choice([0, lo, hi, rng.randint(lo, hi)])
-
-
-def _random_message(rng: random.Random, cls):
-    args = []
-    for name, ftype in zip(cls.fieldnames, cls.fieldtypes):
-        n = cls.array_lengths[cls.ordered_fieldnames.index(name)]
-        args.append([_value(rng, ftype) for _ in range(n)] if n else _value(rng, ftype))
-    return cls(*args)
-
 
 def _one_frame(buf: bytes):
     (start, end, _seq, _sysid, msgid), = list(frames(buf))
@@ -38,15 +19,12 @@ def _one_frame(buf: bytes):
 @pytest.mark.parametrize("name", sorted(SUBSCRIBED))
 def test_the_same_fields_as_pymavlink(name):
     cls = mavlink.mavlink_map[SUBSCRIBED[name]]
-    takes_it = not any(t.startswith("char") for t in cls.fieldtypes)
+    takes_it = not has_text(cls)
     rng = random.Random(name)
     packer = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
     decoder, reference = FieldDecoder(), mavlink.MAVLink(None)
-    for _ in range(200):
-        msg = _random_message(rng, cls) if takes_it else None
-        if msg is None:
-            break
-        buf = msg.pack(packer)
+    for _ in range(200 if takes_it else 0):
+        buf = cls(*random_fields(rng, cls)).pack(packer)
         start, end, msgid = _one_frame(buf)
         # Zeros at the payload's end travel truncated (MAVLink 2): those frames are shorter.
         assert decoder.fields(buf, start, end, msgid) == reference.decode(bytearray(buf)).to_dict()
