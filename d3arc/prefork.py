@@ -6,8 +6,7 @@ status or signal. Only its parent differs: a *launcher* (``python -m d3arc.prefo
 the modules every role of a mission needs and that take long to import (torch and the detectors;
 the launcher spends 2.3-3.2 s of CPU on them here, which each of a 3-robot mission's four forked
 roles would otherwise spend again while the two cores also build flight-sim's world), then forks one
-child per role asked for. The children share those
-imports' memory until they write to it. A role ends as an interpreter does: Ctrl-C (SIGINT) is a
+child per role asked for. The children share those imports' memory until they write to it. A role ends as an interpreter does: Ctrl-C (SIGINT) is a
 KeyboardInterrupt, and at its end the non-daemon threads are joined and the exit hooks run (Zenoh
 sessions close there). The launcher runs with the environment its roles get, so what the preloaded
 modules read from it at import (sitecustomize, OMP_NUM_THREADS for torch) is what a fresh role reads.

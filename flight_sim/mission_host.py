@@ -242,7 +242,7 @@ class MissionHost:
             self._record_pose(i, t_to)
             release(self.nodes[i])
 
-        first = [i for p in woken if (i := uav_index(p)) is not None and i < self.n]
+        first = [i for p in woken if (i := uav_index(p)) is not None]
         try:
             with self._sim_lock:
                 self.sim.step_until(t_to, order=first, on_vehicle_done=done)

@@ -124,6 +124,8 @@ class Simulation:
             self.close()
             raise
         self._lidar_period = 1.0 / config.sensing.lidar_rate_hz
+        # Each airframe's largest acceleration: full thrust and gravity together (_cannot_meet).
+        self._max_accel = [v.qp.max_thrust_n * len(v.qp.rotors) / v.qp.mass_kg + G for v in self.vehicles]
         self._next_lidar = 0.0
         if network:
             # Heartbeats on the wall clock while nobody steps the simulation (a lockstep master holding
@@ -157,10 +159,9 @@ class Simulation:
             self._frame += 1
             if self._frame % 4 == 0 and len(self.vehicles) > 1:
                 self._check_collisions()
-            if self.t >= self._next_lidar:
-                self._next_lidar += self._lidar_period
-                if self._next_lidar <= self.t:
-                    self._next_lidar = self.t + self._lidar_period
+            next_lidar = self._lidar_due(self.t, self._next_lidar)
+            if next_lidar is not None:
+                self._next_lidar = next_lidar
                 self._cast_lidar()
         finally:
             if flush:
@@ -215,6 +216,13 @@ class Simulation:
             for i in range(len(self.vehicles)):
                 on_vehicle_done(i)
 
+    def _lidar_due(self, t: float, next_lidar: float) -> float | None:
+        """At a frame ending at ``t``: the LiDAR's next due time if it casts now, else None."""
+        if t < next_lidar:
+            return None
+        next_lidar += self._lidar_period
+        return t + self._lidar_period if next_lidar <= t else next_lidar
+
     def _frames_until(self, t_sim: float) -> tuple[int, frozenset[int], float, float]:
         """The frames a step to ``t_sim`` runs: how many, which of them (1 = the first) cast the LiDAR,
         and the LiDAR's next due time and the clock after them; the same arithmetic as ``step``."""
@@ -222,10 +230,9 @@ class Simulation:
         while t + 0.5 * self.dt < t_sim:
             t += self.dt
             n += 1
-            if t >= next_lidar:
-                next_lidar += self._lidar_period
-                if next_lidar <= t:
-                    next_lidar = t + self._lidar_period
+            due = self._lidar_due(t, next_lidar)
+            if due is not None:
+                next_lidar = due
                 casts.append(n)
         return n, frozenset(casts), next_lidar, t
 
@@ -244,17 +251,17 @@ class Simulation:
             ep.flush()
 
     def _cannot_meet(self, duration_s: float) -> bool:
-        """Whether no two vehicles can come within two rotor radii of each other in the next ``duration_s``: each can cover at most its present speed times the time plus what full
-        thrust and gravity could add to it (no wind in this world; drag only slows)."""
+        """Whether no two vehicles can come within two rotor radii of each other in the next
+        ``duration_s``: each can cover at most its present speed times the time plus what full thrust
+        and gravity could add to it (no wind in this world; drag only slows)."""
         vs = self.vehicles
         if len(vs) < 2:
             return True
         T = max(0.0, duration_s)
         reach, where = [], []
-        for v in vs:
+        for v, accel in zip(vs, self._max_accel):
             s = v.body.state
             speed = math.sqrt(s.vx * s.vx + s.vy * s.vy + s.vz * s.vz)
-            accel = v.qp.max_thrust_n * len(v.qp.rotors) / v.qp.mass_kg + G
             if not math.isfinite(speed):
                 return False
             reach.append(speed * T + 0.5 * accel * T * T)

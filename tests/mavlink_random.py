@@ -22,10 +22,13 @@ def random_value(rng: random.Random, ftype: str):
 
 
 def random_fields(rng: random.Random, cls) -> list:
-    """Values for ``cls``'s fields in their declared order (a list for an array field); zeros are
-    frequent, so that MAVLink 2's truncation of trailing zeros is exercised."""
+    """Values for ``cls``'s fields in their declared order (a list for an array field, bytes for a text
+    one); zeros are frequent, so that MAVLink 2's truncation of trailing zeros is exercised."""
     out = []
     for name, ftype in zip(cls.fieldnames, cls.fieldtypes):
         n = cls.array_lengths[cls.ordered_fieldnames.index(name)]
-        out.append([random_value(rng, ftype) for _ in range(n)] if n else random_value(rng, ftype))
+        if ftype.startswith("char"):
+            out.append(bytes(rng.choice(b"abcxyz") for _ in range(rng.randint(1, max(1, n)))))
+        else:
+            out.append([random_value(rng, ftype) for _ in range(n)] if n else random_value(rng, ftype))
     return out

@@ -30,7 +30,6 @@ class FlightController:
         self.position_every = max(1, int(position_every))
         self._frame = 0
         self._thrust_vec = (0.0, 0.0, 0.0)
-        self._q_sp = (1.0, 0.0, 0.0, 0.0)
         self._yaw_ff = 0.0
         self.limits = limits or ControlLimits()
         n = len(params.rotors)
@@ -42,9 +41,9 @@ class FlightController:
         self.off = [0.0] * n
         self.yaw_sp = 0.0
         self.thrust_n = 0.0   # last collective, for the land detector
-        # What kernels.frame takes: the held thrust vector and attitude setpoint, the rotor commands.
+        # What kernels.frame takes besides the attitude setpoint: the held thrust vector, the rotor commands.
         self._thrust_array = np.zeros(3)
-        self._q_sp_array = np.array(self._q_sp, float)
+        self._q_sp = np.array([1.0, 0.0, 0.0, 0.0])   # the attitude setpoint (w, x, y, z), held between position steps
         self._rotors = np.zeros(n)
 
     def reset(self, yaw: float) -> None:
@@ -84,19 +83,18 @@ class FlightController:
             else:
                 yaw_ff = 0.0
             self._thrust_vec = self.pos.update(pdt, s.y, s.x, -s.z, s.vy, s.vx, -s.vz, sp)
-            self._q_sp = attitude_from_thrust(*self._thrust_vec, self.yaw_sp)
+            self._q_sp[:] = attitude_from_thrust(*self._thrust_vec, self.yaw_sp)
             self._yaw_ff = yaw_ff
             self._thrust_array[:] = self._thrust_vec
-            self._q_sp_array[:] = self._q_sp
         self._frame += 1
         # Attitude -> rates -> torques -> rotors in one compiled call (kernels.frame), the thrust along
         # the current body z axis, as PX4 does, so a vehicle still rotating towards its setpoint does
         # not gain or lose height meanwhile.
         rate, mixer, att, lim = self.rate, self.mixer, self.att, self.limits
-        self.thrust_n = kernels.frame(dt, s.roll, s.pitch, s.yaw, s.p, s.q, s.r, self._q_sp_array, self._yaw_ff,
+        self.thrust_n = kernels.frame(dt, s.roll, s.pitch, s.yaw, s.p, s.q, s.r, self._q_sp, self._yaw_ff,
                                       self._thrust_array, att.k_rp, att.k_yaw, lim.rollpitch_rate_max,
                                       lim.yaw_rate_max, rate.inertia, rate.kp, rate.ki, rate.kd, rate.integ, rate.prev,
-                                      mixer.col_t[0], mixer.col_rp_array, mixer.col_y_array, mixer.tmin, mixer.tmax,
+                                      mixer.col_t[0], mixer.col_rp, mixer.col_y, mixer.tmin, mixer.tmax,
                                       self._rotors)
         return self._rotors.tolist()
 

@@ -68,6 +68,7 @@ def rate_torques(dt, p, q, r, sp_p, sp_q, sp_r, kp, ki, kd, inertia, integ, prev
     uy = kp[1] * eq + integ[1] - kd[1] * ((q - pq) / dt)
     uz = kp[2] * er + integ[2] - kd[2] * ((r - pr) / dt)
     prev[0], prev[1], prev[2] = p, q, r
+    # Gyroscopic term w x I w keeps fast yawing from coupling into roll/pitch.
     return ix * ux + (iz - iy) * q * r, iy * uy + (ix - iz) * p * r, iz * uz + (iy - ix) * p * q
 
 
@@ -93,8 +94,10 @@ def mix(thrust_n, tx, ty, tz, col_t0, col_rp, col_y, tmin, tmax, out):
         for i in range(n):
             rp[i] = rp[i] * k
         lo_rp, hi_rp = lo_rp * k, hi_rp * k
+    # Shift the collective so roll/pitch fit between idle and full thrust (the collective column is uniform).
     base = thrust_n * col_t0
     base = _max(tmin - lo_rp, _min(tmax - hi_rp, base))
+    # Yaw gets what headroom is left.
     s = 1.0
     for i in range(n):
         t = base + rp[i]

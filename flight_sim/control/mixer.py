@@ -21,16 +21,12 @@ class Mixer:
             # The saturation handling shifts one collective for all rotors; a layout whose rotors
             # share thrust unequally would need a per-rotor shift.
             raise ValueError("rotor layout with an off-centre centre of thrust is not supported by this mixer")
-        self.col_rp = [(float(inv[i, 1]), float(inv[i, 2])) for i in range(self.n)]
-        self.col_y = [float(v) for v in inv[:, 3]]
+        self.col_rp = np.ascontiguousarray(inv[:, 1:3], dtype=np.float64)   # (rotors, 2): roll, pitch
+        self.col_y = np.ascontiguousarray(inv[:, 3], dtype=np.float64)
         self.tmax = rotor_max_thrust_n
         self.tmin = rotor_max_thrust_n * idle_command * idle_command
-        # As ``kernels.mix`` takes them.
-        self.col_rp_array = np.array(self.col_rp, float).reshape(self.n, 2)
-        self.col_y_array = np.array(self.col_y, float)
         self._out = np.zeros(self.n)
 
     def mix(self, thrust_n: float, tx: float, ty: float, tz: float) -> list[float]:
-        kernels.mix(thrust_n, tx, ty, tz, self.col_t[0], self.col_rp_array, self.col_y_array, self.tmin, self.tmax,
-                    self._out)
+        kernels.mix(thrust_n, tx, ty, tz, self.col_t[0], self.col_rp, self.col_y, self.tmin, self.tmax, self._out)
         return self._out.tolist()

@@ -41,8 +41,8 @@ class Forest:
         self._top = self.z + np.maximum(self.height, self.crown_base + 0.5)
         self.crown_max = float(self.crown_radius.max(initial=0.0))
         self._kernel_arrays: tuple | None = None
-        if len(self) and self.crown_radius.max() > self.CELL:
-            raise ValueError(f"crown radius {self.crown_radius.max():.1f} m exceeds the grid cell {self.CELL} m")
+        if self.crown_max > self.CELL:
+            raise ValueError(f"crown radius {self.crown_max:.1f} m exceeds the grid cell {self.CELL} m")
         self._build_index()
 
     @classmethod
@@ -133,7 +133,7 @@ class Forest:
         """Height of the highest tree surface straight below or above (x, y), ``-inf`` where no tree
         stands: the crown cone at the point's distance from its axis, or the trunk's top (the same
         solids as :meth:`raycast`, read along a vertical line exactly)."""
-        k = self.near_point(x, y, float(self.crown_radius.max(initial=0.0)))
+        k = self.near_point(x, y, self.crown_max)
         if k.size == 0:
             return -math.inf
         rho = np.hypot(self.x[k] - x, self.y[k] - y)
@@ -161,7 +161,7 @@ class Forest:
         discs, which is the nearest of them."""
         heads = np.radians(np.asarray(headings_deg, np.float64))
         out = np.full(len(heads), np.inf)
-        k = self.near_point(x, y, max_range + float(self.crown_radius.max(initial=0.0)) + 1.0)
+        k = self.near_point(x, y, max_range + self.crown_max + 1.0)
         if k.size:
             from .kernels import sector_scan   # numba on first use (terrain.Terrain.raycast says why)
 

@@ -2,7 +2,7 @@
 
 - ``cast``: the terrain ray caster behind ``Terrain.raycast``, whose docstring gives the algorithm:
   which rays can hit at all (clear of every block top near them, or rising faster than any slope),
-  where each starts, then ``march`` (sphere tracing on a height field with a per-block slope bound,
+  where each starts, then the march (sphere tracing on a height field with a per-block slope bound,
   dense samples for a ray that does not settle, bisection of a crossing).
 - ``sector_scan``: the trees' part of a LiDAR scan, ``Forest.sector_distances``' geometry.
 - ``lidar_scan`` / ``down_range``: one vehicle's whole LiDAR scan (terrain and trees) and its
@@ -11,9 +11,11 @@
   cost more than the loops).
 
 The world's arrays travel as two tuples: ``terrain_arrays`` (``Terrain.kernel_arrays``) and
-``forest_arrays`` (``Forest.kernel_arrays``). Every function does the numpy version's arithmetic in
-the same order and the same precision, so that the answers are the same to the last bit (the tests
-compare them).
+``forest_arrays`` (``Forest.kernel_arrays``). Every function does the arithmetic of the numpy code it
+replaced in the same order and the same precision: when it replaced it, every scan, downward reading
+and ray of a 3000-origin sample came out the same to the last bit. The tests hold the composition to
+that (``lidar_scan`` against ``Terrain.raycast`` and ``Forest.sector_distances`` asked separately,
+tests/world/test_lidar_sectors.py) and the march to the exact surface (tests/world/test_terrain_march.py).
 
 In numpy each step of these loops cost a dozen array operations on a few hundred elements, which for
 the LiDAR (10 scans a second per vehicle) was almost all interpreter overhead. Compiled once per
@@ -115,8 +117,9 @@ def _height(heights, x0, y0, spacing, x, y):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _clear_above(block_top, x0, y0, block_m, ox, oy, oz, dx, dy, dz, length):
-    """Whether the segment stays a metre or more above the highest ground near it
-    (``Terrain._clear_above``: samples every half block, each bounded by its block's neighbourhood)."""
+    """Whether the segment stays a metre or more above the highest ground near it (``Terrain.CLEAR_CHECK_M``
+    says why): samples every half block, each bounded by the highest ground of its block's 3 x 3
+    neighbourhood."""
     nby, nbx = block_top.shape[0], block_top.shape[1]
     step = 0.5 * block_m
     k = int(length // step) + 2

@@ -12,6 +12,7 @@ import math
 import cv2
 import numpy as np
 
+MARCH_STEPS_MAX = 200   # march steps a ray may take before dense samples finish it (Terrain.raycast)
 
 
 def _smooth_noise(rng: np.random.Generator, n: int, cell: int) -> np.ndarray:
@@ -170,7 +171,7 @@ class Terrain:
 
     # -- ray casting ---------------------------------------------------------------------------------
     def raycast(self, origins: np.ndarray, dirs: np.ndarray, max_t, *, rel_step: float = 0.01,
-                abs_step: float = 0.05, max_iter: int = 200, t_start=None) -> np.ndarray:
+                abs_step: float = 0.05, max_iter: int = MARCH_STEPS_MAX, t_start=None) -> np.ndarray:
         """Distance along each unit ray to the first terrain hit, ``inf`` for none within ``max_t``.
 
         Sphere tracing for height fields: with clearance c above the ground and |grad h| <= L nearby,

@@ -17,12 +17,11 @@ from .fire import Fire
 from .forest import Forest, Tree, generate_forest
 from .geometry import CameraPose, project
 from .sites import place_base_stations, place_fire_sites
-from .terrain import Terrain
+from .terrain import MARCH_STEPS_MAX, Terrain
 
 SCENERY_MARGIN = 260.0  # m of land generated around the world box, only ever seen by cameras
 # Smallest terrain ray-march steps for ranges and lines of sight (0.2 % of the distance, at least 3 cm).
 RAY_STEPS = {"rel_step": 0.002, "abs_step": 0.03}
-RAY_MAX_ITER = 200    # Terrain.raycast's default
 
 
 @dataclass(frozen=True)
@@ -163,8 +162,8 @@ class World:
             heads, dirs = scan_beams(float(yw), elevations)
             lidar_scan(terrain, forest, float(p[0]), float(p[1]), float(p[2]), dirs, cosines, heads,
                        math.radians(SCAN_STEP_DEG / 2.0), elevations_rad, float(max_range), tree_radius,
-                       RAY_STEPS["abs_step"], RAY_STEPS["rel_step"], RAY_MAX_ITER, self.terrain.CLEAR_CHECK_M, trees,
-                       row)
+                       RAY_STEPS["abs_step"], RAY_STEPS["rel_step"], MARCH_STEPS_MAX, self.terrain.CLEAR_CHECK_M,
+                       trees, row)
         return out
 
     def down_distances(self, origins, max_range: float) -> np.ndarray:

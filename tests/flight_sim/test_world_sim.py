@@ -134,7 +134,7 @@ def _fly_three(alone: bool):
                 assert sim._frame == frame + 20 and sim.t == pytest.approx(t_to)
                 assert sorted(i for i, _ in done) == [0, 1, 2]
                 assert all(t == pytest.approx(t_to) for _, t in done)
-                alone_calls += done[:2] == [(2, done[0][1]), (0, done[1][1])]
+                alone_calls += [i for i, _ in done[:2]] == [2, 0]
             else:
                 sim.step_until(t_to)
             for v in sim.vehicles:

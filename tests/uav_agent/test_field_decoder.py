@@ -19,18 +19,19 @@ def _one_frame(buf: bytes):
 @pytest.mark.parametrize("name", sorted(SUBSCRIBED))
 def test_the_same_fields_as_pymavlink(name):
     cls = mavlink.mavlink_map[SUBSCRIBED[name]]
-    takes_it = not has_text(cls)
     rng = random.Random(name)
     packer = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
     decoder, reference = FieldDecoder(), mavlink.MAVLink(None)
-    for _ in range(200 if takes_it else 0):
+    for _ in range(200):
         buf = cls(*random_fields(rng, cls)).pack(packer)
         start, end, msgid = _one_frame(buf)
-        # Zeros at the payload's end travel truncated (MAVLink 2): those frames are shorter.
-        assert decoder.fields(buf, start, end, msgid) == reference.decode(bytearray(buf)).to_dict()
-    if not takes_it:
-        # Text fields are pymavlink's to turn into str.
-        assert decoder.fields(b"\xfd" + bytes(30), 0, 31, SUBSCRIBED[name]) is None
+        fields = decoder.fields(buf, start, end, msgid)
+        if has_text(cls):
+            # A sound frame, left to pymavlink all the same: text fields are its to turn into str.
+            assert fields is None and reference.decode(bytearray(buf)).get_type() == name
+        else:
+            # Zeros at the payload's end travel truncated (MAVLink 2): those frames are shorter.
+            assert fields == reference.decode(bytearray(buf)).to_dict()
 
 
 def test_what_does_not_check_out_is_left_to_pymavlink():

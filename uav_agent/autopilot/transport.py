@@ -36,7 +36,6 @@ import fcntl
 import logging
 import select
 import socket
-import struct
 import termios
 import threading
 from typing import Callable, Iterable
@@ -121,8 +120,7 @@ class FieldDecoder:
         if plan is None:
             return None
         name, extra, unpacker, fields = plan
-        crc = mavlink_common.x25crc(data[start + 1:end - 2] + bytes((extra,))).crc
-        if crc != data[end - 2] | data[end - 1] << 8:
+        if _x25(data, start + 1, end - 2, extra) != data[end - 2] | data[end - 1] << 8:
             return None
         payload = data[start + 10:end - 2]
         size = unpacker.size
@@ -137,9 +135,7 @@ class FieldDecoder:
 
 def _x25(buf, begin: int, end: int, extra: int) -> int:
     """MAVLink's checksum (X.25) of ``buf[begin:end]`` and the message's CRC_EXTRA byte."""
-    crc = mavlink_common.x25crc(bytes(buf[begin:end]))
-    crc.accumulate(struct.pack("B", extra))
-    return crc.crc
+    return mavlink_common.x25crc(bytes(buf[begin:end]) + bytes((extra,))).crc
 
 
 class UdpRawTransport:
