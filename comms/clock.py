@@ -403,7 +403,11 @@ class TimeMaster:
                 return
         # A participant that closes sends its leave and then drops its token; the two travel apart, so
         # only a token still gone a moment later means the process died.
-        threading.Timer(PRESENCE_GRACE_S, self._drop_if_gone, args=(pid,)).start()
+        # A daemon: the grace must not hold a master that is ending (the last participants' tokens go
+        # as the mission ends) for another PRESENCE_GRACE_S before its process may exit.
+        grace = threading.Timer(PRESENCE_GRACE_S, self._drop_if_gone, args=(pid,))
+        grace.daemon = True
+        grace.start()
 
     def _drop_if_gone(self, pid: str) -> None:
         with self._cond:

@@ -270,4 +270,5 @@ class Launcher:
 
 
 if __name__ == "__main__":
-    sys.exit(_serve())
+    from d3arc.process_exit import exit_process
+    exit_process(_serve())

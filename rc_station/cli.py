@@ -88,4 +88,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from d3arc.process_exit import exit_process
+    exit_process(main())

@@ -169,4 +169,5 @@ def run(args, config) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from d3arc.process_exit import exit_process
+    exit_process(main())

@@ -217,6 +217,20 @@ def test_a_vanished_participant_does_not_freeze_the_clock(zenoh_net):
     master.close()
 
 
+def test_the_grace_for_a_lost_token_does_not_keep_an_ending_process_alive(zenoh_net):
+    # The tokens of a mission's last participants go as it ends: a grace timer that Python's exit joins
+    # held flight-sim for PRESENCE_GRACE_S after every mission.
+    router, _ = zenoh_net
+    keys = Keys("gracetest")
+    master = TimeMaster(router, keys, ["rc", "uav/0"])
+    before = set(threading.enumerate())
+    master._on_presence(keys.presence("uav/0"), True)
+    master._on_presence(keys.presence("uav/0"), False)
+    graces = [t for t in threading.enumerate() if t not in before and isinstance(t, threading.Timer)]
+    assert graces and all(t.daemon for t in graces)
+    master.close()
+
+
 def test_rc_broadcast_reaches_every_robot_and_the_simulator_at_once(zenoh_net):
     positions = {"rc": (0.0, 0.0, 0.0), "uav/0": (10.0, 0.0, 20.0), "uav/1": (500.0, 0.0, 20.0)}
     mission = Mission(zenoh_net, positions)
