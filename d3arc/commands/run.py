@@ -280,6 +280,23 @@ def _read_tail(path: Path, size: int = 20000) -> str:
         return ""
 
 
+# glibc's malloc gives every large block back to the kernel when it is freed (a block over its mmap
+# threshold, a heap top over its trim threshold), and the next allocation of that size faults the
+# zeroed pages in again: a CNN window's activations (5-15 MB a layer) cost ~33 ms of system time per
+# window that way, 1.2-1.4 s of CPU in a 3-robot mission (2 x 10 windows in one thread: 0.71-0.82 s
+# of system time, 0.09-0.11 s with these). Larger thresholds keep that memory in the process for the
+# next window; an environment that sets them itself wins.
+MALLOC_TUNING = {"MALLOC_MMAP_THRESHOLD_": str(32 << 20), "MALLOC_TRIM_THRESHOLD_": str(128 << 20),
+                 "MALLOC_TOP_PAD_": str(64 << 20)}
+
+
+def role_environment(extra: dict[str, str]) -> dict[str, str]:
+    """What the roles' environment adds to d3arc run's own: one CNN thread per process (the roles share
+    the machine's cores, and a fixed thread count keeps the confidences bit-identical from run to
+    run) and MALLOC_TUNING; ``extra`` (the caller's) wins over both."""
+    return {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", **MALLOC_TUNING, **extra}
+
+
 class MissionRun:
     """One mission as processes. ``run()`` returns the exit status."""
 
@@ -342,9 +359,7 @@ class MissionRun:
                               rc_position=bs, spawn=self.spawn, python=self.python)
         self.roles = roles
         sim, rc, agents = roles[0], roles[1], roles[2:]
-        # One CNN thread per process: the roles share the machine's cores, and a fixed thread count
-        # keeps the confidences bit-identical from run to run.
-        env = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", **self.env}
+        env = role_environment(self.env)
         progress = Progress(cfg.mission.robots, self.stdout)
         follower = JsonlFollower(out / "mission.jsonl")
         wall0 = self._wall0 = time.monotonic()

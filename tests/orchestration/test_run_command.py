@@ -6,7 +6,7 @@ import io
 import random
 import socket
 
-from d3arc.commands.run import Progress, pick_ports, role_commands
+from d3arc.commands.run import MALLOC_TUNING, Progress, pick_ports, role_commands, role_environment
 from d3arc.config import load
 
 
@@ -59,3 +59,12 @@ def test_progress_prints_timesteps_and_events():
     assert any("CFA: robot 1 calls for aid at (1, 2, 3)" in ln and "relayed to [0]" in ln for ln in lines)
     assert any("robot 0 lost" in ln for ln in lines)
     assert p.ended and p.offloads == 1
+
+
+def test_the_roles_get_one_cnn_thread_and_the_malloc_tuning_unless_the_caller_says_otherwise():
+    env = role_environment({})
+    assert env["OMP_NUM_THREADS"] == env["MKL_NUM_THREADS"] == "1"
+    assert all(env[k] == v for k, v in MALLOC_TUNING.items())
+    assert int(env["MALLOC_MMAP_THRESHOLD_"]) > 15 << 20   # a window's largest activation stays in the heap
+    mine = role_environment({"MALLOC_TRIM_THRESHOLD_": "0", "OMP_NUM_THREADS": "2"})
+    assert mine["MALLOC_TRIM_THRESHOLD_"] == "0" and mine["OMP_NUM_THREADS"] == "2"
