@@ -5,9 +5,11 @@
 
 Prints the wall time from the first process start to the last exit, the part the mission clock ran
 (from flight-sim's log: every participant joined -> clock stopped), the simulated mission duration and
-the ratios, and the CPU seconds each role used (sampled from /proc for the role's process group, so an
-agent's mavsdk_server counts with it). Target (issue 6): >= 20x real time. The detectors' shipped
-weights are used when present, else the seeded untrained stub of tests/e2e (same network, same cost).
+the ratios, and the CPU seconds each role used (sampled from /proc for the role's process group). It
+also adds up the work no change to scheduling or messaging removes (the physics thread's, the onboard
+CNNs' and the camera worker's CPU, from the roles' logs) and says what that alone allows on this
+machine's cores. Target (issue 6): >= 20x real time. The detectors' shipped weights are used when
+present, else the seeded untrained stub of tests/e2e (same network, same cost).
 """
 
 from __future__ import annotations
@@ -45,6 +47,17 @@ def cpu_by_group() -> dict[int, float]:
         pgrp = int(fields[2])                 # field 5 (pgrp), counted after the command name
         total[pgrp] = total.get(pgrp, 0.0) + (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime + stime
     return total
+
+
+def onboard_cnn_usage(logs: Path) -> tuple[int, float]:
+    """(windows, CPU seconds) of the agents' onboard CNNs, from each agent's last log line about them."""
+    windows, cpu = 0, 0.0
+    for path in sorted(logs.glob("uav-agent-*.log")):
+        found = re.findall(r"onboard CNN: (\d+) windows \([^)]*\), ([\d.]+) s CPU", path.read_text(errors="replace"))
+        if found:
+            windows += int(found[-1][0])
+            cpu += float(found[-1][1])
+    return windows, cpu
 
 
 def clock_span(log_text: str) -> tuple[float | None, float | None]:
@@ -140,11 +153,24 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  timesteps {s.get('timesteps')}, tasks {sum(r.get('tasks', 0) for r in (s.get('robots') or {}).values())}"
           f", offloads {sum(r.get('offloads', 0) for r in (s.get('robots') or {}).values())}")
     m = re.search(r"(\d+) steps, physics ([\d.]+) s wall \(([\d.]+) s CPU\), ([\d.]+) s wall waiting for requests; "
-                  r"(\d+) frames rendered in ([\d.]+) s wall", sim_log)
+                  r"(\d+) frames rendered in ([\d.]+) s wall \(([\d.]+) s CPU\)", sim_log)
     if m:
         print(f"  flight-sim: {m.group(1)} grants, physics {m.group(2)} s wall ({m.group(3)} s CPU), {m.group(4)} s "
-              f"waiting for requests, {m.group(5)} frames rendered in {m.group(6)} s wall")
+              f"waiting for requests, {m.group(5)} frames rendered in {m.group(6)} s wall ({m.group(7)} s CPU)")
+    cnn_windows, cnn_cpu = onboard_cnn_usage(out / "logs")
+    if cnn_windows:
+        print(f"  onboard CNNs (all agents): {cnn_windows} windows, {cnn_cpu:.1f} s CPU")
     print("  CPU seconds per role: " + ", ".join(f"{k} {v:.1f}" for k, v in sorted(cpu.items())))
+    if m and clock_t:
+        # Work that no scheduling, overlap or messaging change removes: the vehicles' physics, the CNNs on
+        # every frame, the rendering of those frames. On this machine's cores it alone bounds the clock.
+        floor = float(m.group(3)) + cnn_cpu + float(m.group(7))
+        cores = os.cpu_count() or 1
+        least = floor / cores
+        whole = f"; with this run's start-up, at most {dur / (least + joined - wall0):.1f}x over the whole wall time" \
+            if joined and dur else ""
+        print(f"  physics + CNNs + rendering: {floor:.1f} s CPU; on {cores} cores the mission clock needs at least "
+              f"{least:.1f} s wall for them alone (at most {clock_t / least:.1f}x real time){whole}")
     target = 20.0
     ratio = dur / wall if wall else 0.0
     print(f"  target >= {target:g}x real time: {'met' if ratio >= target else 'NOT met'} ({ratio:.1f}x)")

@@ -140,7 +140,7 @@ class MissionHost:
         self._sim_lock = threading.RLock()
         self.frames_served = 0
         self.failed = False
-        self.physics_wall_s = self.render_wall_s = 0.0
+        self.physics_wall_s = self.render_wall_s = self.render_cpu_s = 0.0
         self.physics_cpu_s = 0.0    # the master thread's own CPU in the steps (below its wall: preempted)
         self.grants = 0
         self.gate_polls = 0         # steps the MAVLink gate held until a vehicle took in what was sent
@@ -206,8 +206,9 @@ class MissionHost:
         """Window ``(t0, n, fps)`` of camera ``i``, rendered by the camera worker from the pose at t0."""
         p = self.pose_at(i, t0)
         pose = self._camera_pose(p)
-        shots, render_s = self.renderer.render(i, pose, t0, n, fps)
+        shots, render_s, render_cpu_s = self.renderer.render(i, pose, t0, n, fps)
         self.render_wall_s += render_s
+        self.render_cpu_s += render_cpu_s
         out = [Frame(jpeg=jpeg, sim_time_s=t, position_m=(pose.x, pose.y, pose.z), attitude_deg=p.attitude_deg,
                      gimbal_deg=(p.gimbal_tilt_deg, p.gimbal_pan_deg), fire_share=share)
                for jpeg, t, share in shots]
@@ -336,10 +337,10 @@ class MissionHost:
         self.master.stop()
         wall = time.monotonic() - wall0
         log.info("mission clock stopped at %.3f s after %.1f s wall (%.1fx real time): %d steps, physics %.1f s "
-                 "wall (%.1f s CPU), %.1f s wall waiting for requests; %d frames rendered in %.1f s wall; MAVLink "
-                 "gate took in input %d times", self.master.t, wall, self.master.t / max(wall, 1e-9), self.grants,
-                 self.physics_wall_s, self.physics_cpu_s, self.master.wait_wall_s, self.frames_served,
-                 self.render_wall_s, self.gate_polls)
+                 "wall (%.1f s CPU), %.1f s wall waiting for requests; %d frames rendered in %.1f s wall (%.1f s CPU); "
+                 "MAVLink gate took in input %d times", self.master.t, wall, self.master.t / max(wall, 1e-9),
+                 self.grants, self.physics_wall_s, self.physics_cpu_s, self.master.wait_wall_s, self.frames_served,
+                 self.render_wall_s, self.render_cpu_s, self.gate_polls)
         return self.master.t
 
     def close(self) -> None:

@@ -146,7 +146,7 @@ def run(args, config) -> int:
             log.error("robot %d %s%s", args.id, exits.OUT_OF_MISSION, exc)
             agent.leave(exits.out_reason(exits.FAILURE, str(exc)))
             return exits.FAILURE
-        log.info("mission over (%s)", reason)
+        log.info("mission over (%s); %s", reason, detectors.usage())
         return exits.OK
     except ClockStopped as exc:
         log.info("%s: the agent stops", exc)

@@ -8,6 +8,7 @@ charged is the paper's T_computation at this timestep's CPU frequency, never thi
 
 from __future__ import annotations
 
+import collections
 import logging
 import time
 from dataclasses import dataclass
@@ -123,6 +124,11 @@ class OnboardDetectors:
         self._detectors = detectors
         self._models: dict[str, object] = {}
         self.cap = cap
+        # What the CNNs cost this machine (never the mission: that is the modelled T_computation):
+        # windows per model, and the CPU seconds of decoding and inference, in the calling thread
+        # (the roles run torch with one thread, OMP_NUM_THREADS=1, so that is all of it).
+        self.windows: collections.Counter[str] = collections.Counter()
+        self.cpu_s = 0.0
 
     def model(self, kind: str):
         if kind not in self._models:
@@ -130,9 +136,17 @@ class OnboardDetectors:
         return self._models[kind]
 
     def detect(self, kind: str, frames: Sequence[Frame]) -> Detection:
+        cpu0 = time.thread_time()
         images = decode_frames(frames)
         conf = [float(c) for c in self.model(kind).predict(images)] if images else []
+        self.cpu_s += time.thread_time() - cpu0
+        self.windows[kind] += 1
         return self.score(kind, conf)
+
+    def usage(self) -> str:
+        """One line for the log: the windows each model ran and their CPU seconds on this machine."""
+        per_model = ", ".join(f"{n} {kind}" for kind, n in sorted(self.windows.items())) or "none"
+        return f"onboard CNN: {sum(self.windows.values())} windows ({per_model}), {self.cpu_s:.2f} s CPU"
 
     def score(self, kind: str, confidences: Sequence[float]) -> Detection:
         """SCS of a window, with this robot's limited-detection cap (None: a standard-detection robot)."""

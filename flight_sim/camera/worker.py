@@ -85,9 +85,9 @@ class RenderWorker:
         self.pid, self._conn = pid, ours
 
     def render(self, i: int, pose: CameraPose, t0: float, n: int,
-               fps: float) -> tuple[list[tuple[bytes, float, float]], float]:
-        """Window (t0, n, fps) of camera ``i`` from ``pose``, and the wall seconds the child spent on it
-        (waits behind other windows not included)."""
+               fps: float) -> tuple[list[tuple[bytes, float, float]], float, float]:
+        """Window (t0, n, fps) of camera ``i`` from ``pose``, and the wall and CPU seconds the child
+        spent on it (waits behind other windows not included)."""
         with self._lock:
             if self._conn is None:
                 raise RenderError("the camera worker is closed")
@@ -130,8 +130,8 @@ def _serve(conn, cameras: list[Camera], warm_up: CameraPose | None) -> None:
         try:
             if not 0 <= i < len(cameras):
                 raise ValueError(f"no camera {i} (the mission has {len(cameras)})")
-            w0 = time.perf_counter()
+            w0, c0 = time.perf_counter(), time.process_time()   # the child renders on one thread
             shots = render_window(cameras[i], pose, t0, n, fps)
-            conn.send((True, (shots, time.perf_counter() - w0)))
+            conn.send((True, (shots, time.perf_counter() - w0, time.process_time() - c0)))
         except Exception as e:  # noqa: BLE001 - the reason goes back to the asker
             conn.send((False, f"{type(e).__name__}: {e}"))

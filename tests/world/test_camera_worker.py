@@ -24,11 +24,11 @@ def test_the_worker_renders_the_very_frames_of_the_camera_in_this_process(camera
     try:
         assert worker.pid != os.getpid()
         here = render_window(cameras[1], POSE, 2.0, 3, 11.0)
-        there, render_s = worker.render(1, POSE, 2.0, 3, 11.0)
+        there, render_s, render_cpu_s = worker.render(1, POSE, 2.0, 3, 11.0)
         assert there == here      # the same JPEG bytes, times and fire shares
         assert [t for _, t, _ in there] == pytest.approx([2.0, 2.0 + 1 / 11, 2.0 + 2 / 11])
         assert there[0][2] > 0.0   # the fire is in view
-        assert render_s > 0.0      # the child's own rendering time comes back
+        assert render_s > 0.0 and render_cpu_s > 0.0   # the child's own rendering time comes back
         # Another camera, another noise seed: another picture.
         assert worker.render(0, POSE, 2.0, 1, 11.0)[0][0][0] != there[0][0]
     finally:
