@@ -6,9 +6,10 @@
 Prints the wall time from the first process start to the last exit, the part the mission clock ran
 (from flight-sim's log: every participant joined -> clock stopped), the simulated mission duration and
 the ratios, and the CPU seconds each role used (sampled from /proc for the role's process group). It
-also adds up the work no change to scheduling or messaging removes (the physics thread's, the onboard
-CNNs' and the camera worker's CPU, from the roles' logs) and says what that alone allows on this
-machine's cores. Target (issue 6): >= 20x real time. The detectors' shipped weights are used when
+also adds up the work that stays whatever the roles' scheduling and messaging between them (the CPU of
+flight-sim's physics thread: flight dynamics, control, LiDAR and the autopilots' own MAVLink streams;
+of the onboard CNNs; of the camera worker; from the roles' logs) and says what that alone allows on
+this machine's cores. Target (issue 6): >= 20x real time. The detectors' shipped weights are used when
 present, else the seeded untrained stub of tests/e2e (same network, same cost).
 """
 
@@ -162,14 +163,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  onboard CNNs (all agents): {cnn_windows} windows, {cnn_cpu:.1f} s CPU")
     print("  CPU seconds per role: " + ", ".join(f"{k} {v:.1f}" for k, v in sorted(cpu.items())))
     if m and clock_t:
-        # Work that no scheduling, overlap or messaging change removes: the vehicles' physics, the CNNs on
-        # every frame, the rendering of those frames. On this machine's cores it alone bounds the clock.
+        # Work that stays whatever the roles' scheduling and the messaging between them: the vehicles'
+        # simulation (with their autopilots' MAVLink streams), the CNNs on every frame, the rendering of
+        # those frames. On this machine's cores it alone bounds the clock.
         floor = float(m.group(3)) + cnn_cpu + float(m.group(7))
         cores = os.cpu_count() or 1
         least = floor / cores
         whole = f"; with this run's start-up, at most {dur / (least + joined - wall0):.1f}x over the whole wall time" \
             if joined and dur else ""
-        print(f"  physics + CNNs + rendering: {floor:.1f} s CPU; on {cores} cores the mission clock needs at least "
+        print(f"  physics thread + onboard CNNs + rendering: {floor:.1f} s CPU; on {cores} cores the mission clock needs at least "
               f"{least:.1f} s wall for them alone (at most {clock_t / least:.1f}x real time){whole}")
     target = 20.0
     ratio = dur / wall if wall else 0.0
