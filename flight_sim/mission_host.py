@@ -50,6 +50,7 @@ import bisect
 import collections
 import logging
 import math
+import select
 import threading
 import time
 from dataclasses import dataclass
@@ -70,6 +71,7 @@ log = logging.getLogger("flight_sim.mission")
 MAX_WINDOW_FRAMES = 1000
 POSE_HISTORY = 20_000            # grants of pose history kept per vehicle (about a minute at 0.1 s ticks)
 CAMERA_CLEARANCE_M = 0.25        # a camera on a landed vehicle still sits above the ground
+PREROLL_HEARTBEAT_S = 0.05       # wall seconds between the vehicles' heartbeats before the clock starts
 
 
 @dataclass(frozen=True)
@@ -299,16 +301,26 @@ class MissionHost:
         """Answer MAVLink at the present mission time until every participant has asked for time;
         False if stopped first."""
         reported = None
+        sockets = self.sim.socket_fds()
         while not should_stop():
             waiting = self.master.waiting_for()
             if not waiting:
                 return True
             with self._sim_lock:
-                self.sim.keepalive()
+                # Heartbeats often while the roles connect: an agent's MAVSDK finds its vehicle on the
+                # first one, so their gap is that much of its start-up (the keepalive thread's 0.25 s
+                # gap is for a clock that is held mid-mission).
+                self.sim.keepalive(PREROLL_HEARTBEAT_S)
             if waiting != reported:
                 log.info("waiting for %s to join the mission clock", ", ".join(waiting))
                 reported = waiting
-            time.sleep(0.02)
+            # Woken by the next datagram, not a fixed nap: a connecting agent's requests (the streams
+            # it stops, one command and its ack at a time) are answered at once rather than one
+            # 20 ms nap apart each, which was most of every agent's time from its link to its join.
+            try:
+                select.select(sockets, [], [], 0.02)
+            except (OSError, ValueError):   # a socket closed under us: nap as before
+                time.sleep(0.02)
         return False
 
     def run(self, should_stop=lambda: False, linger_s: float = 3.0) -> float:

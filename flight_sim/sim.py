@@ -322,12 +322,13 @@ class Simulation:
             if on_tick is not None:
                 on_tick(self)
 
-    def keepalive(self) -> None:
+    def keepalive(self, quiet_s: float = 1.0) -> None:
         """Take in pending MAVLink at the present simulated time and keep every link's heartbeat going
-        on the wall clock; for a loop that is holding simulated time (lockstep). Moves nothing."""
+        on the wall clock (one after ``quiet_s`` wall seconds without); for a loop that is holding
+        simulated time (lockstep). Moves nothing."""
         for ep in self.endpoints:
             ep.poll(self.t)
-            ep.keepalive()
+            ep.keepalive(quiet_s)
 
     def socket_fds(self) -> tuple[int, ...]:
         """The file descriptors of every vehicle's MAVLink sockets (for a forked helper to close)."""

@@ -359,3 +359,51 @@ def test_a_closed_link_drops_what_was_queued_and_refuses_to_send():
         return dispatched
 
     assert asyncio.run(scenario()) == []
+
+
+def test_one_heartbeat_brings_the_link_up_when_the_system_id_is_known():
+    # Before the mission clock starts a vehicle says nothing but its keepalive heartbeats: the one by
+    # which MAVSDK finds the system must also be the one the link waits for (it waited for a second).
+    import threading
+
+    from uav_agent.autopilot import open_link
+    from uav_agent.runner import LinkRunner
+
+    port = _free_udp_port()
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.settimeout(0.1)
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    done = threading.Event()
+
+    def answer_commands():   # the streams the PX4 link stops at connect: each COMMAND_LONG acked
+        while not done.is_set():
+            try:
+                data, peer = vehicle.recvfrom(65535)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            for msg in parser.parse_buffer(data) or ():
+                if msg.get_type() == "COMMAND_LONG":
+                    vehicle.sendto(mav.command_ack_encode(msg.command, 0, 0, 0, msg.get_srcSystem(),
+                                                          msg.get_srcComponent()).pack(mav), peer)
+
+    link = open_link("px4", f"udpin://127.0.0.1:{port}", system_id=1, connect_timeout_s=3.0)
+    runner = LinkRunner()
+    answering = threading.Thread(target=answer_commands, daemon=True)
+    answering.start()
+    try:
+        connecting = asyncio.run_coroutine_threadsafe(link.connect(), runner.loop)
+        deadline = time.monotonic() + 5.0
+        while link._transport is None and time.monotonic() < deadline:   # its socket is bound
+            time.sleep(0.01)
+        vehicle.sendto(mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav), ("127.0.0.1", port))   # the only one
+        connecting.result(10.0)
+        assert link.sysid == 1
+    finally:
+        done.set()
+        runner.call(link.close(), 5.0)
+        runner.close()
+        vehicle.close()

@@ -214,6 +214,13 @@ class AutopilotLink(abc.ABC):
         if udpin is not None:
             # Our own socket under MAVSDK, so that the packets it sends can be counted (lockstep gate).
             self._transport = UdpRawTransport(self._mavsdk._mavsdk, *udpin)
+            if self.system_id is not None:
+                # The system is known: its messages are taken in from the first datagram, so that the
+                # heartbeat by which MAVSDK finds it is also the one the wait below looks for. Before
+                # the mission clock starts the vehicle's only messages are its keepalive heartbeats
+                # (one per 0.25 s quiet): waiting for a second one took ~0.3 s of every agent's start.
+                self._sysid = self.system_id
+                self._transport.listen(SUBSCRIBED.values(), self._on_decoded, withhold_ids=TELEMETRY_ONLY)
             await self._mavsdk.add_any_connection("raw://")
         else:
             await self._mavsdk.add_any_connection(self.url)
@@ -248,7 +255,7 @@ class AutopilotLink(abc.ABC):
             for system in await self._mavsdk.get_systems():
                 if await system.get_system_id() == self.system_id and await system.has_autopilot():
                     return system
-            await asyncio.sleep(0.1)
+            await asyncio.sleep(0.02)
         raise AutopilotTimeout(f"{self.url}: no autopilot with system id {self.system_id} within {timeout_s:.0f} s")
 
     def _check_flavour(self) -> None:
