@@ -283,9 +283,9 @@ def _read_tail(path: Path, size: int = 20000) -> str:
 # glibc's malloc gives every large block back to the kernel when it is freed (a block over its mmap
 # threshold, a heap top over its trim threshold), and the next allocation of that size faults the
 # zeroed pages in again: a CNN window's activations (5-15 MB a layer) cost ~33 ms of system time per
-# window that way, 1.2-1.4 s of CPU in a 3-robot mission (2 x 10 windows in one thread: 0.71-0.82 s
-# of system time, 0.09-0.11 s with these). Larger thresholds keep that memory in the process for the
-# next window; an environment that sets them itself wins.
+# window that way (2 x 10 windows in one thread: 0.71-0.82 s of system time, 0.09-0.11 s with these;
+# in a 3-robot mission an agent's CNN thread 0.43 -> 0.11 s). Larger thresholds keep that memory in
+# the process for the next window; an environment that sets them itself wins.
 MALLOC_TUNING = {"MALLOC_MMAP_THRESHOLD_": str(32 << 20), "MALLOC_TRIM_THRESHOLD_": str(128 << 20),
                  "MALLOC_TOP_PAD_": str(64 << 20)}
 
