@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
-import dataclasses
 import logging
 import math
 import time
@@ -332,8 +331,7 @@ def widen(readings, half_fov_deg: float):
     A LiDAR reports its beam (flight-sim's are 3 degrees wide); the paper's six of them guard 360
     degrees, so each stands for its 60-degree sector: an obstacle it sees may lie anywhere in it.
     """
-    return [r if r.half_fov_deg >= half_fov_deg else dataclasses.replace(r, half_fov_deg=half_fov_deg)
-            for r in readings]
+    return [r if r.half_fov_deg >= half_fov_deg else r._replace(half_fov_deg=half_fov_deg) for r in readings]
 
 
 def _ends_within(reading, remaining_ned, yaw_deg: float, safety_distance_m: float) -> bool:
