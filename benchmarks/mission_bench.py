@@ -171,8 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         least = floor / cores
         whole = f"; with this run's start-up, at most {dur / (least + joined - wall0):.1f}x over the whole wall time" \
             if joined and dur else ""
-        print(f"  physics thread + onboard CNNs + rendering: {floor:.1f} s CPU; on {cores} cores the mission clock needs at least "
-              f"{least:.1f} s wall for them alone (at most {clock_t / least:.1f}x real time){whole}")
+        print(f"  physics thread + onboard CNNs + rendering: {floor:.1f} s CPU; on {cores} cores the mission clock "
+              f"needs at least {least:.1f} s wall for them alone (at most {clock_t / least:.1f}x real time){whole}")
     target = 20.0
     ratio = dur / wall if wall else 0.0
     print(f"  target >= {target:g}x real time: {'met' if ratio >= target else 'NOT met'} ({ratio:.1f}x)")
