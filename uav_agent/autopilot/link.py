@@ -128,6 +128,16 @@ def yaw_error_deg(a_deg: float, b_deg: float) -> float:
     return abs(wrap_yaw_deg(a_deg - b_deg))
 
 
+def _wake(event: asyncio.Event | None) -> None:
+    """Wake whoever waits on ``event`` ("the next message", "the next sample", "new ranges") and return
+    what takes its place: nothing. A waiter makes a fresh event when it starts to wait, so it waits for
+    the next one as before; without waiters no event is made at all (a new one per message, and another
+    per range reading, took 1-2 us of each message's 2-7 us dispatch)."""
+    if event is not None:
+        event.set()
+    return None
+
+
 class AutopilotLink(abc.ABC):
     """One vehicle's autopilot, as the agent sees it. Every method is a coroutine unless noted.
 
@@ -339,8 +349,7 @@ class AutopilotLink(abc.ABC):
         handler = getattr(self, f"_on_{name.lower()}", None)
         if handler is not None:
             handler(compid, fields)
-        self._dispatched.set()
-        self._dispatched = asyncio.Event()
+        self._dispatched = _wake(self._dispatched)
 
     async def until_state(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
         """Return once ``condition()`` holds, looking again after every message from the vehicle.
@@ -381,6 +390,7 @@ class AutopilotLink(abc.ABC):
     async def next_message(self, timeout_s: float) -> None:
         """Wait for the next message the link dispatches (or ``timeout_s`` wall seconds)."""
         try:
+            self._dispatched = self._dispatched or asyncio.Event()
             await asyncio.wait_for(self._dispatched.wait(), timeout_s)
         except asyncio.TimeoutError:
             pass
@@ -524,8 +534,7 @@ class AutopilotLink(abc.ABC):
             self._history.append(sample)
         for hook in self._on_sample:
             hook(sample)
-        self._new_sample.set()
-        self._new_sample = asyncio.Event()
+        self._new_sample = _wake(self._new_sample)
 
     def _on_distance_sensor(self, _compid: int, f: dict) -> None:
         reading = ranges_mod.from_distance_sensor(f, default_half_fov_deg=self.default_half_fov_deg)
@@ -563,8 +572,7 @@ class AutopilotLink(abc.ABC):
                     self._ranges[reading.sensor_id] = reading
 
     def _ranges_changed(self) -> None:
-        self._new_ranges.set()
-        self._new_ranges = asyncio.Event()
+        self._new_ranges = _wake(self._new_ranges)
 
     # ------------------------------------------------------------------ telemetry
     @property
@@ -691,7 +699,7 @@ class AutopilotLink(abc.ABC):
                 return sample
         with self._waiting_for_vehicle():
             while True:
-                event = self._new_sample
+                event = self._new_sample = self._new_sample or asyncio.Event()
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     raise AutopilotTimeout(f"autopilot {self._sysid}: no telemetry stamped at or after "
@@ -754,6 +762,7 @@ class AutopilotLink(abc.ABC):
                 raise AutopilotTimeout(f"autopilot {self._sysid}: no range readings stamped at or after "
                                        f"{after_ms} ms within {timeout_s:.1f} s")
             try:
+                self._new_ranges = self._new_ranges or asyncio.Event()
                 await asyncio.wait_for(self._new_ranges.wait(), remaining)
             except asyncio.TimeoutError:
                 pass
