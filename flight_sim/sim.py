@@ -31,6 +31,7 @@ from .autopilot import flavour as F
 from .autopilot.endpoint import MavlinkEndpoint
 from .autopilot.links import Tlog, UdpLink
 from .autopilot.vehicle import Vehicle, VehicleConfig
+from .physics.model import GRAVITY
 from .sensors.lidar import down_world, scan_world
 
 log = logging.getLogger("flight_sim")
@@ -39,7 +40,6 @@ DT = 1.0 / 200.0
 # At most this many frames' packets wait for a datagram on a long step_until (100 ms simulated).
 TX_FRAMES = 20
 VEHICLE_RADIUS_M = 0.3    # rotor tips of an Iris-class frame from its centre
-G = 9.80665
 # Stepped alone, two vehicles must stay this much further apart than their rotor tips could reach.
 APART_MARGIN_M = 1.0
 
@@ -125,7 +125,7 @@ class Simulation:
             raise
         self._lidar_period = 1.0 / config.sensing.lidar_rate_hz
         # Each airframe's largest acceleration: full thrust and gravity together (_cannot_meet).
-        self._max_accel = [v.qp.max_thrust_n * len(v.qp.rotors) / v.qp.mass_kg + G for v in self.vehicles]
+        self._max_accel = [v.qp.max_thrust_n * len(v.qp.rotors) / v.qp.mass_kg + GRAVITY for v in self.vehicles]
         self._next_lidar = 0.0
         if network:
             # Heartbeats on the wall clock while nobody steps the simulation (a lockstep master holding

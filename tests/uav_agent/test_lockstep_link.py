@@ -183,7 +183,6 @@ def _offline_link():
     link = Px4Link("udpin://127.0.0.1:1")
     link._sysid = 1
     link._loop = asyncio.get_running_loop()
-    link._new_sample, link._new_ranges, link._dispatched = asyncio.Event(), asyncio.Event(), asyncio.Event()
     return link
 
 

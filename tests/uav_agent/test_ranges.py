@@ -94,10 +94,7 @@ def test_the_link_reads_obstacle_messages_when_asked_as_if_on_arrival():
     unused keeps the last value another message gave it)."""
     from uav_agent.autopilot.px4 import Px4Link
 
-    import asyncio
-
     link = Px4Link("udpin://127.0.0.1:14540")
-    link._new_ranges = asyncio.Event()            # what connect() sets up
     expected = {}
     for k in range(20):
         distances = [100 + k + i for i in range(72)]
@@ -113,13 +110,10 @@ def test_the_link_reads_obstacle_messages_when_asked_as_if_on_arrival():
 
 
 def test_unread_obstacle_messages_are_bounded_and_a_covered_one_is_dropped_unread():
-    import asyncio
-
     from uav_agent.autopilot.link import OBSTACLE_PENDING_MAX
     from uav_agent.autopilot.px4 import Px4Link
 
     link = Px4Link("udpin://127.0.0.1:14540")
-    link._new_ranges = asyncio.Event()
     full = [300] * 72
     link._on_obstacle_distance(1, od(distances=full, increment_f=5.0, time_usec=1_000_000))
     link._on_obstacle_distance(1, od(distances=full, increment_f=5.0, time_usec=2_000_000))

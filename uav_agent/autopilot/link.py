@@ -128,14 +128,26 @@ def yaw_error_deg(a_deg: float, b_deg: float) -> float:
     return abs(wrap_yaw_deg(a_deg - b_deg))
 
 
-def _wake(event: asyncio.Event | None) -> None:
-    """Wake whoever waits on ``event`` ("the next message", "the next sample", "new ranges") and return
-    what takes its place: nothing. A waiter makes a fresh event when it starts to wait, so it waits for
-    the next one as before; without waiters no event is made at all (a new one per message, and another
-    per range reading, took 1-2 us of each message's 2-7 us dispatch)."""
-    if event is not None:
-        event.set()
-    return None
+class _Next:
+    """"The next one" (message, sample, range readings) for the loop's waiters: :meth:`event` is what a
+    waiter starting now waits on, :meth:`fire` wakes those of the present one, and a wait started after
+    it waits for the next. An event is made only when someone waits: a new one per message, and another
+    per range reading, took 1-2 us of each message's 2-7 us dispatch. Loop thread only."""
+
+    __slots__ = ("_event",)
+
+    def __init__(self):
+        self._event: asyncio.Event | None = None
+
+    def event(self) -> asyncio.Event:
+        if self._event is None:
+            self._event = asyncio.Event()
+        return self._event
+
+    def fire(self) -> None:
+        event, self._event = self._event, None
+        if event is not None:
+            event.set()
 
 
 class AutopilotLink(abc.ABC):
@@ -178,9 +190,7 @@ class AutopilotLink(abc.ABC):
         self._drain_scheduled = False
         # Subscribed messages MAVSDK passed on, by (system id, message id).
         self._heard: collections.Counter = collections.Counter()
-        self._new_sample: asyncio.Event | None = None
-        self._dispatched: asyncio.Event | None = None
-        self._new_ranges: asyncio.Event | None = None
+        self._new_sample, self._dispatched, self._new_ranges = _Next(), _Next(), _Next()
         self._yaw_deg = math.nan
         self._gimbal_tilt_deg = math.nan
         self._armed = False
@@ -216,9 +226,6 @@ class AutopilotLink(abc.ABC):
         """Open the MAVLink connection and wait (wall clock) for the autopilot's first heartbeat."""
         _route_mavsdk_logging()
         self._loop = asyncio.get_running_loop()
-        self._new_sample = asyncio.Event()
-        self._new_ranges = asyncio.Event()
-        self._dispatched = asyncio.Event()
         self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         udpin = parse_udpin(self.url)
         if udpin is not None:
@@ -226,9 +233,10 @@ class AutopilotLink(abc.ABC):
             self._transport = UdpRawTransport(self._mavsdk._mavsdk, *udpin)
             if self.system_id is not None:
                 # The system is known: its messages are taken in from the first datagram, so that the
-                # heartbeat by which MAVSDK finds it is also the one the wait below looks for. Before
-                # the mission clock starts the vehicle's only messages are its keepalive heartbeats
-                # (one per 0.25 s quiet): waiting for a second one took ~0.3 s of every agent's start.
+                # heartbeat by which MAVSDK finds it is also the one the wait below looks for, not the
+                # next (before the mission clock starts a vehicle sends nothing but heartbeats: a real
+                # autopilot one a second, flight-sim's pre-roll one per 0.05 s; when it sent one per
+                # 0.25-0.35 s, the wait for the next was ~0.3 s of every agent's start).
                 self._sysid = self.system_id
                 self._transport.listen(SUBSCRIBED.values(), self._on_decoded, withhold_ids=TELEMETRY_ONLY)
             await self._mavsdk.add_any_connection("raw://")
@@ -237,11 +245,11 @@ class AutopilotLink(abc.ABC):
         self._system = await self._find_system(self.connect_timeout_s)
         self._sysid = await self._system.get_system_id()
         self._direct = MavlinkDirect(self._system._system)
-        if self._transport is not None:
-            self._transport.listen(SUBSCRIBED.values(), self._on_decoded, withhold_ids=TELEMETRY_ONLY)
-        else:
+        if self._transport is None:
             for name in SUBSCRIBED:
                 self._subscribe(name)
+        elif self.system_id is None:   # found by its heartbeat: listened to from now on
+            self._transport.listen(SUBSCRIBED.values(), self._on_decoded, withhold_ids=TELEMETRY_ONLY)
         # What went through MAVSDK before the subscriptions existed never reaches them: count from here.
         self.forget_untaken_input()
         deadline = time.monotonic() + self.connect_timeout_s
@@ -349,7 +357,7 @@ class AutopilotLink(abc.ABC):
         handler = getattr(self, f"_on_{name.lower()}", None)
         if handler is not None:
             handler(compid, fields)
-        self._dispatched = _wake(self._dispatched)
+        self._dispatched.fire()
 
     async def until_state(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
         """Return once ``condition()`` holds, looking again after every message from the vehicle.
@@ -390,8 +398,7 @@ class AutopilotLink(abc.ABC):
     async def next_message(self, timeout_s: float) -> None:
         """Wait for the next message the link dispatches (or ``timeout_s`` wall seconds)."""
         try:
-            self._dispatched = self._dispatched or asyncio.Event()
-            await asyncio.wait_for(self._dispatched.wait(), timeout_s)
+            await asyncio.wait_for(self._dispatched.event().wait(), timeout_s)
         except asyncio.TimeoutError:
             pass
 
@@ -534,7 +541,7 @@ class AutopilotLink(abc.ABC):
             self._history.append(sample)
         for hook in self._on_sample:
             hook(sample)
-        self._new_sample = _wake(self._new_sample)
+        self._new_sample.fire()
 
     def _on_distance_sensor(self, _compid: int, f: dict) -> None:
         reading = ranges_mod.from_distance_sensor(f, default_half_fov_deg=self.default_half_fov_deg)
@@ -572,7 +579,7 @@ class AutopilotLink(abc.ABC):
                     self._ranges[reading.sensor_id] = reading
 
     def _ranges_changed(self) -> None:
-        self._new_ranges = _wake(self._new_ranges)
+        self._new_ranges.fire()
 
     # ------------------------------------------------------------------ telemetry
     @property
@@ -699,7 +706,7 @@ class AutopilotLink(abc.ABC):
                 return sample
         with self._waiting_for_vehicle():
             while True:
-                event = self._new_sample = self._new_sample or asyncio.Event()
+                event = self._new_sample.event()
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     raise AutopilotTimeout(f"autopilot {self._sysid}: no telemetry stamped at or after "
@@ -762,8 +769,7 @@ class AutopilotLink(abc.ABC):
                 raise AutopilotTimeout(f"autopilot {self._sysid}: no range readings stamped at or after "
                                        f"{after_ms} ms within {timeout_s:.1f} s")
             try:
-                self._new_ranges = self._new_ranges or asyncio.Event()
-                await asyncio.wait_for(self._new_ranges.wait(), remaining)
+                await asyncio.wait_for(self._new_ranges.event().wait(), remaining)
             except asyncio.TimeoutError:
                 pass
 

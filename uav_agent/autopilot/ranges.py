@@ -102,14 +102,12 @@ def from_obstacle_distance(fields: Mapping[str, Any], *, yaw_deg: float = 0.0,
     min_cm, max_cm = float(fields.get("min_distance", 0)), float(fields.get("max_distance", UINT16_MAX))
     stamp_ms = int(fields.get("time_usec", 0)) // 1000
     half_fov, max_range_m = increment / 2.0, max_cm / 100.0
-    # The same arithmetic as _distance_m and the fields in RangeReading's order, in one loop: this runs
-    # for every bin of every message an agent reads in flight (72 per LiDAR instant).
-    make = RangeReading._make
+    # Positional, the loop's constants computed once: this runs for every bin of every message an agent
+    # reads in flight (72 per LiDAR instant).
     readings = []
     for i, value in enumerate(fields.get("distances", ())):
         if int(value) == UINT16_MAX:
             continue
-        cm = float(value)
-        readings.append(make((sensor_id_base + i, (offset + i * increment + to_body) % 360.0, 0.0, half_fov,
-                              math.inf if cm >= max_cm else max(cm, min_cm) / 100.0, stamp_ms, max_range_m)))
+        readings.append(RangeReading(sensor_id_base + i, (offset + i * increment + to_body) % 360.0, 0.0, half_fov,
+                                     _distance_m(float(value), min_cm, max_cm), stamp_ms, max_range_m))
     return readings

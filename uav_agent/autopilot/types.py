@@ -65,7 +65,7 @@ class RangeReading(NamedTuple):
 
     Immutable, like the other records here, but a named tuple: an agent makes one per bin of every
     OBSTACLE_DISTANCE it reads (72 per LiDAR instant, ten times a simulated second in flight), and a
-    frozen dataclass took 2.4 us each to build, a tuple well under one.
+    frozen dataclass took 2.6 us each to build (positional), the named tuple 0.4 us.
     """
 
     sensor_id: int
