@@ -413,11 +413,12 @@ class TimeMaster:
         with self._cond:
             if self._stop or self._alive.get(pid, True) or pid not in self.participants:
                 return
+            # Said before time can go on without it: whoever sees time pass it can read why.
+            log.error("participant %s vanished at %.6f s without leaving; time goes on without it", pid, self.t)
             self.participants.discard(pid)
             self._requests.pop(pid, None)
             self.lost.append(pid)
             self._cond.notify_all()
-        log.error("participant %s vanished at %.6f s without leaving; time goes on without it", pid, self.t)
         if self.on_lost is not None:
             self.on_lost(pid)
 

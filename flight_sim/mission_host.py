@@ -281,9 +281,10 @@ class MissionHost:
         # takes its old place in the lockstep; time does not pass it until it has asked.
         pid = self.keys.node_of(key, "presence")
         if alive and pid in self.master.lost and pid not in self.master.participants and not self.ended.is_set():
+            # Said before it rejoins, as its loss was before time went on without it.
+            log.warning("%s is back: it rejoins the mission clock at %.3f s", pid, self.master.t)
             self.master.lost.remove(pid)
             self.master.add_participant(pid)
-            log.warning("%s is back: it rejoins the mission clock at %.3f s", pid, self.master.t)
 
     def _on_control_sample(self, sample) -> None:
         msg = decode(sample.payload.to_bytes(), str(sample.key_expr), MissionControl)
