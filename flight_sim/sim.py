@@ -52,6 +52,14 @@ class Ports:
     gcs_bind: int = 18570      # vehicle i's GCS link binds gcs_bind + i
 
 
+def load_kernels() -> None:
+    """Compile, or load from numba's cache, the world's and the flight control's kernels now."""
+    from .control import kernels as control_kernels
+    from .world import kernels as world_kernels
+    world_kernels.compile_all()
+    control_kernels.compile_all()
+
+
 def make_lidar(world, config):
     from .sensors.lidar import Lidar
     return Lidar.from_config(world, config)
@@ -300,6 +308,9 @@ class Simulation:
         ``duration`` in simulated seconds (None: until ``should_stop()``)."""
         fast = not (speed > 0) or math.isinf(speed)
         end = math.inf if duration is None else self.t + duration
+        # The compiled kernels load from their cache on first use (~0.5 s): before the clock starts,
+        # so that real time is kept from the first frame instead of lost and warned about.
+        load_kernels()
         wall0, sim0 = time.monotonic(), self.t
         lag_warned = False
         chunk = 4 * self.dt

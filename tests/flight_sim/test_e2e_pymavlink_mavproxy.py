@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from .harness import Client
-from .simproc import flight_sim, log_text, stop_process
+from .simproc import ROOT, flight_sim, log_text, stop_process
 
 
 @pytest.mark.e2e
@@ -99,3 +99,18 @@ def test_mavproxy_connect_params_arm_takeoff(tmp_path):
                 pass
             stop_process(mp)
             out.close()
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(60)
+def test_real_time_is_kept_from_the_first_frame(tmp_path):
+    """A fresh flight-sim at 1x keeps real time from its start: the compiled kernels load before the
+    clock starts (they took ~0.5 s at the first LiDAR cast and flight-sim warned that it could not
+    keep real time, on a machine doing nothing else)."""
+    base = 27740
+    cmd = [sys.executable, "-m", "flight_sim.cli", "--vehicles", "1", "--duration", "2", "--no-tlog",
+           "--base-port", str(base), "--listen-port", str(base + 40), "--gcs-port", "0"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=50)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "simulated 2.0 s" in out.stderr, out.stderr[-2000:]
+    assert "cannot keep" not in out.stderr, out.stderr[-2000:]
