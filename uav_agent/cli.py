@@ -108,7 +108,7 @@ def run(args, config) -> int:
     runner = LinkRunner()
     link = open_link(args.flavour, url, system_id=sysid,
                      default_half_fov_deg=180.0 / config.sensing.lidar_count)
-    session = clock = agent = None
+    session = clock = agent = detectors = None
     try:
         try:
             runner.call(link.connect())
@@ -146,7 +146,7 @@ def run(args, config) -> int:
             log.error("robot %d %s%s", args.id, exits.OUT_OF_MISSION, exc)
             agent.leave(exits.out_reason(exits.FAILURE, str(exc)))
             return exits.FAILURE
-        log.info("mission over (%s); %s", reason, detectors.usage())
+        log.info("mission over (%s)", reason)
         return exits.OK
     except ClockStopped as exc:
         log.info("%s: the agent stops", exc)
@@ -158,6 +158,9 @@ def run(args, config) -> int:
     finally:
         if agent is not None:
             agent.close()
+        if detectors is not None:
+            # On every way out (a crash or failure too), so that what the CNNs cost is never lost.
+            log.info("%s", detectors.usage())
         for closer in (lambda: clock.close() if clock is not None else None,
                        lambda: runner.call(link.close(), 10.0),
                        lambda: session.close() if session is not None else None):

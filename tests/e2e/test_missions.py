@@ -126,6 +126,8 @@ def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_
     why = s["robots"]["2"]["lost_because"]
     assert why.startswith("crashed (the vehicle disarmed in flight): the vehicle disarmed in flight") and \
         "Flight termination active" in why, why
+    # What robot 2's onboard CNNs cost is logged on its way out too (the mission benchmark adds it up).
+    assert "onboard CNN: " in (out / "logs" / "uav-agent-2.log").read_text(errors="replace")
 
 
 def _spawn_beside_a_tree(config):
