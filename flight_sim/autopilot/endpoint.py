@@ -435,8 +435,10 @@ class MavlinkEndpoint:
         if not v.inside_fence(x, y, z):
             v.statustext(3, "Reposition rejected: target outside geofence")
             return DENIED
-        yaw = math.radians(p[3]) if _finite(p[3]) else NAN
         if v.flavour.name == "px4":
+            # PX4 takes param4 as the heading in radians (navigator: rep->current.yaw = param4), and so
+            # MAVSDK's goto_location sends it; the message set's "deg" is not what PX4 does.
+            yaw = p[3] if _finite(p[3]) else NAN
             res = c.set_mode(F.HOLD, v.t) if c.mode != F.HOLD else ACCEPTED
             if res != ACCEPTED:
                 return res
@@ -445,7 +447,8 @@ class MavlinkEndpoint:
             if c.mode != F.GUIDED:
                 return DENIED
             x, y, z = v.fence_clamp(x, y, z)
-            v.navigator.set_offboard(Setpoint(n=y, e=x, d=-z, yaw=yaw))
+            # ArduPilot's GUIDED destination from a reposition carries no heading: param4 is unused.
+            v.navigator.set_offboard(Setpoint(n=y, e=x, d=-z, yaw=NAN))
         return ACCEPTED
 
     def _cmd_178(self, m, p):     # DO_CHANGE_SPEED
@@ -1082,7 +1085,8 @@ class MavlinkEndpoint:
         v = self.v
         n = len(v.mission.items(0))
         running = v.commander.mode == F.MISSION
-        state = 1 if n == 0 else (3 if running and v.navigator.phase != "done" else 5 if v.navigator.phase == "done" else 2)
+        # MISSION_STATE: NO_MISSION 1, NOT_STARTED 2, ACTIVE 3, COMPLETE 5
+        state = 1 if n == 0 else 5 if v.navigator.mission_finished() else 3 if running else 2
         self.mav.mission_current_send(seq=min(v.mission.current, max(n - 1, 0)), total=n, mission_state=state,
                                       mission_mode=1 if running else 0)
 

@@ -33,6 +33,11 @@ class Flavour:
     decode_param: Callable[[int, float], float]
     capabilities: int
     flight_sw_version: int
+    # MISSION_ITEM_REACHED for every item done, DO commands and delays included (PX4's navigator reports
+    # each item it completes; ArduPilot only the NAV commands it verifies). MAVSDK's mission plugin
+    # counts on PX4's: it puts a DO_CHANGE_SPEED after every waypoint with a speed, and calls the
+    # mission finished once the last item is reached.
+    reports_every_item_reached: bool = False
 
     def custom_mode(self, mode: str) -> int:
         return self.modes.get(mode, self.modes[HOLD])
@@ -74,6 +79,7 @@ PX4 = Flavour(
     # MISSION_RALLY 4096, MAVLINK2 8192
     capabilities=1 | 2 | 4 | 8 | 16 | 128 | 256 | 1024 | 2048 | 4096 | 8192 | 65536,
     flight_sw_version=(1 << 24) | (14 << 16) | (0 << 8) | 255,   # v1.14.0 release
+    reports_every_item_reached=True,
 )
 
 ARDUPILOT = Flavour(

@@ -17,6 +17,7 @@ NAN = math.nan
 # MAV_CMD used in missions
 NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF = 16, 17, 19, 20, 21, 22
 NAV_DELAY, DO_CHANGE_SPEED, DO_MOUNT_CONTROL, DO_GIMBAL_PITCHYAW, DO_SET_ROI = 93, 178, 205, 1000, 201
+NAV_LAST = 95   # MAV_CMD_NAV_LAST: ids up to it are navigation commands, the rest DO / CONDITION ones
 
 
 class Navigator:
@@ -260,12 +261,15 @@ class Navigator:
                     yaw = v.body.state.yaw
                 self._set_pos(tx, ty, tz, yaw)
             elif cmd == NAV_RTL:
+                # The mission hands over to RTL and is done with this item (PX4 reports no
+                # MISSION_ITEM_REACHED for it), so with it as its last item the mission is finished.
+                self._advance()
                 v.on_navigator_event("mission_rtl")
                 return
             elif cmd == DO_CHANGE_SPEED:
                 if it["param2"] > 0:
                     self.speed = it["param2"]
-                self._advance()
+                self._completed()
                 return
             elif cmd in (DO_GIMBAL_PITCHYAW, DO_MOUNT_CONTROL):
                 if cmd == DO_GIMBAL_PITCHYAW:
@@ -273,7 +277,7 @@ class Navigator:
                     v.gimbal.command_angles(it["param1"], it["param2"], bool(int(it["x"]) & 16))
                 else:
                     v.gimbal.command_angles(it["param1"], it["param3"], False)
-                self._advance()
+                self._completed()
                 return
             elif cmd == NAV_DELAY:
                 self.hold_until = t + max(0.0, it["param1"])
@@ -281,7 +285,7 @@ class Navigator:
                 self.phase = "wait"
                 return
             else:   # items the simulator cannot act on are skipped, as PX4 skips unknown DO commands
-                self._advance()
+                self._completed()
                 return
         if self.phase == "auto_takeoff":
             if z >= -self.sp.d - 0.5:
@@ -292,7 +296,7 @@ class Navigator:
             return
         if self.phase == "wait":
             if t >= self.hold_until:
-                self._advance()
+                self._completed()
             return
         if self.phase == "land_approach":
             if math.hypot(-self.sp.e + x, -self.sp.n + y) < 1.0:
@@ -306,18 +310,38 @@ class Navigator:
             else:
                 reached = math.hypot(tx - x, ty - y) < acc and abs(tz - z) < max(1.0, acc / 2)
             if reached:
-                if self.reached_sent != self.mission_index:
-                    self.reached_sent = self.mission_index
-                    v.send_mission_reached(self.mission_index)
                 if cmd == NAV_LOITER_UNLIM:
+                    self._report_reached()
                     self.phase = "loiter_forever"
                     return
                 hold = it["param1"] if cmd in (NAV_WAYPOINT, NAV_LOITER_TIME) else 0.0
                 if hold > 0:
+                    # Reached once the hold is over, as both autopilots verify a waypoint with a hold.
                     self.hold_until = t + hold
                     self.phase = "wait"
                 else:
-                    self._advance()
+                    self._completed()
+
+    def mission_finished(self) -> bool:
+        """The uploaded mission has run past its last item (a NAV_RTL that handed over included), until
+        an upload or a new current item starts it again: PX4's mission_result.finished, which stays
+        set in whatever mode follows (MISSION_CURRENT says COMPLETE; MAVSDK's mission plugin reads it)."""
+        n = len(self.v.mission.items(0))
+        return n > 0 and self.mission_version == self.v.mission.version and self.mission_index >= n
+
+    def _completed(self) -> None:
+        """The current mission item is done: MISSION_ITEM_REACHED for it (a DO command's only where the
+        flavour reports those), then the next item."""
+        items = self.v.mission.items(0)
+        is_nav = self.mission_index < len(items) and items[self.mission_index]["command"] <= NAV_LAST
+        if is_nav or self.v.flavour.reports_every_item_reached:
+            self._report_reached()
+        self._advance()
+
+    def _report_reached(self) -> None:
+        if self.reached_sent != self.mission_index:
+            self.reached_sent = self.mission_index
+            self.v.send_mission_reached(self.mission_index)
 
     def _advance(self) -> None:
         self.mission_index += 1

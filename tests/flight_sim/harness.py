@@ -74,6 +74,17 @@ class Client:
         while self.m.recv_match(blocking=False) is not None:
             pass
 
+    def upload_mission(self, items, mission_type: int = 0) -> int:
+        """Upload ``items`` (seq, frame, command, param1..4, x, y, z) as a ground station does; the
+        MISSION_ACK type (0: accepted)."""
+        self.drain()
+        self.mav.mission_count_send(1, 1, len(items), mission_type)
+        for _ in items:
+            req = self.wait("MISSION_REQUEST_INT", 3)
+            seq, frame, cmd, p1, p2, p3, p4, x, y, z = items[req.seq]
+            self.mav.mission_item_int_send(1, 1, seq, frame, cmd, 0, 1, p1, p2, p3, p4, x, y, z, mission_type)
+        return self.wait("MISSION_ACK", 3).type
+
 
 @contextlib.contextmanager
 def streaming(send, period_s: float = 0.05):

@@ -13,6 +13,16 @@ PORT = 26140
 GUIDED, LOITER, RTL, LAND = 4, 5, 6, 9
 
 
+def _guided_takeoff(c, v, alt: float) -> None:
+    """GUIDED, arm, NAV_TAKEOFF with the altitude in param7: how ArduPilot Copter is taken off."""
+    c.drain()
+    c.mav.set_mode_send(1, 1, GUIDED)
+    assert c.wait("COMMAND_ACK", 3, lambda a: a.command == 11).result == 0
+    assert c.command(400, 1) == 0
+    assert c.command(22, 0, 0, 0, 0, 0, 0, alt) == 0
+    wait_until(lambda: v.position()[2] - v.home[2] > alt - 0.5, 20, "guided takeoff")
+
+
 def test_ardupilot_guided_flight():
     with running_sim(FlatWorld(0.0), PORT, n=1, speed=5.0, flavour="ardupilot") as sim:
         c = Client(PORT)
@@ -31,12 +41,7 @@ def test_ardupilot_guided_flight():
             wait_until(lambda: v.commander.gps_ok, 5, "gps")
             # takeoff outside GUIDED / disarmed: refused as ArduPilot does
             assert c.command(22, 0, 0, 0, 0, 0, 0, 8.0) == 4
-            c.drain()
-            c.mav.set_mode_send(1, 1, GUIDED)
-            assert c.wait("COMMAND_ACK", 3, lambda a: a.command == 11).result == 0
-            assert c.command(400, 1) == 0
-            assert c.command(22, 0, 0, 0, 0, 0, 0, 8.0) == 0
-            wait_until(lambda: v.position()[2] - v.home[2] > 7.5, 20, "guided takeoff")
+            _guided_takeoff(c, v, 8.0)
             assert v.commander.mode == "GUIDED"
             # position target, ArduPilot's position-only mask 3576, once (no stream rule in GUIDED)
             n0, e0, _ = v.world_to_local(*v.home)
@@ -54,5 +59,34 @@ def test_ardupilot_guided_flight():
             wait_until(lambda: not v.commander.armed, 40, "land and disarm")
             hb = c.wait("HEARTBEAT", 3, fresh=True)
             assert hb.custom_mode == LAND and not hb.base_mode & 128
+        finally:
+            c.close()
+
+
+def test_ardupilot_reports_only_the_nav_items_it_reaches():
+    """ArduPilot says MISSION_ITEM_REACHED for the navigation commands it verifies, not for DO
+    commands (unlike PX4, which reports every item)."""
+    with running_sim(FlatWorld(0.0), PORT, n=1, speed=5.0, flavour="ardupilot") as sim:
+        c = Client(PORT)
+        try:
+            v = sim.vehicles[0]
+            c.wait("HEARTBEAT", 5)
+            c.mav.request_data_stream_send(1, 1, 0, 4, 1)
+            wait_until(lambda: v.commander.gps_ok, 5, "gps")
+            _guided_takeoff(c, v, 6.0)
+            hx, hy, _ = v.home
+            lat1, lon1, _ = v.geo.to_geodetic(hx + 10, hy, 0)
+            lat2, lon2, _ = v.geo.to_geodetic(hx + 10, hy + 10, 0)
+            items = [(0, 3, 16, 0.0, 2.0, 0.0, math.nan, int(lat1 * 1e7), int(lon1 * 1e7), 6.0),
+                     (1, 2, 178, 1.0, 4.0, -1.0, 0.0, 0, 0, math.nan),
+                     (2, 3, 16, 0.0, 2.0, 0.0, math.nan, int(lat2 * 1e7), int(lon2 * 1e7), 6.0)]
+            assert c.upload_mission(items) == 0
+            c.drain()
+            c.mav.set_mode_send(1, 1, 3)    # AUTO
+            reached = []
+            while 2 not in reached:
+                reached.append(c.wait("MISSION_ITEM_REACHED", 40).seq)
+            assert reached == [0, 2]
+            c.wait("MISSION_CURRENT", 5, lambda m: m.mission_state == 5)
         finally:
             c.close()

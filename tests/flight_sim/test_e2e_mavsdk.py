@@ -18,9 +18,11 @@ pytest.importorskip("mavsdk")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.gimbal import ControlMode, GimbalAsync, GimbalMode, SendMode  # noqa: E402
+from mavsdk.asyncio.plugins.mission import MissionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+from mavsdk.plugins.mission.mission import MissionItem, MissionPlan  # noqa: E402
 
 BASE, LISTEN = 24540, 24580
 SPEED = 3.0
@@ -128,6 +130,65 @@ def test_mavsdk_three_vehicles_at_once(tmp_path):
     with flight_sim(tmp_path, "--vehicles", "3", base_port=BASE, listen_port=LISTEN, speed=SPEED):
         try:
             assert all(asyncio.run(asyncio.wait_for(all_three(), 130)))
+        except BaseException:
+            print(log_text(tmp_path)[-4000:])
+            raise
+
+
+async def mission_then_goto():
+    """MAVSDK's mission plugin as its own examples use it: waypoints with a speed (MAVSDK adds a
+    DO_CHANGE_SPEED after each) and return to launch after the mission; then goto_location with a
+    heading. The plugin calls the mission finished from PX4's MISSION_ITEM_REACHED for every item and
+    MISSION_CURRENT's COMPLETE state; goto's heading travels in radians in DO_REPOSITION's param4."""
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(cfg) as m:
+        await m.add_any_connection(f"udpin://127.0.0.1:{BASE}")
+        s = await m.first_autopilot(timeout_s=15.0)
+        assert s is not None, "no autopilot"
+        tel, act, mis = TelemetryAsync(s), ActionAsync(s), MissionAsync(s)
+
+        async def healthy():
+            h = await tel.health()
+            return h.is_global_position_ok and h.is_home_position_ok and h.is_armable
+
+        await _until("health", healthy, 20)
+        home = await tel.home()
+        lat0, lon0 = home.latitude_deg, home.longitude_deg
+        dlat, dlon = 1 / 111320.0, 1 / (111320.0 * math.cos(math.radians(lat0)))
+        # 40 m above home: over the canopy around the base station.
+        items = [MissionItem(latitude_deg=lat0 + n * dlat, longitude_deg=lon0 + e * dlon, relative_altitude_m=40.0,
+                             speed_m_s=8.0, is_fly_through=True, acceptance_radius_m=2.0)
+                 for n, e in ((25.0, 0.0), (25.0, 25.0))]
+        await mis.set_return_to_launch_after_mission(True)
+        await mis.upload_mission(MissionPlan(items))
+        await act.arm()
+        await mis.start_mission()
+
+        async def finished():
+            return await mis.is_mission_finished()
+
+        await _until("mission finished", finished, 60)
+        progress = await mis.mission_progress()
+        assert (progress.current, progress.total) == (2, 2)
+
+        await act.goto_location(lat0 - 20 * dlat, lon0 + 10 * dlon, home.absolute_altitude_m + 40.0, 135.0)
+
+        async def there_facing_135():
+            p = await tel.position()
+            hdg = (await tel.heading()).heading_deg
+            return (abs((p.latitude_deg - lat0) / dlat + 20) < 1.0 and abs((p.longitude_deg - lon0) / dlon - 10) < 1.0
+                    and abs((hdg - 135.0 + 180) % 360 - 180) < 3.0)
+
+        await _until("goto_location with a heading", there_facing_135, 60)
+        return True
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(120)
+def test_mavsdk_mission_with_speeds_and_rtl_finishes_and_goto_keeps_its_heading(tmp_path):
+    with flight_sim(tmp_path, "--vehicles", "1", base_port=BASE, listen_port=LISTEN, speed=6.0):
+        try:
+            assert asyncio.run(asyncio.wait_for(mission_then_goto(), 100))
         except BaseException:
             print(log_text(tmp_path)[-4000:])
             raise

@@ -149,13 +149,7 @@ def test_mission_upload_download_clear_and_auto(px4):
     for i, (x, y) in enumerate(wps):
         lat, lon, _ = geo.to_geodetic(x, y, 0)
         items.append((i, 6, 16, 0.0, 1.0, 0.0, math.nan, int(lat * 1e7), int(lon * 1e7), 8.0))
-    c.drain()
-    c.mav.mission_count_send(1, 1, len(items), 0)
-    for _ in items:
-        req = c.wait("MISSION_REQUEST_INT", 3)
-        seq, frame, cmd, p1, p2, p3, p4, x, y, z = items[req.seq]
-        c.mav.mission_item_int_send(1, 1, seq, frame, cmd, 0, 1, p1, p2, p3, p4, x, y, z, 0)
-    assert c.wait("MISSION_ACK", 3).type == 0
+    assert c.upload_mission(items) == 0
     # download
     c.drain()
     c.mav.mission_request_list_send(1, 1, 0)
@@ -181,6 +175,44 @@ def test_mission_upload_download_clear_and_auto(px4):
     c.mav.mission_clear_all_send(1, 1, 0)
     assert c.wait("MISSION_ACK", 3).type == 0
     assert v.mission.items(0) == []
+
+
+def test_every_mission_item_done_is_reported_and_a_mission_ending_in_rtl_is_complete(px4):
+    """PX4 says MISSION_ITEM_REACHED for each item it completes, DO commands included (MAVSDK puts a
+    DO_CHANGE_SPEED after every waypoint with a speed and calls the mission finished once the last
+    item is reached), none for the NAV_RTL that hands over, and MISSION_CURRENT's state is COMPLETE
+    from then on, in RTL."""
+    sim, c = px4
+    v = _airborne(sim, c, alt=6.0)
+    geo, (hx, hy, _) = v.geo, v.home
+    lat1, lon1, _ = geo.to_geodetic(hx + 12, hy, 0)
+    lat2, lon2, _ = geo.to_geodetic(hx + 12, hy + 12, 0)
+    items = [(0, 6, 16, 0.0, 2.0, 0.0, math.nan, int(lat1 * 1e7), int(lon1 * 1e7), 6.0),
+             (1, 2, 178, 1.0, 4.0, -1.0, 0.0, 0, 0, math.nan),
+             (2, 6, 16, 0.0, 2.0, 0.0, math.nan, int(lat2 * 1e7), int(lon2 * 1e7), 6.0),
+             (3, 2, 20, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)]
+    assert c.upload_mission(items) == 0
+    assert c.command(176, 1, 4, 4) == 0
+    reached = []
+    while len(reached) < 3:
+        reached.append(c.wait("MISSION_ITEM_REACHED", 40).seq)
+    assert reached == [0, 1, 2]
+    assert v.navigator.speed == 4.0
+    done = c.wait("MISSION_CURRENT", 10, lambda m: m.mission_state == 5)
+    assert done.total == 4
+    wait_until(lambda: v.commander.mode == "RTL", 5, "RTL")
+    c.wait("MISSION_CURRENT", 5, lambda m: m.mission_state == 5, fresh=True)   # still complete, in RTL
+    assert c.m.recv_match(type="MISSION_ITEM_REACHED", blocking=True, timeout=1.0) is None
+
+
+def test_reposition_takes_its_heading_in_radians_as_px4_does(px4):
+    """DO_REPOSITION's param4 is the heading in radians in PX4 (and in what MAVSDK's goto_location
+    sends), although the message set says degrees."""
+    sim, c = px4
+    v = _airborne(sim, c)
+    lat, lon, _ = v.geo.to_geodetic(v.home[0] + 4, v.home[1] + 4, 0)
+    assert c.command(192, -1, 1, 0, math.pi / 2, lat, lon, v.geo.alt0_m + v.home[2] + 5.0) == 0
+    wait_until(lambda: abs(math.degrees(v.body.state.yaw) - 90.0) < 2.0, 20, "heading 90 deg")
 
 
 def test_mission_outside_fence_is_refused(px4):
