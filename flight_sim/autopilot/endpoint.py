@@ -20,6 +20,7 @@ from ..control.mathutil import euler_from_quat, quat_from_euler
 from ..sensors.lidar import SCAN_STEP_DEG
 from . import flavour as F
 from . import mission as M
+from . import navigator as N
 from .commander import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED
 from .links import Tlog, UdpLink
 from .packing import FastPacking
@@ -340,7 +341,7 @@ class MavlinkEndpoint:
         if fn is None:
             self._ack(m, cmd, UNSUPPORTED)
             return
-        result = fn(m, p) if not global_int else fn(m, p, frame) if cmd in (192,) else fn(m, p)
+        result = fn(m, p) if not global_int else fn(m, p, frame) if cmd in (192, 34) else fn(m, p)
         if result is not None:
             self._ack(m, cmd, result)
 
@@ -450,6 +451,41 @@ class MavlinkEndpoint:
             # ArduPilot's GUIDED destination from a reposition carries no heading: param4 is unused.
             v.navigator.set_offboard(Setpoint(n=y, e=x, d=-z, yaw=NAN))
         return ACCEPTED
+
+    def _cmd_34(self, m, p, frame: int = 0):    # DO_ORBIT (PX4; ArduPilot Copter has no such command)
+        del frame   # the altitude is AMSL in every frame
+        v, c, nav = self.v, self.v.commander, self.v.navigator
+        if v.flavour.name != "px4":
+            return UNSUPPORTED
+        if any(isinstance(x, float) and math.isinf(x) for x in p):
+            return DENIED
+        orbiting = c.mode == F.ORBIT
+        # NaN: PX4's defaults, or what the orbit under way has (the MAVLink rule for each parameter).
+        radius = p[0] if _finite(p[0]) else nav.orbit_radius if orbiting else N.ORBIT_RADIUS_MIN_M
+        if not N.ORBIT_RADIUS_MIN_M <= abs(radius) <= N.ORBIT_RADIUS_MAX_M:
+            v.statustext(3, "Orbit rejected: radius out of range")
+            return DENIED
+        speed = p[1] if _finite(p[1]) else nav.orbit_speed if orbiting else N.ORBIT_DEFAULT_SPEED
+        yaw_mode = int(p[2]) if _finite(p[2]) and 0 <= p[2] <= 4 else N.ORBIT_YAW_TO_CENTER
+        x, y, z = v.position()
+        if orbiting:
+            (x, y), z = nav.orbit_center, nav.orbit_z
+        if _finite(p[4], p[5]):
+            if not (-90 <= p[4] <= 90 and -180 <= p[5] <= 180):
+                return DENIED
+            x, y, _ = v.geo.to_local(p[4], p[5], 0.0)
+        if _finite(p[6]):
+            # AMSL whatever the frame, as PX4's orbit reads it (MAVSDK's do_orbit sends an AMSL altitude
+            # in a COMMAND_INT framed GLOBAL_RELATIVE_ALT).
+            z = p[6] - v.geo.alt0_m
+        if not v.inside_fence(x, y, z):
+            v.statustext(3, "Orbit rejected: centre outside geofence")
+            return DENIED
+        if c.landed or not c.armed:
+            v.statustext(4, "Orbit rejected: not in the air")
+            return TEMPORARILY_REJECTED
+        nav.set_orbit(radius, speed, yaw_mode, (x, y), z)
+        return ACCEPTED if orbiting else c.set_mode(F.ORBIT, v.t)
 
     def _cmd_178(self, m, p):     # DO_CHANGE_SPEED
         if not _finite(p[1]):

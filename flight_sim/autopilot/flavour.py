@@ -12,6 +12,7 @@ from . import params as P
 
 # Internal modes. HOLD-like manual modes exist so a client can select them; without an RC they hold.
 HOLD, TAKEOFF, LAND, RTL, OFFBOARD, MISSION, GUIDED = "HOLD", "TAKEOFF", "LAND", "RTL", "OFFBOARD", "MISSION", "GUIDED"
+ORBIT = "ORBIT"     # PX4's orbit (MAV_CMD_DO_ORBIT): main mode POSCTL, sub mode ORBIT
 MANUAL_LIKE = ("MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "STABILIZE", "ALT_HOLD", "POSHOLD", "BRAKE")
 
 CUSTOM_MODE_ENABLED = 1
@@ -71,8 +72,9 @@ def _px4(main: int, sub: int = 0) -> int:
 PX4 = Flavour(
     name="px4", autopilot=12,
     modes={"MANUAL": _px4(1), "ALTCTL": _px4(2), "POSCTL": _px4(3), HOLD: _px4(4, 3), TAKEOFF: _px4(4, 2),
-           MISSION: _px4(4, 4), RTL: _px4(4, 5), LAND: _px4(4, 6), OFFBOARD: _px4(6), "STABILIZED": _px4(7)},
-    auto_modes=frozenset({HOLD, TAKEOFF, MISSION, RTL, LAND}),
+           MISSION: _px4(4, 4), RTL: _px4(4, 5), LAND: _px4(4, 6), OFFBOARD: _px4(6), "STABILIZED": _px4(7),
+           ORBIT: _px4(3, 1)},
+    auto_modes=frozenset({HOLD, TAKEOFF, MISSION, RTL, LAND, ORBIT}),
     param_defs=P.px4_params, encode_param=P.encode_px4, decode_param=P.decode_px4,
     # MISSION_FLOAT 1, PARAM_FLOAT 2, MISSION_INT 4, COMMAND_INT 8, PARAM_ENCODE_BYTEWISE 16,
     # SET_POSITION_TARGET_LOCAL_NED 128, SET_POSITION_TARGET_GLOBAL_INT 256, MISSION_FENCE 2048,

@@ -18,6 +18,15 @@ NAN = math.nan
 NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF = 16, 17, 19, 20, 21, 22
 NAV_DELAY, DO_CHANGE_SPEED, DO_MOUNT_CONTROL, DO_GIMBAL_PITCHYAW, DO_SET_ROI = 93, 178, 205, 1000, 201
 NAV_LAST = 95   # MAV_CMD_NAV_LAST: ids up to it are navigation commands, the rest DO / CONDITION ones
+# PX4's orbit (FlightTaskOrbit): radius range (MC_ORBIT_RAD_MAX), the speed and radius it starts with
+# when entered without a DO_ORBIT, the centripetal acceleration its speed is limited to, and the gain
+# that pulls it back onto the circle.
+ORBIT_RADIUS_MIN_M, ORBIT_RADIUS_MAX_M = 1.0, 1000.0
+ORBIT_DEFAULT_SPEED = 1.0
+ORBIT_MAX_ACCEL = 3.0
+ORBIT_RADIAL_GAIN = 1.0
+# ORBIT_YAW_BEHAVIOUR
+ORBIT_YAW_TO_CENTER, ORBIT_YAW_INITIAL, ORBIT_YAW_UNCONTROLLED, ORBIT_YAW_TANGENT = 0, 1, 2, 3
 
 
 class Navigator:
@@ -33,6 +42,14 @@ class Navigator:
         self.reached_sent = -1
         self.offboard = Setpoint()      # last external setpoint (offboard / guided), world NED
         self.finished = False
+        # The orbit: centre (world ENU x, y), altitude z, signed radius (> 0 clockwise seen from above),
+        # tangential speed, yaw behaviour and the heading held for ORBIT_YAW_INITIAL.
+        self.orbit_center = (NAN, NAN)
+        self.orbit_z = NAN
+        self.orbit_radius = ORBIT_RADIUS_MIN_M
+        self.orbit_speed = ORBIT_DEFAULT_SPEED
+        self.orbit_yaw_mode = ORBIT_YAW_TO_CENTER
+        self._orbit_heading = NAN
 
     # -- helpers ---------------------------------------------------------------------------------
     def _pos(self):
@@ -71,6 +88,9 @@ class Navigator:
         s = v.body.state
         self.phase = ""
         self.finished = False
+        if mode != F.ORBIT:
+            # An orbit lasts as long as the mode: entering ORBIT again without a DO_ORBIT starts afresh.
+            self.orbit_center, self.orbit_z = (NAN, NAN), NAN
         if mode == F.TAKEOFF:
             alt = v.takeoff_alt_m
             if v.takeoff_override_m == v.takeoff_override_m:
@@ -87,6 +107,13 @@ class Navigator:
             self._enter_rtl()
         elif mode == F.MISSION:
             self._enter_mission()
+        elif mode == F.ORBIT:
+            if not math.isfinite(self.orbit_center[0] + self.orbit_z):
+                # Entered as a mode, without a DO_ORBIT: PX4 circles at its minimum radius and speed
+                # round a centre one radius north of where the vehicle is.
+                self.set_orbit(ORBIT_RADIUS_MIN_M, ORBIT_DEFAULT_SPEED, ORBIT_YAW_TO_CENTER,
+                               (s.x, s.y + ORBIT_RADIUS_MIN_M), s.z)
+            self._orbit_heading = s.yaw
         elif mode in (F.OFFBOARD, F.GUIDED):
             o = self.offboard
             if not (o.n == o.n or o.vn == o.vn or o.d == o.d or o.vd == o.vd or o.is_attitude):
@@ -132,10 +159,47 @@ class Navigator:
             self._rtl(t)
         elif mode == F.MISSION:
             self._mission(t)
+        elif mode == F.ORBIT:
+            self._orbit()
         elif mode in (F.OFFBOARD, F.GUIDED):
             self.sp = self.offboard
             self._guided_takeoff_check()
         return self.sp
+
+    def set_orbit(self, radius: float, speed: float, yaw_mode: int, center: tuple[float, float], z: float) -> None:
+        """The orbit to fly in ORBIT mode (MAV_CMD_DO_ORBIT's parameters, checked by the caller)."""
+        self.orbit_radius, self.orbit_speed, self.orbit_yaw_mode = radius, speed, yaw_mode
+        self.orbit_center, self.orbit_z = center, z
+
+    def _orbit(self) -> None:
+        """Fly the circle: a horizontal velocity along it (plus a pull back onto it from wherever the
+        vehicle is, the centre included) at the orbit's altitude, the heading by its yaw behaviour."""
+        v = self.v
+        s = v.body.state
+        cx, cy = self.orbit_center
+        r = abs(self.orbit_radius)
+        dx, dy = s.x - cx, s.y - cy
+        dist = math.hypot(dx, dy)
+        ux, uy = (dx / dist, dy / dist) if dist > 0.1 else (0.0, 1.0)
+        # Clockwise seen from above (ENU) for a positive radius.
+        tx, ty = (uy, -ux) if self.orbit_radius > 0 else (-uy, ux)
+        speed = min(abs(self.orbit_speed), self.cruise(), math.sqrt(ORBIT_MAX_ACCEL * r))
+        # Towards the circle no faster than along it (at least 1 m/s), so that coming from the centre
+        # it arrives without overshooting.
+        reach = max(speed, 1.0)
+        pull = max(-reach, min(reach, ORBIT_RADIAL_GAIN * (r - dist)))
+        ve, vn = speed * tx + pull * ux, speed * ty + pull * uy
+        mode = self.orbit_yaw_mode
+        if mode == ORBIT_YAW_TO_CENTER:
+            yaw = math.atan2(-dx, -dy) if dist > 0.5 else s.yaw
+        elif mode == ORBIT_YAW_TANGENT:
+            yaw = math.atan2(tx, ty)
+        elif mode == ORBIT_YAW_INITIAL:
+            yaw = self._orbit_heading
+        else:
+            yaw = NAN
+        _, _, z = v.fence_clamp(cx, cy, self.orbit_z)
+        self.sp = Setpoint(vn=vn, ve=ve, d=-z, yaw=yaw)
 
     def _guided_takeoff_check(self) -> None:
         v = self.v

@@ -88,5 +88,6 @@ def test_ardupilot_reports_only_the_nav_items_it_reaches():
                 reached.append(c.wait("MISSION_ITEM_REACHED", 40).seq)
             assert reached == [0, 2]
             c.wait("MISSION_CURRENT", 5, lambda m: m.mission_state == 5)
+            assert c.command(34, 10.0, 2.0) == 3     # DO_ORBIT is PX4's: unsupported here
         finally:
             c.close()

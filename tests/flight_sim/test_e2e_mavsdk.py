@@ -16,7 +16,7 @@ from .simproc import flight_sim, log_text
 
 pytest.importorskip("mavsdk")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.asyncio.plugins.action import ActionAsync, OrbitYawBehavior  # noqa: E402
 from mavsdk.asyncio.plugins.gimbal import ControlMode, GimbalAsync, GimbalMode, SendMode  # noqa: E402
 from mavsdk.asyncio.plugins.mission import MissionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw  # noqa: E402
@@ -138,8 +138,8 @@ def test_mavsdk_three_vehicles_at_once(tmp_path):
 async def mission_then_goto():
     """MAVSDK's mission plugin as its own examples use it: waypoints with a speed (MAVSDK adds a
     DO_CHANGE_SPEED after each) and return to launch after the mission; then goto_location with a
-    heading. The plugin calls the mission finished from PX4's MISSION_ITEM_REACHED for every item and
-    MISSION_CURRENT's COMPLETE state; goto's heading travels in radians in DO_REPOSITION's param4."""
+    heading; then do_orbit. The plugin calls the mission finished from PX4's MISSION_ITEM_REACHED for every
+    item and MISSION_CURRENT's COMPLETE state; goto's heading travels in radians in DO_REPOSITION's param4."""
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(cfg) as m:
         await m.add_any_connection(f"udpin://127.0.0.1:{BASE}")
@@ -180,12 +180,23 @@ async def mission_then_goto():
                     and abs((hdg - 135.0 + 180) % 360 - 180) < 3.0)
 
         await _until("goto_location with a heading", there_facing_135, 60)
+
+        # do_orbit round a point 15 m north of home (MAV_CMD_DO_ORBIT, AMSL altitude).
+        await act.do_orbit(12.0, 3.0, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER, lat0 + 15 * dlat, lon0,
+                           home.absolute_altitude_m + 40.0)
+
+        async def orbiting():
+            p = await tel.position()
+            r = math.hypot((p.latitude_deg - lat0) / dlat - 15.0, (p.longitude_deg - lon0) / dlon)
+            return abs(r - 12.0) < 0.7 and (await tel.velocity_ned()).north_m_s ** 2 > 0.25
+
+        await _until("on the orbit", orbiting, 60)
         return True
 
 
 @pytest.mark.e2e
 @pytest.mark.timeout(120)
-def test_mavsdk_mission_with_speeds_and_rtl_finishes_and_goto_keeps_its_heading(tmp_path):
+def test_mavsdk_mission_with_speeds_and_rtl_finishes_goto_keeps_its_heading_and_orbit_circles(tmp_path):
     with flight_sim(tmp_path, "--vehicles", "1", base_port=BASE, listen_port=LISTEN, speed=6.0):
         try:
             assert asyncio.run(asyncio.wait_for(mission_then_goto(), 100))

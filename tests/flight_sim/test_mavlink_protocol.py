@@ -215,6 +215,44 @@ def test_reposition_takes_its_heading_in_radians_as_px4_does(px4):
     wait_until(lambda: abs(math.degrees(v.body.state.yaw) - 90.0) < 2.0, 20, "heading 90 deg")
 
 
+def test_orbit_circles_at_its_radius_facing_the_centre(px4):
+    """MAV_CMD_DO_ORBIT as PX4 flies it: refused on the ground; in the air the vehicle goes onto the
+    circle round the centre (NaN: where it is), clockwise for a positive radius, at the orbit's speed,
+    nose to the centre, in PX4's orbit mode (main POSCTL, sub ORBIT); a new DO_ORBIT changes it."""
+    sim, c = px4
+    v = sim.vehicles[0]
+    wait_until(lambda: v.commander.gps_ok, 5, "gps")
+    assert c.command(34, 10.0, 2.0, 0, math.nan, math.nan, math.nan, math.nan) == 1    # on the ground
+    v = _airborne(sim, c, alt=8.0)
+    cx, cy, cz = v.position()
+    assert c.command(34, 10.0, 2.0, 0, math.nan, math.nan, math.nan, math.nan) == 0
+    hb = c.wait("HEARTBEAT", 3, fresh=True)
+    assert hb.custom_mode == (3 << 16) | (1 << 24)
+
+    def on_circle():
+        x, y, _ = v.position()
+        return abs(math.hypot(x - cx, y - cy) - 10.0) < 0.5
+
+    wait_until(on_circle, 30, "onto the circle")
+    t_on = v.t
+    wait_until(lambda: v.t > t_on + 4.0, 10, "settling on the circle")
+    angles = []
+    for _ in range(3):
+        x, y, z = v.position()
+        assert abs(math.hypot(x - cx, y - cy) - 10.0) < 0.7 and abs(z - cz) < 0.5
+        s = v.body.state
+        assert abs(math.hypot(s.vx, s.vy) - 2.0) < 0.3
+        to_centre = math.atan2(cx - x, cy - y)
+        assert abs((s.yaw - to_centre + math.pi) % (2 * math.pi) - math.pi) < math.radians(8)
+        angles.append(math.atan2(y - cy, x - cx))
+        t0 = v.t
+        wait_until(lambda: v.t > t0 + 1.0, 5, "a second")
+    assert all((b - a + math.pi) % (2 * math.pi) - math.pi < 0 for a, b in zip(angles, angles[1:]))  # clockwise
+    assert c.command(34, 10.0, 0.0, 0, math.nan, math.nan, math.nan, math.nan) == 0      # speed 0: stops
+    wait_until(lambda: math.hypot(v.body.state.vx, v.body.state.vy) < 0.2, 15, "orbit at speed 0")
+    assert c.command(34, 0.2, 2.0) == 2                                              # radius below 1 m
+
+
 def test_mission_outside_fence_is_refused(px4):
     sim, c = px4
     v = sim.vehicles[0]
