@@ -621,9 +621,12 @@ class MavlinkEndpoint:
         mask = m.type_mask
         use_pos = [not mask & b for b in (1, 2, 4)]
         use_vel = [not mask & b for b in (8, 16, 32)]
+        use_acc = [not mask & b for b in (64, 128, 256)]
         pos = [m.x, m.y, m.z]
         vel = [m.vx, m.vy, m.vz]
-        vals = [p for p, u in zip(pos, use_pos) if u] + [x for x, u in zip(vel, use_vel) if u]
+        acc = [m.afx, m.afy, m.afz]
+        vals = ([p for p, u in zip(pos, use_pos) if u] + [x for x, u in zip(vel, use_vel) if u]
+                + [a for a, u in zip(acc, use_acc) if u])
         if any(math.isinf(x) for x in vals):
             return
         yaw = m.yaw if not mask & 1024 and math.isfinite(m.yaw) else NAN
@@ -632,6 +635,7 @@ class MavlinkEndpoint:
         s = v.body.state
         n, e, d = [pos[i] if use_pos[i] and math.isfinite(pos[i]) else NAN for i in range(3)]
         vn, ve, vd = [vel[i] if use_vel[i] and math.isfinite(vel[i]) else NAN for i in range(3)]
+        an, ae, ad = [acc[i] if use_acc[i] and math.isfinite(acc[i]) else NAN for i in range(3)]
         if frame in (8, 9):   # BODY_NED / BODY_OFFSET_NED: heading-aligned, positions relative to the vehicle
             cy, sy = math.cos(s.yaw), math.sin(s.yaw)
             if n == n or e == e:
@@ -643,6 +647,9 @@ class MavlinkEndpoint:
             if vn == vn or ve == ve:
                 fn, fe = (vn if vn == vn else 0.0), (ve if ve == ve else 0.0)
                 vn, ve = cy * fn - sy * fe, sy * fn + cy * fe
+            if an == an or ae == ae:
+                fn, fe = (an if an == an else 0.0), (ae if ae == ae else 0.0)
+                an, ae = cy * fn - sy * fe, sy * fn + cy * fe
             if frame == 9 and yaw == yaw:
                 yaw = s.yaw + yaw
         elif frame == 7:      # LOCAL_OFFSET_NED
@@ -652,7 +659,7 @@ class MavlinkEndpoint:
             world = (wx if e == e else NAN, wy if n == n else NAN, wz if d == d else NAN)
         else:
             return
-        self._apply_setpoint(world, (vn, ve, vd), yaw, yaw_rate)
+        self._apply_setpoint(world, (vn, ve, vd), yaw, yaw_rate, (an, ae, ad))
 
     def _on_sp_global(self, m) -> None:
         v = self.v
@@ -660,7 +667,7 @@ class MavlinkEndpoint:
         if m.coordinate_frame not in (0, 3, 5, 6, 10, 11):
             return
         use_pos = not mask & 7
-        vals = [m.vx, m.vy, m.vz, m.alt]
+        vals = [m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.alt]
         if any(math.isinf(x) for x in vals):
             return
         world = (NAN, NAN, NAN)
@@ -677,9 +684,10 @@ class MavlinkEndpoint:
                 z = m.alt - v.geo.alt0_m
             world = (x, y, z)
         vel = tuple(x if not mask & b and math.isfinite(x) else NAN for x, b in ((m.vx, 8), (m.vy, 16), (m.vz, 32)))
+        acc = tuple(x if not mask & b and math.isfinite(x) else NAN for x, b in ((m.afx, 64), (m.afy, 128), (m.afz, 256)))
         yaw = m.yaw if not mask & 1024 and math.isfinite(m.yaw) else NAN
         yaw_rate = m.yaw_rate if not mask & 2048 and math.isfinite(m.yaw_rate) else NAN
-        self._apply_setpoint(world, vel, yaw, yaw_rate)
+        self._apply_setpoint(world, vel, yaw, yaw_rate, acc)
 
     def _on_sp_attitude(self, m) -> None:
         """SET_ATTITUDE_TARGET: type_mask bits 1/2/4 ignore the body rates, 64 the thrust, 128 the attitude."""
@@ -708,18 +716,19 @@ class MavlinkEndpoint:
             return
         self.v.offboard_setpoint(Setpoint(attitude=att, body_rates=rates, thrust=max(0.0, min(1.0, thrust))))
 
-    def _apply_setpoint(self, world, vel, yaw, yaw_rate) -> None:
+    def _apply_setpoint(self, world, vel, yaw, yaw_rate, acc=(NAN, NAN, NAN)) -> None:
         v = self.v
         x, y, z = world
         vn, ve, vd = vel
-        if not any(a == a for a in (x, y, z, vn, ve, vd)):
-            return   # no position or velocity to fly (a heading alone is no trajectory): ignored
+        an, ae, ad = acc
+        if not any(a == a for a in (x, y, z, vn, ve, vd, an, ae, ad)):
+            return   # no position, velocity or acceleration to fly (a heading alone is no trajectory): ignored
         if x == x and y == y:
             x, y, _ = v.fence_clamp(x, y, 0.0)
         if z == z:
             z = v.fence_clamp(v.fence_lo[0] + 1, v.fence_lo[1] + 1, z)[2]
         sp = Setpoint(n=y, e=x, d=-z if z == z else NAN, vn=vn, ve=ve, vd=vd,
-                      yaw=yaw, yaw_rate=yaw_rate)
+                      yaw=yaw, yaw_rate=yaw_rate, an=an, ae=ae, ad=ad)
         v.offboard_setpoint(sp)
 
     # -- parameters ------------------------------------------------------------------------------

@@ -31,10 +31,15 @@ class Setpoint:
     attitude: tuple[float, float, float, float] | None = None
     body_rates: tuple[float, float, float] | None = None
     thrust: float = NAN
+    # Acceleration NED (m/s^2): flown alone on an axis with no position or velocity (PX4's offboard
+    # acceleration control), a feedforward otherwise.
+    an: float = NAN
+    ae: float = NAN
+    ad: float = NAN
 
     def copy(self) -> "Setpoint":
         return Setpoint(self.n, self.e, self.d, self.vn, self.ve, self.vd, self.yaw, self.yaw_rate,
-                        self.attitude, self.body_rates, self.thrust)
+                        self.attitude, self.body_rates, self.thrust, self.an, self.ae, self.ad)
 
     @property
     def is_attitude(self) -> bool:
@@ -82,6 +87,9 @@ class PositionControl:
                 wn, we = en / dist * speed + ff_n, ee / dist * speed + ff_e
             else:
                 wn, we = ff_n, ff_e
+        elif sp.vn != sp.vn and sp.ve != sp.ve and (sp.an == sp.an or sp.ae == sp.ae):
+            # Acceleration only: the velocity setpoint integrates it (and the loop below flies it).
+            wn, we = self.vsp_n + _nz(sp.an) * dt, self.vsp_e + _nz(sp.ae) * dt
         else:
             wn, we = _nz(sp.vn), _nz(sp.ve)
         h = math.hypot(wn, we)
@@ -92,6 +100,8 @@ class PositionControl:
             ez = sp.d - d
             mag = min(self.kp_z * abs(ez), math.sqrt(2.0 * self.brake_z * abs(ez)))
             wd = math.copysign(mag, ez) + _nz(sp.vd)
+        elif sp.vd != sp.vd and sp.ad == sp.ad:
+            wd = self.vsp_d + sp.ad * dt
         else:
             wd = _nz(sp.vd)
         wd = max(-lim.z_speed_up, min(lim.z_speed_down, wd))
@@ -108,6 +118,10 @@ class PositionControl:
         # Only part of the slew as feedforward: the tilt needs ~0.2 s to follow, and full feedforward
         # carries the velocity past its limit when the slew stops.
         afn, afe, afd = 0.5 * dn / dt, 0.5 * de / dt, 0.5 * dz / dt
+        if sp.an == sp.an or sp.ae == sp.ae or sp.ad == sp.ad:
+            # A commanded acceleration is the feedforward itself, in full.
+            afn, afe, afd = (sp.an if sp.an == sp.an else afn, sp.ae if sp.ae == sp.ae else afe,
+                             sp.ad if sp.ad == sp.ad else afd)
         # Velocity PID -> acceleration.
         evn, eve, evd = self.vsp_n - vn, self.vsp_e - ve, self.vsp_d - vd
         # Drag feedforward from the airframe's known drag (linear rotor drag + quadratic body drag),

@@ -451,6 +451,28 @@ def test_body_ned_velocity_and_takeoff_param7(px4):
     assert abs(v.position()[1] - y0) < 1.0
 
 
+def test_offboard_acceleration_setpoints_are_flown(px4):
+    """An acceleration-only SET_POSITION_TARGET_LOCAL_NED (MAVSDK's set_acceleration_ned, type_mask 3135)
+    is a setpoint PX4 flies: the vehicle accelerates at it and stays in OFFBOARD (it was ignored as
+    "nothing to fly"; with MAVSDK the offboard failsafe then took the vehicle to HOLD and LAND)."""
+    sim, c = px4
+    v = _airborne(sim, c, alt=8.0)
+    n, e, d = v.world_to_local(*v.position())
+    for _ in range(5):
+        c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, n, e, d, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert c.command(176, 1, 6, 0) == 0
+    wait_until(lambda: v.commander.mode == "OFFBOARD", 5, "offboard")
+    t0 = v.t
+    # 1 m/s^2 north for two simulated seconds, the height held by a zero vertical acceleration
+    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 3135, 0, 0, 0, 0, 0, 0,
+                                                                    1.0, 0, 0, 0, 0)):
+        wait_until(lambda: v.t > t0 + 2.0, 10, "two seconds")
+        vy = v.body.state.vy
+        assert v.commander.mode == "OFFBOARD"
+    assert 1.4 < vy < 2.4, vy
+    assert abs(v.body.state.vx) < 0.3
+
+
 def test_rtl_returns_lands_and_disarms(px4):
     sim, c = px4
     v = _airborne(sim, c, 5.0)
