@@ -138,6 +138,7 @@ class MavlinkEndpoint:
             "MISSION_REQUEST_INT": self._on_mission_request, "MISSION_REQUEST": self._on_mission_request,
             "MISSION_ACK": self._on_mission_ack, "MISSION_CLEAR_ALL": self._on_mission_clear,
             "MISSION_SET_CURRENT": self._on_mission_set_current, "PING": self._on_ping, "TIMESYNC": self._on_timesync,
+            "MANUAL_CONTROL": self._on_manual_control,
             "REQUEST_DATA_STREAM": self._on_request_data_stream,
             "GIMBAL_MANAGER_SET_ATTITUDE": self._on_gimbal_set_attitude,
             "GIMBAL_MANAGER_SET_PITCHYAW": self._on_gimbal_set_pitchyaw,
@@ -899,6 +900,22 @@ class MavlinkEndpoint:
         self.send_mission_current()
 
     # -- misc ------------------------------------------------------------------------------------
+    def _on_manual_control(self, m) -> None:
+        """A joystick over MAVLink (QGroundControl's, MAVSDK's manual_control): x pitch, y roll, r yaw in
+        -1000..1000, z throttle 0..1000 with 500 the centre, as PX4 reads them; INT16_MAX marks an
+        axis as absent (centred)."""
+        v = self.v
+        if m.target != self.sysid or v.flavour.name != "px4" or int(v.params.get("COM_RC_IN_MODE", 3)) in (0, 4):
+            return
+        axes = []
+        for value, centre in ((m.x, 0), (m.y, 0), (m.z, 500), (m.r, 0)):
+            if value == INT16_MAX:
+                value = centre
+            if centre:
+                value = 2 * value - 1000      # throttle 0..1000 -> -1000..1000
+            axes.append(max(-1.0, min(1.0, value / 1000.0)))
+        v.sticks, v.sticks_t = tuple(axes), v.t
+
     def _on_ping(self, m) -> None:
         if m.target_system == 0 and m.target_component == 0:
             self.mav.ping_send(time_usec=m.time_usec, seq=m.seq, target_system=m.get_srcSystem(),

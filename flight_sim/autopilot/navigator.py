@@ -161,10 +161,50 @@ class Navigator:
             self._mission(t)
         elif mode == F.ORBIT:
             self._orbit()
+        elif mode == "POSCTL" and v.flavour.name == "px4":
+            self._position_sticks(t)
         elif mode in (F.OFFBOARD, F.GUIDED):
             self.sp = self.offboard
             self._guided_takeoff_check()
         return self.sp
+
+    def _position_sticks(self, t: float) -> None:
+        """PX4's position mode on MANUAL_CONTROL sticks: horizontal speed along the heading frame up to
+        MPC_VEL_MANUAL, climb or sink up to the vertical limits, yaw rate up to MPC_MAN_Y_MAX; an axis
+        whose stick is inside MPC_HOLD_DZ holds (position, altitude, heading where it is when let go).
+        Without sticks for COM_RC_LOSS_T it holds where it is."""
+        v = self.v
+        s, p, sp = v.body.state, v.params, self.sp
+        sticks = v.sticks if t - v.sticks_t <= p.get("COM_RC_LOSS_T", 0.5) else None
+        if sticks is None:
+            if self.phase != "sticks_lost":
+                self.phase = "sticks_lost"
+                self.hold_here()
+            return
+        self.phase = "sticks"
+        pitch, roll, throttle, yaw = sticks
+        dz = p.get("MPC_HOLD_DZ", 0.1)
+        n, e, d, vn, ve, vd = sp.n, sp.e, sp.d, NAN, NAN, NAN
+        if abs(pitch) > dz or abs(roll) > dz:
+            vmax = p.get("MPC_VEL_MANUAL", 10.0)
+            fwd, right = pitch * vmax, roll * vmax
+            cy, sy = math.cos(s.yaw), math.sin(s.yaw)
+            n = e = NAN
+            vn, ve = fwd * cy - right * sy, fwd * sy + right * cy
+        elif n != n or e != e:
+            x, y, _ = self._stop_point()        # let go: brake and hold there
+            n, e = y, x
+        if abs(throttle) > dz:
+            d = NAN
+            vd = -throttle * (p.get("MPC_Z_VEL_MAX_UP", 3.0) if throttle > 0 else p.get("MPC_Z_VEL_MAX_DN", 1.5))
+        elif d != d:
+            d = -s.z
+        if abs(yaw) > dz:
+            yaw_sp, yaw_rate = NAN, math.radians(yaw * p.get("MPC_MAN_Y_MAX", 150.0))
+        else:
+            yaw_sp = sp.yaw if sp.yaw == sp.yaw else s.yaw
+            yaw_rate = NAN
+        self.sp = Setpoint(n=n, e=e, d=d, vn=vn, ve=ve, vd=vd, yaw=yaw_sp, yaw_rate=yaw_rate)
 
     def set_orbit(self, radius: float, speed: float, yaw_mode: int, center: tuple[float, float], z: float) -> None:
         """The orbit to fly in ORBIT mode (MAV_CMD_DO_ORBIT's parameters, checked by the caller)."""

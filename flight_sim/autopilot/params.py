@@ -43,6 +43,10 @@ def px4_params(cfg) -> list[ParamDef]:
         ParamDef("MPC_Z_VEL_MAX_UP", REAL32, ph.vertical_speed_m_s, 0.1, 10.0),
         ParamDef("MPC_Z_VEL_MAX_DN", REAL32, min(1.5, ph.vertical_speed_m_s), 0.1, 10.0),
         ParamDef("MPC_TKO_SPEED", REAL32, min(1.5, ph.vertical_speed_m_s), 0.1, 10.0),
+        # Position mode from MANUAL_CONTROL sticks: full stick speed, yaw rate (deg/s), centre deadzone
+        ParamDef("MPC_VEL_MANUAL", REAL32, min(10.0, ph.speed_m_s), 1.0, 20.0),
+        ParamDef("MPC_MAN_Y_MAX", REAL32, 150.0, 0.0, 400.0),
+        ParamDef("MPC_HOLD_DZ", REAL32, 0.1, 0.0, 1.0),
         ParamDef("MPC_LAND_SPEED", REAL32, 0.7, 0.1, 5.0),
         ParamDef("MPC_LAND_ALT1", REAL32, 10.0, 0.0, 122.0),
         ParamDef("MPC_LAND_ALT2", REAL32, 5.0, 0.0, 122.0),
@@ -69,7 +73,10 @@ def px4_params(cfg) -> list[ParamDef]:
         ParamDef("COM_OBL_RC_ACT", INT32, 0, -1, 7),
         ParamDef("COM_DISARM_LAND", REAL32, 2.0, -1.0, 20.0),
         ParamDef("COM_DISARM_PRFLT", REAL32, 10.0, -1.0, 20.0),
-        ParamDef("COM_RC_IN_MODE", INT32, 4, 0, 4),
+        # 3: RC or MAVLink MANUAL_CONTROL, whichever comes first (PX4's default; there is no RC here);
+        # 0 (RC only) and 4 (stick input disabled) ignore MANUAL_CONTROL.
+        ParamDef("COM_RC_IN_MODE", INT32, 3, 0, 4),
+        ParamDef("COM_RC_LOSS_T", REAL32, 0.5, 0.0, 35.0),
         ParamDef("COM_ARM_WO_GPS", INT32, 0, 0, 1),
         ParamDef("COM_LOW_BAT_ACT", INT32, 3, 0, 3),
         ParamDef("COM_FLTMODE1", INT32, -1, -1, 20),

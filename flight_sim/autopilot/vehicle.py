@@ -80,6 +80,10 @@ class Vehicle:
         self.home_valid = False
         self.has_flown = False
         self.takeoff_override_m = math.nan   # NAV_TAKEOFF's own altitude, for the next take-off only
+        # The last MANUAL_CONTROL sticks, normalised to -1..1 (pitch forward, roll right, throttle with
+        # 0 at the centre, yaw right), and the simulated time they came at.
+        self.sticks: tuple[float, float, float, float] | None = None
+        self.sticks_t = -math.inf
         self.t = 0.0
         self._frame = 0
         self.endpoint = None                            # set by the MAVLink endpoint that owns it

@@ -11,6 +11,9 @@ from pathlib import Path
 
 import pytest
 
+from d3arc.config import Config
+from flight_sim.autopilot.params import px4_params
+
 from .harness import Client
 from .simproc import ROOT, flight_sim, log_text, stop_process
 
@@ -80,7 +83,7 @@ def test_mavproxy_connect_params_arm_takeoff(tmp_path):
                     time.sleep(0.2)
                 raise AssertionError(f"MAVProxy never printed {what!r}:\n{text()[-3000:]}")
 
-            until("Received 7", 30)      # "Received <N> parameters"
+            until(f"Received {len(px4_params(Config()))} parameters", 30)    # the whole list
             for cmd in ("param set MIS_TAKEOFF_ALT 5", "arm throttle"):
                 mp.stdin.write((cmd + "\n").encode())
                 mp.stdin.flush()

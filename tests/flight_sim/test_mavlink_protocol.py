@@ -473,6 +473,42 @@ def test_offboard_acceleration_setpoints_are_flown(px4):
     assert abs(v.body.state.vx) < 0.3
 
 
+def test_position_mode_flies_manual_control_sticks(px4):
+    """MANUAL_CONTROL (QGroundControl's virtual joystick, MAVSDK's manual_control) in PX4's position
+    mode: pitch forward flies along the heading at stick x MPC_VEL_MANUAL, sticks centred brake and
+    hold, yaw and throttle sticks turn and climb; COM_RC_IN_MODE 4 (stick input disabled) ignores them."""
+    sim, c = px4
+    v = _airborne(sim, c, alt=8.0)
+    assert c.command(176, 1, 3, 0) == 0                      # POSCTL
+    vmax = v.params["MPC_VEL_MANUAL"]
+
+    def sticks(x=0, y=0, z=500, r=0):
+        return streaming(lambda: c.mav.manual_control_send(1, x, y, z, r, 0))
+
+    def after(seconds):
+        t0 = v.t
+        wait_until(lambda: v.t > t0 + seconds, 10 + seconds, f"{seconds} s")
+
+    with sticks(x=500):
+        after(3.0)
+        assert abs(v.body.state.vy - 0.5 * vmax) < 0.3 and abs(v.body.state.vx) < 0.2   # north = forward
+    with sticks():
+        after(3.0)
+        x0, y0, z0 = v.position()
+        after(1.0)
+        assert math.dist(v.position(), (x0, y0, z0)) < 0.2
+    with sticks(r=500, z=1000):
+        after(1.0)
+        assert v.body.state.r > math.radians(0.5 * v.params["MPC_MAN_Y_MAX"]) * 0.8 and v.body.state.vz > 1.0
+    v.params.set("COM_RC_IN_MODE", 4)
+    with sticks():
+        after(2.0)
+    x0, y0, _ = v.position()
+    with sticks(x=1000):
+        after(1.5)
+    assert math.hypot(v.position()[0] - x0, v.position()[1] - y0) < 0.3
+
+
 def test_rtl_returns_lands_and_disarms(px4):
     sim, c = px4
     v = _airborne(sim, c, 5.0)
