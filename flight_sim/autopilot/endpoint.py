@@ -16,7 +16,7 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ..control import Setpoint
-from ..control.mathutil import euler_from_quat, quat_from_euler
+from ..control.mathutil import euler_from_quat, ned_to_body, quat_from_euler
 from ..sensors.lidar import SCAN_STEP_DEG
 from . import flavour as F
 from . import mission as M
@@ -40,17 +40,21 @@ AUTOPILOT_VERSION, DISTANCE_SENSOR, HOME_POSITION, EXTENDED_SYS_STATE, OBSTACLE_
 GPS_GLOBAL_ORIGIN, ALTITUDE = 49, 141
 GIMBAL_MANAGER_INFORMATION, GIMBAL_MANAGER_STATUS = 280, 281
 GIMBAL_DEVICE_INFORMATION, GIMBAL_DEVICE_ATTITUDE_STATUS = 283, 285
+SCALED_PRESSURE, HIGHRES_IMU, ODOMETRY = 29, 105, 331
 
 PX4_RATES = {HEARTBEAT: 1.0, SYS_STATUS: 2.0, EXTENDED_SYS_STATE: 2.0, GLOBAL_POSITION_INT: 10.0,
              LOCAL_POSITION_NED: 10.0, ATTITUDE: 20.0, ATTITUDE_QUATERNION: 10.0, VFR_HUD: 4.0,
              BATTERY_STATUS: 1.0, GPS_RAW_INT: 5.0, SYSTEM_TIME: 1.0, HOME_POSITION: 0.5, ALTITUDE: 2.0,
              GIMBAL_DEVICE_ATTITUDE_STATUS: 10.0, GIMBAL_MANAGER_STATUS: 1.0, MISSION_CURRENT: 1.0,
-             DISTANCE_SENSOR: -1.0, OBSTACLE_DISTANCE: -1.0}        # -1: at the LiDAR rate
+             DISTANCE_SENSOR: -1.0, OBSTACLE_DISTANCE: -1.0,        # -1: at the LiDAR rate
+             # PX4's onboard link streams these faster (ODOMETRY 30, HIGHRES_IMU 50 Hz); like ATTITUDE
+             # (100 there) they run slower here, for the simulation's speed: SET_MESSAGE_INTERVAL raises them.
+             ODOMETRY: 10.0, HIGHRES_IMU: 10.0, SCALED_PRESSURE: 1.0}
 # ArduPilot streams only what SRx_ / REQUEST_DATA_STREAM / SET_MESSAGE_INTERVAL ask for.
 ARDUPILOT_RATES = {k: (1.0 if k == HEARTBEAT else 0.0) for k in PX4_RATES}
 # MAV_DATA_STREAM groups -> messages (ArduPilot's grouping)
 DATA_STREAM_GROUPS = {
-    1: (GPS_RAW_INT,), 2: (SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT), 6: (GLOBAL_POSITION_INT, LOCAL_POSITION_NED),
+    1: (GPS_RAW_INT, SCALED_PRESSURE), 2: (SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT), 6: (GLOBAL_POSITION_INT, LOCAL_POSITION_NED),
     10: (ATTITUDE, ATTITUDE_QUATERNION), 11: (VFR_HUD,),
     12: (BATTERY_STATUS, SYSTEM_TIME, DISTANCE_SENSOR, EXTENDED_SYS_STATE, GIMBAL_DEVICE_ATTITUDE_STATUS,
          HOME_POSITION, OBSTACLE_DISTANCE),
@@ -65,6 +69,17 @@ SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR
            mavlink.MAV_SYS_STATUS_SENSOR_BATTERY | mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY |
            mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
 GIMBAL_CAPS = 32 | 64 | 128 | 256 | 512 | 1024 | 4096   # pitch/yaw axis, follow, lock; yaw in earth frame
+
+
+# The geomagnetic field at the world's origin (47.4 N, 8.55 E): 0.48 gauss, inclination 63 deg,
+# declination 3 deg east (WMM, rounded), NED.
+EARTH_FIELD_NED_GAUSS = (0.2176, 0.0114, 0.4277)
+
+
+def _baro(amsl_m: float) -> tuple[float, float, float]:
+    """(pressure hPa, temperature degC, pressure altitude m) of the ISA atmosphere at ``amsl_m``."""
+    press = 1013.25 * (1.0 - 2.25577e-5 * amsl_m) ** 5.25588
+    return press, 15.0 - 0.0065 * amsl_m, amsl_m
 
 
 def _finite(*vals) -> bool:
@@ -124,7 +139,8 @@ class MavlinkEndpoint:
             GIMBAL_DEVICE_ATTITUDE_STATUS: self.send_gimbal_attitude, AUTOPILOT_VERSION: self.send_autopilot_version,
             GIMBAL_MANAGER_INFORMATION: self.send_gimbal_manager_info,
             GIMBAL_DEVICE_INFORMATION: self.send_gimbal_device_info, GPS_GLOBAL_ORIGIN: self.send_gps_origin,
-            ALTITUDE: self.send_altitude,
+            ALTITUDE: self.send_altitude, ODOMETRY: self.send_odometry, HIGHRES_IMU: self.send_highres_imu,
+            SCALED_PRESSURE: self.send_scaled_pressure,
         }
         self._param_queue: list[int] = []
         self._handlers = {
@@ -1077,6 +1093,36 @@ class MavlinkEndpoint:
         s = v.body.state
         n, e, d = v.world_to_local(s.x, s.y, s.z - v.qp.gear_height_m)
         self.mav.local_position_ned_send(time_boot_ms=self.boot_ms(), x=n, y=e, z=d, vx=s.vy, vy=s.vx, vz=-s.vz)
+
+    def send_odometry(self) -> None:
+        """The estimator's odometry as PX4 sends it: pose in LOCAL_NED, velocity and rates in BODY_FRD;
+        covariances unknown (NaN first elements)."""
+        v = self.v
+        s = v.body.state
+        n, e, d = v.world_to_local(s.x, s.y, s.z - v.qp.gear_height_m)
+        bx, by, bz = ned_to_body(s.roll, s.pitch, s.yaw, s.vy, s.vx, -s.vz)
+        unknown = [NAN] + [0.0] * 20
+        self.mav.odometry_send(time_usec=int(v.t * 1e6), frame_id=1, child_frame_id=12, x=n, y=e, z=d,
+                               q=list(quat_from_euler(s.roll, s.pitch, s.yaw)), vx=bx, vy=by, vz=bz,
+                               rollspeed=s.p, pitchspeed=s.q, yawspeed=s.r, pose_covariance=unknown,
+                               velocity_covariance=unknown, reset_counter=0, estimator_type=8, quality=100)
+
+    def send_highres_imu(self) -> None:
+        """Accelerometer (JSBSim's specific force), gyro, magnetometer (the world's field turned into the
+        body) and barometer, body FRD; all fields updated."""
+        v = self.v
+        s = v.body.state
+        ax, ay, az = v.body.specific_force()
+        mx, my, mz = ned_to_body(s.roll, s.pitch, s.yaw, *EARTH_FIELD_NED_GAUSS)
+        press, temp, alt = _baro(v.geo.alt0_m + s.z)
+        self.mav.highres_imu_send(time_usec=int(v.t * 1e6), xacc=ax, yacc=ay, zacc=az, xgyro=s.p, ygyro=s.q,
+                                  zgyro=s.r, xmag=mx, ymag=my, zmag=mz, abs_pressure=press, diff_pressure=0.0,
+                                  pressure_alt=alt, temperature=temp, fields_updated=0x1FFF, id=0)
+
+    def send_scaled_pressure(self) -> None:
+        press, temp, _ = _baro(self.v.geo.alt0_m + self.v.body.state.z)
+        self.mav.scaled_pressure_send(time_boot_ms=self.boot_ms(), press_abs=press, press_diff=0.0,
+                                      temperature=int(round(temp * 100)), temperature_press_diff=0)
 
     def send_global_position(self) -> None:
         v = self.v

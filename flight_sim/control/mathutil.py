@@ -54,5 +54,13 @@ def quat_from_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> Quat:
     return ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
 
 
+def ned_to_body(roll: float, pitch: float, yaw: float, n: float, e: float, d: float) -> tuple[float, float, float]:
+    """A NED vector in the body FRD frame of the ZYX Euler attitude (roll, pitch, yaw)."""
+    cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    return (cp * cy * n + cp * sy * e - sp * d,
+            (sr * sp * cy - cr * sy) * n + (sr * sp * sy + cr * cy) * e + sr * cp * d,
+            (cr * sp * cy + sr * sy) * n + (cr * sp * sy - sr * cy) * e + cr * cp * d)
+
+
 def finite(v: float) -> bool:
     return v == v and v not in (math.inf, -math.inf)

@@ -14,7 +14,7 @@ from typing import Callable
 import jsbsim
 
 from ..geo import JsbsimGrid
-from .model import NM_TO_LBFFT, N_TO_LBF, Motors, QuadParams
+from .model import GRAVITY, NM_TO_LBFFT, N_TO_LBF, Motors, QuadParams
 
 FT = 0.3048
 PENETRATION_M = 0.3   # terrain this far above the feet in one step is a collision, not a landing
@@ -77,6 +77,7 @@ class QuadBody:
                  "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec"]
         self._state_nodes = [node(n) for n in names]
         self._wow_nodes = [node(f"gear/unit[{i}]/WOW") for i in range(4)]
+        self._accel_nodes = [node(f"accelerations/a-pilot-{a}-ft_sec2") for a in "xyz"]
         self._terrain_set = math.nan
         self.reset(x, y, yaw_deg)
 
@@ -148,6 +149,14 @@ class QuadBody:
         s.p, s.q, s.r = p, q, r
         s.ground_z = gz
         s.on_ground = any(w.get_double_value() > 0.5 for w in self._wow_nodes)
+
+    def specific_force(self) -> tuple[float, float, float]:
+        """What an accelerometer at the CG reads, body FRD, m/s^2 (-g on z at rest): JSBSim's pilot-point
+        acceleration, the pilot point being the CG in this airframe."""
+        if self.frozen:
+            return 0.0, 0.0, -GRAVITY
+        x, y, z = (n.get_double_value() * FT for n in self._accel_nodes)
+        return x, y, z
 
     def freeze(self) -> None:
         """Stop integrating: the vehicle stays where it came to rest (crashed). A body that ended

@@ -138,6 +138,36 @@ def test_telemetry_streams_present(px4):
     assert abs(gp.lat / 1e7 - lat) < 1e-6 and abs(gp.lon / 1e7 - lon) < 1e-6
 
 
+def test_odometry_imu_and_barometer(px4):
+    """ODOMETRY, HIGHRES_IMU and SCALED_PRESSURE, as PX4 streams them on the onboard link (MAVSDK's
+    telemetry odometry / imu / scaled_pressure wait for them): at rest the accelerometer reads -g on the
+    body's z axis and the barometer the standard atmosphere at the vehicle's altitude; flying east
+    facing north, the odometry's body velocity is to the right (y) and its pose the local NED one."""
+    sim, c = px4
+    v = sim.vehicles[0]
+    imu = c.wait("HIGHRES_IMU", 4, lambda m: m.time_usec > 1e6)    # the gear has settled (it starts 4 mm up)
+    assert abs(imu.zacc + 9.81) < 0.05 and abs(imu.xacc) < 0.05 and abs(imu.yacc) < 0.05
+    assert imu.fields_updated == 0x1FFF and 0.4 < math.sqrt(imu.xmag ** 2 + imu.ymag ** 2 + imu.zmag ** 2) < 0.55
+    amsl = v.geo.alt0_m + v.position()[2]
+    baro = c.wait("SCALED_PRESSURE", 4)
+    assert abs(baro.press_abs - 1013.25 * (1 - 2.25577e-5 * amsl) ** 5.25588) < 0.5
+    assert abs(imu.pressure_alt - amsl) < 1.0
+    v = _airborne(sim, c, alt=6.0)
+    n, e, d = v.world_to_local(*v.position())
+    for _ in range(5):
+        c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, n, e, d, 0, 0, 0, 0, 0, 0, 0.0, 0)
+    assert c.command(176, 1, 6, 0) == 0
+    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0b100111000111, 0, 0, 0,
+                                                                    0.0, 2.0, 0.0, 0, 0, 0, 0.0, 0)):
+        wait_until(lambda: abs(v.body.state.vx - 2.0) < 0.1 and math.cos(v.body.state.yaw) > 0.999, 15, "east")
+        odo = c.wait("ODOMETRY", 3, fresh=True)
+        lp = c.wait("LOCAL_POSITION_NED", 3, fresh=True)
+    assert (odo.frame_id, odo.child_frame_id) == (1, 12)       # LOCAL_NED pose, BODY_FRD velocity
+    assert abs(odo.vy - 2.0) < 0.2 and abs(odo.vx) < 0.3
+    assert math.dist((odo.x, odo.y, odo.z), (lp.x, lp.y, lp.z)) < 1.0
+    assert abs(odo.q[0]) > 0.99 and math.isnan(odo.pose_covariance[0])
+
+
 def test_mission_upload_download_clear_and_auto(px4):
     sim, c = px4
     v = sim.vehicles[0]
