@@ -40,7 +40,7 @@ AUTOPILOT_VERSION, DISTANCE_SENSOR, HOME_POSITION, EXTENDED_SYS_STATE, OBSTACLE_
 GPS_GLOBAL_ORIGIN, ALTITUDE = 49, 141
 GIMBAL_MANAGER_INFORMATION, GIMBAL_MANAGER_STATUS = 280, 281
 GIMBAL_DEVICE_INFORMATION, GIMBAL_DEVICE_ATTITUDE_STATUS = 283, 285
-SCALED_PRESSURE, HIGHRES_IMU, ODOMETRY = 29, 105, 331
+SCALED_PRESSURE, HIGHRES_IMU, ODOMETRY, ORBIT_EXECUTION_STATUS = 29, 105, 331, 360
 
 PX4_RATES = {HEARTBEAT: 1.0, SYS_STATUS: 2.0, EXTENDED_SYS_STATE: 2.0, GLOBAL_POSITION_INT: 10.0,
              LOCAL_POSITION_NED: 10.0, ATTITUDE: 20.0, ATTITUDE_QUATERNION: 10.0, VFR_HUD: 4.0,
@@ -49,7 +49,8 @@ PX4_RATES = {HEARTBEAT: 1.0, SYS_STATUS: 2.0, EXTENDED_SYS_STATE: 2.0, GLOBAL_PO
              DISTANCE_SENSOR: -1.0, OBSTACLE_DISTANCE: -1.0,        # -1: at the LiDAR rate
              # PX4's onboard link streams these faster (ODOMETRY 30, HIGHRES_IMU 50 Hz); like ATTITUDE
              # (100 there) they run slower here, for the simulation's speed: SET_MESSAGE_INTERVAL raises them.
-             ODOMETRY: 10.0, HIGHRES_IMU: 10.0, SCALED_PRESSURE: 1.0}
+             ODOMETRY: 10.0, HIGHRES_IMU: 10.0, SCALED_PRESSURE: 1.0,
+             ORBIT_EXECUTION_STATUS: 5.0}                           # while orbiting only, as PX4
 # ArduPilot streams only what SRx_ / REQUEST_DATA_STREAM / SET_MESSAGE_INTERVAL ask for.
 ARDUPILOT_RATES = {k: (1.0 if k == HEARTBEAT else 0.0) for k in PX4_RATES}
 # MAV_DATA_STREAM groups -> messages (ArduPilot's grouping)
@@ -140,7 +141,7 @@ class MavlinkEndpoint:
             GIMBAL_MANAGER_INFORMATION: self.send_gimbal_manager_info,
             GIMBAL_DEVICE_INFORMATION: self.send_gimbal_device_info, GPS_GLOBAL_ORIGIN: self.send_gps_origin,
             ALTITUDE: self.send_altitude, ODOMETRY: self.send_odometry, HIGHRES_IMU: self.send_highres_imu,
-            SCALED_PRESSURE: self.send_scaled_pressure,
+            SCALED_PRESSURE: self.send_scaled_pressure, ORBIT_EXECUTION_STATUS: self.send_orbit_status,
         }
         self._param_queue: list[int] = []
         self._handlers = {
@@ -1118,6 +1119,17 @@ class MavlinkEndpoint:
         self.mav.highres_imu_send(time_usec=int(v.t * 1e6), xacc=ax, yacc=ay, zacc=az, xgyro=s.p, ygyro=s.q,
                                   zgyro=s.r, xmag=mx, ymag=my, zmag=mz, abs_pressure=press, diff_pressure=0.0,
                                   pressure_alt=alt, temperature=temp, fields_updated=0x1FFF, id=0)
+
+    def send_orbit_status(self) -> None:
+        """The orbit under way (QGroundControl draws it from this); nothing outside ORBIT mode."""
+        v = self.v
+        if v.commander.mode != F.ORBIT:
+            return
+        nav = v.navigator
+        (cx, cy), z = nav.orbit_center, nav.orbit_z
+        lat, lon, alt = v.geo.to_geodetic(cx, cy, z)
+        self.mav.orbit_execution_status_send(time_usec=int(v.t * 1e6), radius=nav.orbit_radius, frame=0,
+                                             x=int(round(lat * 1e7)), y=int(round(lon * 1e7)), z=alt)
 
     def send_scaled_pressure(self) -> None:
         press, temp, _ = _baro(self.v.geo.alt0_m + self.v.body.state.z)

@@ -258,6 +258,10 @@ def test_orbit_circles_at_its_radius_facing_the_centre(px4):
     assert c.command(34, 10.0, 2.0, 0, math.nan, math.nan, math.nan, math.nan) == 0
     hb = c.wait("HEARTBEAT", 3, fresh=True)
     assert hb.custom_mode == (3 << 16) | (1 << 24)
+    status = c.wait("ORBIT_EXECUTION_STATUS", 3)
+    lat, lon, alt = v.geo.to_geodetic(cx, cy, cz)
+    assert status.radius == 10.0 and abs(status.x - lat * 1e7) < 50 and abs(status.y - lon * 1e7) < 50
+    assert abs(status.z - alt) < 0.5     # the altitude where the vehicle was when the command came
 
     def on_circle():
         x, y, _ = v.position()
@@ -281,6 +285,9 @@ def test_orbit_circles_at_its_radius_facing_the_centre(px4):
     assert c.command(34, 10.0, 0.0, 0, math.nan, math.nan, math.nan, math.nan) == 0      # speed 0: stops
     wait_until(lambda: math.hypot(v.body.state.vx, v.body.state.vy) < 0.2, 15, "orbit at speed 0")
     assert c.command(34, 0.2, 2.0) == 2                                              # radius below 1 m
+    assert c.command(176, 1, 4, 3) == 0                                              # HOLD: no orbit status
+    c.drain()
+    assert c.m.recv_match(type="ORBIT_EXECUTION_STATUS", blocking=True, timeout=1.0) is None
 
 
 def test_mission_outside_fence_is_refused(px4):
