@@ -827,6 +827,9 @@ class MavlinkEndpoint:
     def _on_mission_item(self, m) -> None:
         up = self.v.mission.upload
         mt = getattr(m, "mission_type", 0)
+        if m.current == 2 and mt == 0 and self.v.flavour.name == "ardupilot":
+            self._guided_item(m)
+            return
         if up is None or mt != up.mission_type:
             return
         use_int = m.get_type() == "MISSION_ITEM_INT"
@@ -852,6 +855,22 @@ class MavlinkEndpoint:
             self.v.mission.commit(mt, up.items)
             self.v.mission.upload = None
             self._mission_ack(m, M.ACCEPTED, mt)
+
+    def _guided_item(self, m) -> None:
+        """ArduPilot's guided waypoint: a lone MISSION_ITEM(_INT) with current = 2, outside any upload, is
+        where to fly now in GUIDED (MAVProxy's `guided LAT LON ALT`, QGroundControl's "go to location");
+        answered with a MISSION_ACK, ERROR outside GUIDED."""
+        v = self.v
+        item = M.item_from_msg(m, m.get_type() == "MISSION_ITEM_INT")
+        if M.validate_item(item) != M.ACCEPTED or item["command"] != 16 or v.commander.mode != F.GUIDED:
+            self._mission_ack(m, M.ERROR, 0)
+            return
+        x, y, z = v.navigator.item_position(item)
+        if not v.inside_fence(x, y, z):
+            self._mission_ack(m, M.ERROR, 0)
+            return
+        v.navigator.set_offboard(Setpoint(n=y, e=x, d=-z, yaw=NAN))
+        self._mission_ack(m, M.ACCEPTED, 0)
 
     def check_upload_timeout(self) -> None:
         up = self.v.mission.upload

@@ -91,3 +91,29 @@ def test_ardupilot_reports_only_the_nav_items_it_reaches():
             assert c.command(34, 10.0, 2.0) == 3     # DO_ORBIT is PX4's: unsupported here
         finally:
             c.close()
+
+
+def test_ardupilot_guided_waypoint_flies_there():
+    """ArduPilot's guided waypoint (MAVProxy's `guided LAT LON ALT`): a lone MISSION_ITEM_INT with
+    current = 2 in GUIDED flies there and is acknowledged; outside GUIDED it is an ERROR."""
+    with running_sim(FlatWorld(0.0), PORT, n=1, speed=5.0, flavour="ardupilot") as sim:
+        c = Client(PORT)
+        try:
+            v = sim.vehicles[0]
+            c.wait("HEARTBEAT", 5)
+            wait_until(lambda: v.commander.gps_ok, 5, "gps")
+            hx, hy, hz = v.home
+            lat, lon, _ = v.geo.to_geodetic(hx + 12, hy - 8, 0)
+
+            def guided_item():
+                c.drain()
+                c.mav.mission_item_int_send(1, 1, 0, 3, 16, 2, 0, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 9.0, 0)
+                return c.wait("MISSION_ACK", 3).type
+
+            assert guided_item() == 1            # in LOITER: ERROR
+            _guided_takeoff(c, v, 6.0)
+            assert guided_item() == 0
+            wait_until(lambda: math.dist(v.position(), (hx + 12, hy - 8, hz + 9.0)) < 0.7, 30, "guided waypoint")
+            assert v.mission.items(0) == []     # not a mission upload
+        finally:
+            c.close()
