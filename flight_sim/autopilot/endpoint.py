@@ -463,11 +463,16 @@ class MavlinkEndpoint:
                 return res
             v.navigator.reposition(x, y, z, yaw, p[0] if _finite(p[0]) else NAN)
         else:
-            if c.mode != F.GUIDED:
+            # ArduPilot Copter: outside GUIDED only with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (param2 bit 1),
+            # the destination first, then the switch to GUIDED (FAILED if that is refused); the
+            # destination carries no heading (param4 unused).
+            change_mode = _finite(p[1]) and int(p[1]) & 1
+            if c.mode != F.GUIDED and not change_mode:
                 return DENIED
             x, y, z = v.fence_clamp(x, y, z)
-            # ArduPilot's GUIDED destination from a reposition carries no heading: param4 is unused.
             v.navigator.set_offboard(Setpoint(n=y, e=x, d=-z, yaw=NAN))
+            if c.mode != F.GUIDED and c.set_mode(F.GUIDED, v.t) != ACCEPTED:
+                return FAILED
         return ACCEPTED
 
     def _cmd_34(self, m, p, frame: int = 0):    # DO_ORBIT (PX4; ArduPilot Copter has no such command)

@@ -93,9 +93,10 @@ def test_ardupilot_reports_only_the_nav_items_it_reaches():
             c.close()
 
 
-def test_ardupilot_guided_waypoint_flies_there():
-    """ArduPilot's guided waypoint (MAVProxy's `guided LAT LON ALT`): a lone MISSION_ITEM_INT with
-    current = 2 in GUIDED flies there and is acknowledged; outside GUIDED it is an ERROR."""
+def test_ardupilot_guided_waypoint_and_reposition_fly_there():
+    """ArduPilot's guided waypoint (DroneKit's simple_goto): a lone MISSION_ITEM_INT with current = 2 in
+    GUIDED flies there and is acknowledged, outside GUIDED it is an ERROR; DO_REPOSITION (MAVProxy's
+    `guided`) switches to GUIDED itself only with its change-mode flag."""
     with running_sim(FlatWorld(0.0), PORT, n=1, speed=5.0, flavour="ardupilot") as sim:
         c = Client(PORT)
         try:
@@ -115,5 +116,14 @@ def test_ardupilot_guided_waypoint_flies_there():
             assert guided_item() == 0
             wait_until(lambda: math.dist(v.position(), (hx + 12, hy - 8, hz + 9.0)) < 0.7, 30, "guided waypoint")
             assert v.mission.items(0) == []     # not a mission upload
+            # DO_REPOSITION outside GUIDED: DENIED without the change-mode flag, flown in GUIDED with it
+            c.drain()
+            c.mav.set_mode_send(1, 1, LOITER)
+            wait_until(lambda: v.commander.mode == "HOLD", 5, "LOITER")
+            lat2, lon2, _ = v.geo.to_geodetic(hx, hy, 0)
+            assert c.command(192, -1, 0, 0, 0, lat2, lon2, v.geo.alt0_m + hz + 7.0) == 2
+            assert c.command(192, -1, 1, 0, 0, lat2, lon2, v.geo.alt0_m + hz + 7.0) == 0
+            assert v.commander.mode == "GUIDED"
+            wait_until(lambda: math.dist(v.position(), (hx, hy, hz + 7.0)) < 0.7, 30, "reposition")
         finally:
             c.close()
