@@ -359,7 +359,7 @@ class MavlinkEndpoint:
         if fn is None:
             self._ack(m, cmd, UNSUPPORTED)
             return
-        result = fn(m, p) if not global_int else fn(m, p, frame) if cmd in (192, 34) else fn(m, p)
+        result = fn(m, p) if not global_int else fn(m, p, frame) if cmd in (192,) else fn(m, p)
         if result is not None:
             self._ack(m, cmd, result)
 
@@ -475,8 +475,7 @@ class MavlinkEndpoint:
                 return FAILED
         return ACCEPTED
 
-    def _cmd_34(self, m, p, frame: int = 0):    # DO_ORBIT (PX4; ArduPilot Copter has no such command)
-        del frame   # the altitude is AMSL in every frame
+    def _cmd_34(self, m, p):      # DO_ORBIT (PX4; ArduPilot Copter has no such command)
         v, c, nav = self.v, self.v.commander, self.v.navigator
         if v.flavour.name != "px4":
             return UNSUPPORTED

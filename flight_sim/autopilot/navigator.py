@@ -18,9 +18,9 @@ NAN = math.nan
 NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF = 16, 17, 19, 20, 21, 22
 NAV_DELAY, DO_CHANGE_SPEED, DO_MOUNT_CONTROL, DO_GIMBAL_PITCHYAW, DO_SET_ROI = 93, 178, 205, 1000, 201
 NAV_LAST = 95   # MAV_CMD_NAV_LAST: ids up to it are navigation commands, the rest DO / CONDITION ones
-# PX4's orbit (FlightTaskOrbit): radius range (MC_ORBIT_RAD_MAX), the speed and radius it starts with
-# when entered without a DO_ORBIT, the centripetal acceleration its speed is limited to, and the gain
-# that pulls it back onto the circle.
+# The orbit: PX4's radius range (FlightTaskOrbit's minimum, MC_ORBIT_RAD_MAX) and the radius and speed
+# it starts with when entered without a DO_ORBIT; then this simulator's own choices, not PX4's values:
+# the centripetal acceleration the speed is limited to and the gain that pulls it back onto the circle.
 ORBIT_RADIUS_MIN_M, ORBIT_RADIUS_MAX_M = 1.0, 1000.0
 ORBIT_DEFAULT_SPEED = 1.0
 ORBIT_MAX_ACCEL = 3.0
@@ -236,7 +236,7 @@ class Navigator:
             yaw = math.atan2(tx, ty)
         elif mode == ORBIT_YAW_INITIAL:
             yaw = self._orbit_heading
-        else:
+        else:   # ORBIT_YAW_UNCONTROLLED, and 4 (RC-controlled: there is no RC)
             yaw = NAN
         _, _, z = v.fence_clamp(cx, cy, self.orbit_z)
         self.sp = Setpoint(vn=vn, ve=ve, d=-z, yaw=yaw)
@@ -373,7 +373,7 @@ class Navigator:
             elif cmd == DO_CHANGE_SPEED:
                 if it["param2"] > 0:
                     self.speed = it["param2"]
-                self._completed()
+                self._completed(cmd)
                 return
             elif cmd in (DO_GIMBAL_PITCHYAW, DO_MOUNT_CONTROL):
                 if cmd == DO_GIMBAL_PITCHYAW:
@@ -381,7 +381,7 @@ class Navigator:
                     v.gimbal.command_angles(it["param1"], it["param2"], bool(int(it["x"]) & 16))
                 else:
                     v.gimbal.command_angles(it["param1"], it["param3"], False)
-                self._completed()
+                self._completed(cmd)
                 return
             elif cmd == NAV_DELAY:
                 self.hold_until = t + max(0.0, it["param1"])
@@ -389,7 +389,7 @@ class Navigator:
                 self.phase = "wait"
                 return
             else:   # items the simulator cannot act on are skipped, as PX4 skips unknown DO commands
-                self._completed()
+                self._completed(cmd)
                 return
         if self.phase == "auto_takeoff":
             if z >= -self.sp.d - 0.5:
@@ -400,7 +400,7 @@ class Navigator:
             return
         if self.phase == "wait":
             if t >= self.hold_until:
-                self._completed()
+                self._completed(cmd)
             return
         if self.phase == "land_approach":
             if math.hypot(-self.sp.e + x, -self.sp.n + y) < 1.0:
@@ -424,7 +424,7 @@ class Navigator:
                     self.hold_until = t + hold
                     self.phase = "wait"
                 else:
-                    self._completed()
+                    self._completed(cmd)
 
     def mission_finished(self) -> bool:
         """The uploaded mission has run past its last item (a NAV_RTL that handed over included), until
@@ -433,12 +433,10 @@ class Navigator:
         n = len(self.v.mission.items(0))
         return n > 0 and self.mission_version == self.v.mission.version and self.mission_index >= n
 
-    def _completed(self) -> None:
-        """The current mission item is done: MISSION_ITEM_REACHED for it (a DO command's only where the
-        flavour reports those), then the next item."""
-        items = self.v.mission.items(0)
-        is_nav = self.mission_index < len(items) and items[self.mission_index]["command"] <= NAV_LAST
-        if is_nav or self.v.flavour.reports_every_item_reached:
+    def _completed(self, cmd: int) -> None:
+        """The current mission item (command ``cmd``) is done: MISSION_ITEM_REACHED for it (a DO
+        command's only where the flavour reports those), then the next item."""
+        if cmd <= NAV_LAST or self.v.flavour.reports_every_item_reached:
             self._report_reached()
         self._advance()
 
