@@ -27,7 +27,7 @@ import zenoh
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from comms.channel import ChannelModel  # noqa: E402
+from d3arc.channel import ChannelModel  # noqa: E402
 from comms.clock import ClockStopped, LockstepClock, TimeMaster  # noqa: E402
 from comms.keys import Keys  # noqa: E402
 from comms.link import LinkShaper, fixed_positions  # noqa: E402

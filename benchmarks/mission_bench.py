@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="start the RC and the agents as fresh interpreters (d3arc run --no-prefork)")
     args = ap.parse_args(argv)
 
-    from d3arc.commands.run import MissionRun
+    from launcher.commands.run import MissionRun
     from d3arc.config import load
     from detectors.detector import weights_path
 
@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
                     cpu[role.name] = max(cpu.get(role.name, 0.0), groups.get(role.process.pid, 0.0))
             launcher = run.supervisor.launcher if run.supervisor is not None else None
             if launcher is not None:
-                # The imports the forked roles did not have to do (d3arc.prefork).
+                # The imports the forked roles did not have to do (launcher.prefork).
                 cpu["role-launcher"] = max(cpu.get("role-launcher", 0.0), groups.get(launcher.pid, 0.0))
             done.wait(0.5)
 

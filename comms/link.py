@@ -43,7 +43,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 import zenoh
 
-from .channel import ChannelModel
+from d3arc.channel import ChannelModel
 from .keys import RC, Keys, check_node, uav_index
 from .messages import (DROPPED, LinkNotice, Message, RadioEnvelope, TransferRecord, decode, drop,
                        guarded)

@@ -55,7 +55,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from comms.channel import ChannelModel
+from d3arc.channel import ChannelModel
 from comms.clock import TimeMaster
 from comms.keys import RC, SIM, Keys, uav_index, uav_node
 from comms.link import LinkShaper

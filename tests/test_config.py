@@ -9,7 +9,7 @@ from d3arc.config import Config, ConfigError, dumps, load
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "d3arc.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "launcher.cli", *args], capture_output=True, text=True)
 
 
 def test_defaults_are_the_papers_values():

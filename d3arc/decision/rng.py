@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from comms.channel import ChannelModel
+from d3arc.channel import ChannelModel
 from d3arc.config import Config
 
 # Robot id used for the streams that belong to the mission or the RC rather than to one robot.
@@ -47,7 +47,7 @@ def draw_resources(config: Config, robot_id: int, timestep: int) -> Resources:
 
     CPU frequency uniform in [f_min, f_max] unless the scenario fixes it, from its own stream. Bandwidth
     (uniform in [b_min, b_max] unless fixed) and shadowing (normal in dB, the scenario's sigma) are
-    ``comms.channel``'s draw for the same robot and timestep, which the link shaper charges transfers
+    ``d3arc.channel``'s draw for the same robot and timestep, which the link shaper charges transfers
     with: the robot's state and the radio must see the same channel.
     """
     c = config.compute

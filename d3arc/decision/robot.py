@@ -1,7 +1,7 @@
 """The robot side of the decision core in a few calls, for the agent process.
 
 Per timestep k at which the RC commanded robot r:
-1. ``res = draw_resources(config, r, k)`` and the link rate from ``comms.channel`` with ``res.bandwidth_hz``
+1. ``res = draw_resources(config, r, k)`` and the link rate from ``d3arc.channel`` with ``res.bandwidth_hz``
    and ``res.shadowing_db``;
 2. ``state = robot_state(config, res, yaw, tilt, distance, rate, eta_prev, T_prev)`` after the move;
 3. ``action = choose_detection(policy, state, stream(seed, "robot_choice", r, k))``;

@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 
-from comms.channel import ChannelModel
+from d3arc.channel import ChannelModel
 from comms.clock import LockstepClock, TimeMaster
 from comms.keys import Keys
 from comms.link import LinkShaper

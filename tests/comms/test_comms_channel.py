@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from comms.channel import ChannelModel, window_bits
+from d3arc.channel import ChannelModel, window_bits
 from d3arc.config import Config
 
 C = 299_792_458.0
@@ -79,17 +79,17 @@ def test_window_is_33_frames_of_519_kb():
 
 
 def test_cli_json():
-    out = subprocess.run([sys.executable, "-m", "comms.channel", "--distance", "100", "--json"],
+    out = subprocess.run([sys.executable, "-m", "d3arc.channel", "--distance", "100", "--json"],
                          capture_output=True, text=True, check=True).stdout
     got = json.loads(out)
     for k, v in by_hand(100).items():
         assert got[k] == pytest.approx(v, rel=1e-9)
-    out = subprocess.run([sys.executable, "-m", "comms.channel", "--distance", "60", "--bandwidth", "15e6",
+    out = subprocess.run([sys.executable, "-m", "d3arc.channel", "--distance", "60", "--bandwidth", "15e6",
                           "--shadowing", "4", "--json"], capture_output=True, text=True, check=True).stdout
     assert json.loads(out)["rate_bps"] == pytest.approx(by_hand(60, 15e6, 4)["rate_bps"])
 
 
 def test_cli_plot(tmp_path):
     png = tmp_path / "rate.png"
-    subprocess.run([sys.executable, "-m", "comms.channel", "--plot", str(png)], check=True, capture_output=True)
+    subprocess.run([sys.executable, "-m", "d3arc.channel", "--plot", str(png)], check=True, capture_output=True)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

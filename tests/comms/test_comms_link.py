@@ -8,7 +8,7 @@ import threading
 
 import pytest
 
-from comms.channel import ChannelModel
+from d3arc.channel import ChannelModel
 from comms.clock import LockstepClock, TimeMaster, WallClock
 from comms.keys import Keys, uav_node
 from comms.link import BROADCAST, LinkShaper, fixed_positions

@@ -62,7 +62,7 @@ def test_resource_draws_are_seeded_per_robot_and_timestep_and_in_range():
     assert draw_resources(fixed, 1, 7).bandwidth_hz == 20e6
     assert draw_resources(fixed, 1, 7).cpu_freq_hz == a.cpu_freq_hz  # other streams untouched
     # The channel the robot sees is the one the link shaper charges.
-    from comms.channel import ChannelModel
+    from d3arc.channel import ChannelModel
     ch = ChannelModel.from_config(CFG).draw(1, 7)
     assert (a.bandwidth_hz, a.shadowing_db) == (ch.bandwidth_hz, ch.shadowing_db)
     assert link_rate_bps(CFG, 60.0, a) == ChannelModel.from_config(CFG).budget(60.0, ch.bandwidth_hz,

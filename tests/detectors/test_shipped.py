@@ -38,7 +38,7 @@ def test_quantized_agrees_with_full_on_plain_frames():
 
 def test_eval_json_prints_one_line_with_both_models(tiny_dfire, tmp_path):
     roc, grid = tmp_path / "roc.png", tmp_path / "grid.png"
-    run = subprocess.run([sys.executable, "-m", "d3arc.cli", "detector", "eval", "--data", str(tiny_dfire),
+    run = subprocess.run([sys.executable, "-m", "launcher.cli", "detector", "eval", "--data", str(tiny_dfire),
                           "--json", "--repeats", "1", "--roc", str(roc), "--grid", str(grid)],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr

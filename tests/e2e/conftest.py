@@ -41,7 +41,7 @@ def stub_env(tmp_path_factory) -> dict[str, str]:
 def d3arc_run(out: Path, overrides: list[str], env: dict[str, str], *extra: str, wall_limit_s: float = 150.0,
               timeout_s: float = 200.0) -> subprocess.CompletedProcess:
     """``d3arc run`` as a user types it; on a timeout it is sent SIGTERM, which stops every role."""
-    cmd = [sys.executable, "-m", "d3arc.cli", "run", "--out", str(out), "--wall-limit", str(wall_limit_s), *extra]
+    cmd = [sys.executable, "-m", "launcher.cli", "run", "--out", str(out), "--wall-limit", str(wall_limit_s), *extra]
     for o in overrides:
         cmd += ["--set", o]
     proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **env}, stdout=subprocess.PIPE,

@@ -71,9 +71,9 @@ def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_
     was lost: robot 1 from how its process ended, robot 2 in its own words, as the RC heard them."""
     from pymavlink import mavutil
 
-    from d3arc.commands.run import MissionRun
+    from launcher.commands.run import MissionRun
     from d3arc.config import load
-    from d3arc.orchestrator import JsonlFollower
+    from launcher.supervisor import JsonlFollower
 
     config = load(None, [f"mission.time_limit_s={e2e.MISSION_S:g}", "mission.robots=3"])
     out = tmp_path / "run"
@@ -174,7 +174,7 @@ def test_ctrl_c_ends_the_mission_with_a_summary_and_no_process_left(tmp_path, st
     import subprocess
     import sys
 
-    cmd = [sys.executable, "-m", "d3arc.cli", "run", "--out", str(tmp_path), "--wall-limit", "120",
+    cmd = [sys.executable, "-m", "launcher.cli", "run", "--out", str(tmp_path), "--wall-limit", "120",
            "--set", "mission.time_limit_s=120"]
     proc = subprocess.Popen(cmd, cwd=e2e.ROOT, env={**os.environ, **stub_env}, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)

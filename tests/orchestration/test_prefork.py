@@ -1,4 +1,4 @@
-"""The role launcher (d3arc.prefork): a role forked from it is the role typed in a terminal (its own
+"""The role launcher (launcher.prefork): a role forked from it is the role typed in a terminal (its own
 session, log, environment, argv, exit status or signal) and computes bit-identical CNN confidences."""
 
 import io
@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from d3arc.orchestrator import Role, Supervisor
-from d3arc.prefork import Launcher
+from launcher.supervisor import Role, Supervisor
+from launcher.prefork import Launcher
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}

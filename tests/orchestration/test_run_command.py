@@ -6,7 +6,7 @@ import io
 import random
 import socket
 
-from d3arc.commands.run import MALLOC_TUNING, Progress, pick_ports, role_commands, role_environment
+from launcher.commands.run import MALLOC_TUNING, Progress, pick_ports, role_commands, role_environment
 from d3arc.config import load
 
 

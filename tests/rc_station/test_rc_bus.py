@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from comms.channel import ChannelModel
+from d3arc.channel import ChannelModel
 from comms.clock import LockstepClock, TimeMaster
 from comms.keys import Keys
 from comms.link import LinkShaper, fixed_positions

@@ -32,10 +32,10 @@ from pathlib import Path
 
 from uav_agent import exits
 
-from ..config import dumps, load
-from ..metrics import save_summary
-from ..orchestrator import JsonlFollower, Role, Supervisor, exit_text
-from ..config import add_scenario_options
+from d3arc.config import dumps, load
+from d3arc.metrics import save_summary
+from launcher.supervisor import JsonlFollower, Role, Supervisor, exit_text
+from d3arc.config import add_scenario_options
 
 # Wall seconds the roles get to start: flight-sim's router must listen before clients can connect.
 ROUTER_START_S = 60.0
@@ -551,5 +551,5 @@ def register(sub) -> None:
                    help="give up after S wall seconds (the RC is asked to stop and write its summary; exit 1)")
     p.add_argument("--no-prefork", dest="prefork", action="store_false",
                    help="start the RC and the agents as fresh interpreters, each importing torch itself, instead "
-                        "of forking them from one launcher that imported it once (d3arc.prefork)")
+                        "of forking them from one launcher that imported it once (launcher.prefork)")
     p.set_defaults(func=_run)

@@ -1,8 +1,8 @@
 """Starts the roles of one mission as separate OS processes and looks after them.
 
 Each role runs in its own session (process group) so that a whole role, with anything it spawned,
-is stopped at once. The orchestrator owns no mission logic: the RC decides when the mission ends
-(it exits 0 after writing ``summary.json``); the orchestrator only notices deaths, relays progress
+is stopped at once. The supervisor owns no mission logic: the RC decides when the mission ends
+(it exits 0 after writing ``summary.json``); the supervisor only notices deaths, relays progress
 from ``mission.jsonl`` and stops the rest.
 """
 
@@ -19,13 +19,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Callable, TextIO
 
 if TYPE_CHECKING:
-    from d3arc.prefork import ForkedProcess, Launcher
+    from launcher.prefork import ForkedProcess, Launcher
 
 
 @dataclass
 class Role:
     """One process of the mission. ``essential``: the mission cannot go on without it. ``preloaded``:
-    it may be forked from the supervisor's launcher (``d3arc.prefork``) when there is one; its argv is
+    it may be forked from the supervisor's launcher (``launcher.prefork``) when there is one; its argv is
     then ``[python, "-m", module, arg...]``."""
 
     name: str
@@ -65,7 +65,7 @@ class Supervisor:
         self.roles: list[Role] = []
         self.launcher: Launcher | None = None
         if preload_python:
-            from d3arc import prefork
+            from launcher import prefork
             # Started now so that its imports run while the caller starts the other roles.
             self.launcher = prefork.Launcher(preload_python, self.env)
 

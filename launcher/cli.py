@@ -1,4 +1,4 @@
-"""``d3arc``: the orchestration command. Subcommands live in ``d3arc.commands``."""
+"""``d3arc``: the orchestration command. Subcommands live in ``launcher.commands``."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from .commands import register_all
-from .config import ConfigError
+from d3arc.config import ConfigError
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,8 +8,8 @@ import math
 import sys
 from pathlib import Path
 
-from ..config import load
-from ..config import add_scenario_options
+from d3arc.config import load
+from d3arc.config import add_scenario_options
 
 DEFAULT_DATA = Path("out/detector-data")
 DEFAULT_WORK = Path("out/detector-train")

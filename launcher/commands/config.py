@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..config import add_scenario_options, dumps, load
+from d3arc.config import add_scenario_options, dumps, load
 
 
 def _show(args: argparse.Namespace) -> int:

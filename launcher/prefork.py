@@ -2,7 +2,7 @@
 
 Each role stays what it is when typed in a terminal: its own OS process in its own session, its own
 log, ``python -m <module> <args>`` run as ``__main__`` with the environment it is given, its exit
-status or signal. Only its parent differs: a *launcher* (``python -m d3arc.prefork``) that imported
+status or signal. Only its parent differs: a *launcher* (``python -m launcher.prefork``) that imported
 the modules every role of a mission needs and that take long to import (torch and the detectors;
 the launcher spends 2.3-3.2 s of CPU on them here, which each of a 3-robot mission's four forked
 roles would otherwise spend again while the two cores also build flight-sim's world), then forks one
@@ -43,7 +43,7 @@ READY_WALL_S = 60.0
 def _serve() -> int:
     # Set once here, before any fork or change to the environment: it claims the room its children
     # need for their own titles.
-    setproctitle.setproctitle(f"{sys.executable} -m d3arc.prefork (role launcher)")
+    setproctitle.setproctitle(f"{sys.executable} -m launcher.prefork (role launcher)")
     for module in PRELOAD:
         __import__(module)
     # The roles' Ctrl-C comes from d3arc run (they are in their own sessions); the launcher ends
@@ -179,7 +179,7 @@ class Launcher:
 
     def __init__(self, python: str = sys.executable, env: dict[str, str] | None = None):
         self.python = python
-        self._proc = subprocess.Popen([python, "-m", "d3arc.prefork"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        self._proc = subprocess.Popen([python, "-m", "launcher.prefork"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       env=env, start_new_session=True, cwd=Path(__file__).resolve().parents[1])
         self._lock = threading.Condition()
         self._ready = False
@@ -215,7 +215,7 @@ class Launcher:
         request = {"argv": list(argv), "env": dict(env), "log": str(log), "cwd": cwd or os.getcwd()}
         with self._lock:
             if not self._lock.wait_for(lambda: self._ready or self._gone, READY_WALL_S) or not self._ready:
-                raise RuntimeError("the role launcher did not come up (python -m d3arc.prefork)")
+                raise RuntimeError("the role launcher did not come up (python -m launcher.prefork)")
             before, errors = len(self._pids), len(self._errors)
             self._proc.stdin.write((json.dumps(request) + "\n").encode())
             self._proc.stdin.flush()

@@ -25,7 +25,7 @@ Per-timestep draws are a pure function of (seed, robot, timestep), so every proc
 (the agent filling its readiness report, the link shaper charging a transfer) gets the same numbers
 without talking to each other.
 
-``python -m comms.channel --distance D [--bandwidth B] [--shadowing DB] --json`` prints one budget;
+``python -m d3arc.channel --distance D [--bandwidth B] [--shadowing DB] --json`` prints one budget;
 ``--plot out.png`` draws rate and window transmission time against distance.
 """
 
@@ -188,7 +188,7 @@ def _plot(model: ChannelModel, path: str, bandwidth_hz: float | None, shadowing_
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m comms.channel", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m d3arc.channel", description=__doc__.split("\n")[0])
     ap.add_argument("--distance", type=float, help="robot-to-RC distance in metres")
     ap.add_argument("--bandwidth", type=float, default=None,
                     help="bandwidth in Hz (default: the scenario's fixed one, else mid-range 22.5 MHz)")
