@@ -2,7 +2,7 @@
 the failsafes (offboard loss, battery, geofence, crash).
 
 Vehicle behaviour runs on the simulated clock ``t``; the offboard-stream guard watches the link and
-runs on the wall clock (DESIGN.md: at 50x a 20 Hz wall-clock stream is 0.4 Hz of simulated time).
+runs on the wall clock (docs/design.md#lockstep-traps: at 50x a 20 Hz wall-clock stream is 0.4 Hz of simulated time).
 """
 
 from __future__ import annotations
@@ -11,15 +11,21 @@ import collections
 import math
 import time
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from . import flavour as F
 
 # MAV_RESULT
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+ACCEPTED, TEMPORARILY_REJECTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED, UNSUPPORTED, FAILED = mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED, mavlink.MAV_RESULT_FAILED
 # MAV_LANDED_STATE
-ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 1, 2, 3, 4
+ON_GROUND, IN_AIR = mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR
+TAKING_OFF, LANDING = mavlink.MAV_LANDED_STATE_TAKEOFF, mavlink.MAV_LANDED_STATE_LANDING
 
 # MAV_SEVERITY
-EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO = 0, 1, 2, 3, 4, 5, 6
+EMERGENCY, ALERT, CRITICAL = mavlink.MAV_SEVERITY_EMERGENCY, mavlink.MAV_SEVERITY_ALERT, mavlink.MAV_SEVERITY_CRITICAL
+ERROR, WARNING, NOTICE = mavlink.MAV_SEVERITY_ERROR, mavlink.MAV_SEVERITY_WARNING, mavlink.MAV_SEVERITY_NOTICE
+INFO = mavlink.MAV_SEVERITY_INFO
 
 GPS_WARMUP_S = 1.0   # simulated seconds before the estimator reports a position (and home is set)
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from . import params as P
 
 # Internal modes. HOLD-like manual modes exist so a client can select them; without an RC they hold.
@@ -15,12 +17,13 @@ HOLD, TAKEOFF, LAND, RTL, OFFBOARD, MISSION, GUIDED = "HOLD", "TAKEOFF", "LAND",
 ORBIT = "ORBIT"     # PX4's orbit (MAV_CMD_DO_ORBIT): main mode POSCTL, sub mode ORBIT
 MANUAL_LIKE = ("MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "STABILIZE", "ALT_HOLD", "POSHOLD", "BRAKE")
 
-CUSTOM_MODE_ENABLED = 1
-MANUAL_INPUT = 64
-STABILIZE_ENABLED = 16
-GUIDED_ENABLED = 8
-AUTO_ENABLED = 4
-SAFETY_ARMED = 128
+# MAV_MODE_FLAG: HEARTBEAT's base_mode bits
+CUSTOM_MODE_ENABLED = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+MANUAL_INPUT = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+STABILIZE_ENABLED = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+GUIDED_ENABLED = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+AUTO_ENABLED = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
 @dataclass(frozen=True)
@@ -70,7 +73,7 @@ def _px4(main: int, sub: int = 0) -> int:
 
 
 PX4 = Flavour(
-    name="px4", autopilot=12,
+    name="px4", autopilot=mavlink.MAV_AUTOPILOT_PX4,
     modes={"MANUAL": _px4(1), "ALTCTL": _px4(2), "POSCTL": _px4(3), HOLD: _px4(4, 3), TAKEOFF: _px4(4, 2),
            MISSION: _px4(4, 4), RTL: _px4(4, 5), LAND: _px4(4, 6), OFFBOARD: _px4(6), "STABILIZED": _px4(7),
            ORBIT: _px4(3, 1)},
@@ -85,7 +88,7 @@ PX4 = Flavour(
 )
 
 ARDUPILOT = Flavour(
-    name="ardupilot", autopilot=3,
+    name="ardupilot", autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
     modes={"STABILIZE": 0, "ALT_HOLD": 2, MISSION: 3, GUIDED: 4, HOLD: 5, RTL: 6, LAND: 9, "POSHOLD": 16,
            "BRAKE": 17},
     auto_modes=frozenset({MISSION, RTL, LAND}),

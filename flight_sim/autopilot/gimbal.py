@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import math
 
-# GIMBAL_MANAGER_FLAGS / GIMBAL_DEVICE_FLAGS
-RETRACT, NEUTRAL, ROLL_LOCK, PITCH_LOCK, YAW_LOCK = 1, 2, 4, 8, 16
-YAW_IN_VEHICLE_FRAME, YAW_IN_EARTH_FRAME = 32, 64
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from d3arc.angles import wrap_deg
 
-def _wrap180(a: float) -> float:
-    return (a + 180.0) % 360.0 - 180.0
+# GIMBAL_DEVICE_FLAGS (GIMBAL_MANAGER_FLAGS has the same bits)
+RETRACT, NEUTRAL = mavlink.GIMBAL_DEVICE_FLAGS_RETRACT, mavlink.GIMBAL_DEVICE_FLAGS_NEUTRAL
+ROLL_LOCK, PITCH_LOCK = mavlink.GIMBAL_DEVICE_FLAGS_ROLL_LOCK, mavlink.GIMBAL_DEVICE_FLAGS_PITCH_LOCK
+YAW_LOCK = mavlink.GIMBAL_DEVICE_FLAGS_YAW_LOCK
+YAW_IN_VEHICLE_FRAME = mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
+YAW_IN_EARTH_FRAME = mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME
 
 
 class Gimbal:
@@ -49,7 +52,7 @@ class Gimbal:
             self._pitch_rate = 0.0
         if yaw == yaw:
             self.yaw_lock = lock
-            self._yaw_target = _wrap180(yaw)
+            self._yaw_target = wrap_deg(yaw)
             self._yaw_rate = 0.0
         return True
 
@@ -100,14 +103,14 @@ class Gimbal:
         else:
             self.pitch = max(self.PITCH_MIN, min(self.PITCH_MAX, self.pitch + self._pitch_rate * dt))
         if self._yaw_target is not None:
-            target_rel = _wrap180(self._yaw_target - vehicle_yaw_deg) if self.yaw_lock else self._yaw_target
-            err = _wrap180(target_rel - self.yaw_rel)
+            target_rel = wrap_deg(self._yaw_target - vehicle_yaw_deg) if self.yaw_lock else self._yaw_target
+            err = wrap_deg(target_rel - self.yaw_rel)
             lim = self.yaw_rate_max * dt
-            self.yaw_rel = _wrap180(self.yaw_rel + max(-lim, min(lim, err)))
+            self.yaw_rel = wrap_deg(self.yaw_rel + max(-lim, min(lim, err)))
         else:
-            self.yaw_rel = _wrap180(self.yaw_rel + self._yaw_rate * dt)
+            self.yaw_rel = wrap_deg(self.yaw_rel + self._yaw_rate * dt)
         self.rate_pitch = (self.pitch - old_p) / dt
-        self.rate_yaw = _wrap180(self.yaw_rel - old_y) / dt
+        self.rate_yaw = wrap_deg(self.yaw_rel - old_y) / dt
 
     def device_flags(self) -> int:
         return ROLL_LOCK | PITCH_LOCK | YAW_IN_VEHICLE_FRAME | (YAW_LOCK if self.yaw_lock else 0)

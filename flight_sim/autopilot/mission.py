@@ -1,4 +1,5 @@
-"""Mission storage and the MAVLink mission micro-protocol state (upload/download), per mission type.
+"""Mission storage and the state of a mission transfer (upload/download), per mission type; the
+protocol that fills and serves them is mission_protocol.py.
 
 Items are kept as MISSION_ITEM_INT field dicts. Transfers time out and retry on the wall clock: they
 guard the link, not the vehicle.
@@ -9,14 +10,28 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-MISSION, FENCE, RALLY = 0, 1, 2
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from . import frames
+
+# MAV_MISSION_TYPE
+MISSION, FENCE, RALLY = mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY
+TYPES = (MISSION, FENCE, RALLY)
+ALL = mavlink.MAV_MISSION_TYPE_ALL
 
 # MAV_MISSION_RESULT
-ACCEPTED, ERROR, UNSUPPORTED_FRAME, UNSUPPORTED, NO_SPACE, INVALID, INVALID_SEQUENCE, DENIED = 0, 1, 2, 3, 4, 5, 13, 14
-OPERATION_CANCELLED = 15
+ACCEPTED, ERROR = mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_ERROR
+UNSUPPORTED_FRAME, UNSUPPORTED = mavlink.MAV_MISSION_UNSUPPORTED_FRAME, mavlink.MAV_MISSION_UNSUPPORTED
+NO_SPACE, INVALID, DENIED = mavlink.MAV_MISSION_NO_SPACE, mavlink.MAV_MISSION_INVALID, mavlink.MAV_MISSION_DENIED
+INVALID_SEQUENCE, OPERATION_CANCELLED = mavlink.MAV_MISSION_INVALID_SEQUENCE, mavlink.MAV_MISSION_OPERATION_CANCELLED
+
+# The navigation commands that fly to a position (and need an altitude, and lat/lon in a global frame).
+POSITION_COMMANDS = (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_UNLIM, mavlink.MAV_CMD_NAV_LOITER_TIME,
+                     mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_TAKEOFF)
 
 MAX_ITEMS = 500
-SUPPORTED_FRAMES = {0, 2, 3, 5, 6, 10, 11}   # global, mission (commands), relative alt, *_INT, terrain
+# The global frames, and MISSION for the commands that have no position.
+SUPPORTED_FRAMES = frozenset(frames.GLOBAL + (mavlink.MAV_FRAME_MISSION,))
 
 
 @dataclass
@@ -61,8 +76,8 @@ def item_from_msg(m, use_int: bool) -> dict:
         # Legacy float items carry degrees for global frames.
         fx, fy = float(m.x), float(m.y)
         ok = math.isfinite(fx) and math.isfinite(fy)
-        d["x"] = int(round(fx * 1e7)) if ok and d["frame"] in (0, 3, 10) else int(fx) if ok else 0
-        d["y"] = int(round(fy * 1e7)) if ok and d["frame"] in (0, 3, 10) else int(fy) if ok else 0
+        d["x"] = int(round(fx * 1e7)) if ok and d["frame"] in frames.GLOBAL_FLOAT else int(fx) if ok else 0
+        d["y"] = int(round(fy * 1e7)) if ok and d["frame"] in frames.GLOBAL_FLOAT else int(fy) if ok else 0
     return d
 
 
@@ -72,9 +87,9 @@ def validate_item(d: dict) -> int:
     for k in ("param1", "param2", "param3", "param4"):
         if math.isinf(d[k]):
             return INVALID
-    if not math.isfinite(d["z"]) and d["command"] in (16, 21, 22, 17, 19):
+    if not math.isfinite(d["z"]) and d["command"] in POSITION_COMMANDS:
         return INVALID
-    if d["frame"] in (0, 3, 5, 6, 10, 11) and d["command"] in (16, 17, 19, 21, 22):
+    if d["frame"] in frames.GLOBAL and d["command"] in POSITION_COMMANDS:
         if not (-90e7 <= d["x"] <= 90e7 and -180e7 <= d["y"] <= 180e7):
             return INVALID
     return ACCEPTED

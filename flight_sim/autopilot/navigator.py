@@ -9,15 +9,22 @@ from __future__ import annotations
 
 import math
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from ..control import Setpoint
 from . import flavour as F
+from . import frames
+from .mission import MISSION
 
 NAN = math.nan
 
 # MAV_CMD used in missions
-NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF = 16, 17, 19, 20, 21, 22
-NAV_DELAY, DO_CHANGE_SPEED, DO_MOUNT_CONTROL, DO_GIMBAL_PITCHYAW, DO_SET_ROI = 93, 178, 205, 1000, 201
-NAV_LAST = 95   # MAV_CMD_NAV_LAST: ids up to it are navigation commands, the rest DO / CONDITION ones
+NAV_WAYPOINT, NAV_LOITER_UNLIM = mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_UNLIM
+NAV_LOITER_TIME, NAV_RTL = mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+NAV_LAND, NAV_TAKEOFF, NAV_DELAY = mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_DELAY
+DO_CHANGE_SPEED, DO_SET_ROI = mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_DO_SET_ROI
+DO_MOUNT_CONTROL, DO_GIMBAL_PITCHYAW = mavlink.MAV_CMD_DO_MOUNT_CONTROL, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+NAV_LAST = mavlink.MAV_CMD_NAV_LAST   # ids up to it are navigation commands, the rest DO / CONDITION ones
 # The orbit: PX4's radius range (FlightTaskOrbit's minimum, MC_ORBIT_RAD_MAX) and the radius and speed
 # it starts with when entered without a DO_ORBIT; then this simulator's own choices, not PX4's values:
 # the centripetal acceleration the speed is limited to and the gain that pulls it back onto the circle.
@@ -26,7 +33,11 @@ ORBIT_DEFAULT_SPEED = 1.0
 ORBIT_MAX_ACCEL = 3.0
 ORBIT_RADIAL_GAIN = 1.0
 # ORBIT_YAW_BEHAVIOUR
-ORBIT_YAW_TO_CENTER, ORBIT_YAW_INITIAL, ORBIT_YAW_UNCONTROLLED, ORBIT_YAW_TANGENT = 0, 1, 2, 3
+ORBIT_YAW_TO_CENTER = mavlink.ORBIT_YAW_BEHAVIOUR_HOLD_FRONT_TO_CIRCLE_CENTER
+ORBIT_YAW_INITIAL = mavlink.ORBIT_YAW_BEHAVIOUR_HOLD_INITIAL_HEADING
+ORBIT_YAW_UNCONTROLLED = mavlink.ORBIT_YAW_BEHAVIOUR_UNCONTROLLED
+ORBIT_YAW_TANGENT = mavlink.ORBIT_YAW_BEHAVIOUR_HOLD_FRONT_TANGENT_TO_CIRCLE
+ORBIT_YAW_RC_CONTROLLED = mavlink.ORBIT_YAW_BEHAVIOUR_RC_CONTROLLED
 
 
 class Navigator:
@@ -236,7 +247,7 @@ class Navigator:
             yaw = math.atan2(tx, ty)
         elif mode == ORBIT_YAW_INITIAL:
             yaw = self._orbit_heading
-        else:   # ORBIT_YAW_UNCONTROLLED, and 4 (RC-controlled: there is no RC)
+        else:   # ORBIT_YAW_UNCONTROLLED, and ORBIT_YAW_RC_CONTROLLED (there is no RC)
             yaw = NAN
         _, _, z = v.fence_clamp(cx, cy, self.orbit_z)
         self.sp = Setpoint(vn=vn, ve=ve, d=-z, yaw=yaw)
@@ -310,9 +321,9 @@ class Navigator:
         alt = it["z"]
         if not math.isfinite(alt):
             z = self._pos()[2]
-        elif frame in (0, 5):
+        elif frame in frames.AMSL:
             z = alt - v.geo.alt0_m
-        elif frame in (10, 11):
+        elif frame in frames.TERRAIN_ALT:
             z = v.terrain_at(x, y) + alt
         else:
             z = v.home[2] + alt
@@ -320,7 +331,7 @@ class Navigator:
 
     def _mission(self, t: float) -> None:
         v = self.v
-        items = v.mission.items(0)
+        items = v.mission.items(MISSION)
         if self.mission_version != v.mission.version:
             # A new upload replaces the running mission: start it from its first item.
             self.mission_version = v.mission.version
@@ -377,8 +388,9 @@ class Navigator:
                 return
             elif cmd in (DO_GIMBAL_PITCHYAW, DO_MOUNT_CONTROL):
                 if cmd == DO_GIMBAL_PITCHYAW:
-                    # param5 travels in x: the manager flags (YAW_LOCK 16)
-                    v.gimbal.command_angles(it["param1"], it["param2"], bool(int(it["x"]) & 16))
+                    # param5 travels in x: the manager flags
+                    lock = bool(int(it["x"]) & mavlink.GIMBAL_MANAGER_FLAGS_YAW_LOCK)
+                    v.gimbal.command_angles(it["param1"], it["param2"], lock)
                 else:
                     v.gimbal.command_angles(it["param1"], it["param3"], False)
                 self._completed(cmd)
@@ -430,7 +442,7 @@ class Navigator:
         """The uploaded mission has run past its last item (a NAV_RTL that handed over included), until
         an upload or a new current item starts it again: PX4's mission_result.finished, which stays
         set in whatever mode follows (MISSION_CURRENT says COMPLETE; MAVSDK's mission plugin reads it)."""
-        n = len(self.v.mission.items(0))
+        n = len(self.v.mission.items(MISSION))
         return n > 0 and self.mission_version == self.v.mission.version and self.mission_index >= n
 
     def _completed(self, cmd: int) -> None:

@@ -12,8 +12,10 @@ import struct
 from dataclasses import dataclass
 from typing import Callable
 
-INT32 = 6    # MAV_PARAM_TYPE_INT32
-REAL32 = 9   # MAV_PARAM_TYPE_REAL32
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+INT32 = mavlink.MAV_PARAM_TYPE_INT32
+REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 
 
 @dataclass

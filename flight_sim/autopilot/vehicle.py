@@ -11,15 +11,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from d3arc.angles import wrap_deg
+from d3arc.geo import GeoFrame
+
 from ..control import ControlLimits, FlightController, Setpoint
-from ..geo import GeoFrame
 from ..physics import Battery, QuadBody, QuadParams
 from ..physics.model import GRAVITY
 from ..sensors.lidar import SCAN_BINS, sector_minima
 from . import flavour as F
 from .commander import INFO, Commander
 from .gimbal import Gimbal
-from .mission import MissionStore
+from .mission import MISSION, POSITION_COMMANDS, MissionStore
 from .navigator import Navigator
 from .params import ParamStore
 
@@ -263,11 +265,11 @@ class Vehicle:
             c.set_mode(F.LAND, t, internal=True)
 
     def mission_problem(self) -> str:
-        items = self.mission.items(0)
+        items = self.mission.items(MISSION)
         if not items:
             return "Mission rejected: no mission available"
         for it in items:
-            if it["command"] in (16, 17, 19, 21, 22) and not (it["x"] == 0 and it["y"] == 0):
+            if it["command"] in POSITION_COMMANDS and not (it["x"] == 0 and it["y"] == 0):
                 x, y, z = self.navigator.item_position(it)
                 if not self.inside_fence(x, y, z):
                     return f"Mission rejected: item {it['seq']} is outside the geofence"
@@ -350,7 +352,7 @@ class Vehicle:
         last = self._lidar_key
         # Standing or hovering in place: the same beams give the same ranges, skip the cast.
         if last is not None and abs(key[0] - last[0]) < 0.05 and abs(key[1] - last[1]) < 0.05 \
-                and abs(key[2] - last[2]) < 0.05 and abs((key[3] - last[3] + 180.0) % 360.0 - 180.0) < 0.5:
+                and abs(key[2] - last[2]) < 0.05 and abs(wrap_deg(key[3] - last[3])) < 0.5:
             return None
         self._lidar_key = key
         return (s.x, s.y, s.z), yaw_deg

@@ -166,7 +166,7 @@ def test_every_command_with_hostile_parameters_never_raises():
         try:
             ep = sim.endpoints[0]
             sim.step_until(2.0)
-            cmds = sorted(int(k[5:]) for k in dir(ep) if k.startswith("_cmd_"))
+            cmds = sorted(ep.commands.table)
             rng = random.Random(7)
             sender = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
             parser = mavlink.MAVLink(None)
@@ -174,7 +174,8 @@ def test_every_command_with_hostile_parameters_never_raises():
                 cmd = rng.choice(cmds)
                 p = [rng.choice(values) if rng.random() < 0.7 else rng.uniform(-1e3, 1e3) for _ in range(7)]
                 m = parser.parse_buffer(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p).pack(sender))[0]
-                getattr(ep, f"_cmd_{cmd}")(m, [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7])
+                ep.commands.table[cmd](m, [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7],
+                                       mavlink.MAV_FRAME_GLOBAL)
                 if i % 50 == 0:
                     sim.step_until(sim.t + 0.1)
             sim.step_until(sim.t + 2.0)
