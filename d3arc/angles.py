@@ -1,7 +1,9 @@
-"""Angle wrapping, once for the whole stack. Both work on floats and on numpy arrays alike.
+"""Angle wrapping, once for the whole stack.
 
-The half-open intervals are the ones every copy of these lines used before they met here; a change of
-formula would move the last bit of some headings and with it the seeded missions' records."""
+``wrap_deg`` and ``wrap_rad`` work on floats and numpy arrays alike; ``wrap_deg_exact`` on floats. The
+formulas are the ones each copy of these lines used before they met here: ``wrap_deg``'s ``+ 180``
+rounds the last bit of about half of all angles, where ``fmod`` is exact, so moving a user from one to
+the other moves the seeded missions' records."""
 
 from __future__ import annotations
 
@@ -18,3 +20,13 @@ def wrap_deg(angle):
 def wrap_rad(angle):
     """Radians into [-pi, pi)."""
     return (angle + math.pi) % TWO_PI - math.pi
+
+
+def wrap_deg_exact(angle: float) -> float:
+    """Degrees into (-180, 180], without rounding (the agent's reading of its vehicle's heading)."""
+    y = math.fmod(angle, 360.0)
+    if y <= -180.0:
+        y += 360.0
+    elif y > 180.0:
+        y -= 360.0
+    return y

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from .autopilot import AutopilotLink, AutopilotTimeout, ObstacleRanges, Telemetry, VehicleDown
-from .autopilot.link import yaw_error_deg
+from .autopilot.telemetry import yaw_error_deg
 from .obstacle import VERTICAL_ELEVATION_DEG, ObstacleCheck, check_motion
 from .runner import LinkRunner
 

@@ -12,7 +12,7 @@ import asyncio
 import pytest
 
 from uav_agent.autopilot import AutopilotError, open_link
-from uav_agent.autopilot.link import yaw_error_deg
+from uav_agent.autopilot.telemetry import yaw_error_deg
 from uav_agent.autopilot.px4 import PX4_OFFBOARD
 
 from .agent_simproc import flight_sim

@@ -245,7 +245,8 @@ def test_a_command_is_repeated_on_the_vehicles_clock_not_the_wall_clock():
     """A lockstep vehicle answers only as it steps; however long this machine takes for a step, the
     command goes out once until the vehicle's own clock has run a second without an answer (MAVSDK's
     sender repeated it after 0.5 s of the wall clock: a second NAV_TAKEOFF in a loaded run)."""
-    from uav_agent.autopilot.link import MAV_CMD_NAV_TAKEOFF, RETRY_VEHICLE_MS
+    from pymavlink.dialects.v20.common import MAV_CMD_NAV_TAKEOFF
+    from uav_agent.autopilot.requests import RETRY_VEHICLE_MS
 
     async def scenario():
         link = _offline_link()
@@ -272,7 +273,7 @@ def test_a_command_is_repeated_on_the_vehicles_clock_not_the_wall_clock():
 
 def test_a_command_in_progress_is_not_repeated_and_its_final_answer_counts():
     from uav_agent.autopilot import AutopilotError
-    from uav_agent.autopilot.link import MAV_CMD_COMPONENT_ARM_DISARM
+    from pymavlink.dialects.v20.common import MAV_CMD_COMPONENT_ARM_DISARM
 
     async def scenario():
         link = _offline_link()
@@ -312,7 +313,7 @@ def test_a_wait_for_the_vehicle_says_so_while_it_waits_and_answers_are_counted()
     """``Vehicle.call`` lets mission time pass at once for a call that waits on the vehicle (rather
     than holding every clock for a wall-clock grace first), and after a step waits for the call to
     take in an answer only when the step carried one: both rest on these two counts."""
-    from uav_agent.autopilot.link import MAV_CMD_COMPONENT_ARM_DISARM
+    from pymavlink.dialects.v20.common import MAV_CMD_COMPONENT_ARM_DISARM
 
     async def scenario():
         link = _offline_link()

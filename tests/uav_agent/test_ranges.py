@@ -110,7 +110,7 @@ def test_the_link_reads_obstacle_messages_when_asked_as_if_on_arrival():
 
 
 def test_unread_obstacle_messages_are_bounded_and_a_covered_one_is_dropped_unread():
-    from uav_agent.autopilot.link import OBSTACLE_PENDING_MAX
+    from uav_agent.autopilot.telemetry import OBSTACLE_PENDING_MAX
     from uav_agent.autopilot.px4 import Px4Link
 
     link = Px4Link("udpin://127.0.0.1:14540")

@@ -16,32 +16,31 @@ from __future__ import annotations
 
 import math
 
-from .link import (MAV_CMD_NAV_TAKEOFF, MAV_FRAME_LOCAL_NED, MAV_RESULT, AutopilotLink, log, yaw_error_deg)
+from pymavlink.dialects.v20 import common as mavlink
+
+from .link import AutopilotLink, log
+from .requests import RESULT_NAMES
+from .telemetry import yaw_error_deg
 from .types import AutopilotError, AutopilotTimeout, Telemetry
 
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 COPTER_GUIDED = 4
 COPTER_LAND = 9
 TYPE_MASK_POSITION = 3576  # x, y, z used; everything else, yaw included, ignored
 TYPE_MASK_POSITION_YAW = 2552  # x, y, z and yaw: ArduPilot 4.x takes it, for autopilots without CONDITION_YAW
-MAV_CMD_CONDITION_YAW = 115
-MAV_CMD_DO_MOUNT_CONTROL = 205
-MAV_MOUNT_MODE_MAVLINK_TARGETING = 2
 RESEND_PERIOD_MS = 500
 # message id -> rate (Hz of the vehicle's clock): what this link reads, at a real autopilot's rates.
 STREAMS = {
-    1: 1.0,      # SYS_STATUS
-    24: 2.0,     # GPS_RAW_INT
-    30: 20.0,    # ATTITUDE
-    32: 20.0,    # LOCAL_POSITION_NED
-    33: 5.0,     # GLOBAL_POSITION_INT
-    132: 10.0,   # DISTANCE_SENSOR
-    242: 0.5,    # HOME_POSITION
-    245: 1.0,    # EXTENDED_SYS_STATE
-    285: 5.0,    # GIMBAL_DEVICE_ATTITUDE_STATUS
-    330: 10.0,   # OBSTACLE_DISTANCE
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 20.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 10.0,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    mavlink.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: 5.0,
+    mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE: 10.0,
 }
-MAV_DATA_STREAM_ALL = 0
 
 
 class ArduPilotLink(AutopilotLink):
@@ -56,12 +55,13 @@ class ArduPilotLink(AutopilotLink):
         self._yaw_in_target = False  # set once CONDITION_YAW turns out unsupported
         self._yaw_command_ok = False  # set once CONDITION_YAW has been accepted: later ones need no ack
         self._mount_control = False
-        self._on_sample.append(self._resend_target)
+        self._feed.on_sample.append(self._resend_target)
 
     def _check_flavour(self) -> None:
-        if self._autopilot_type not in (MAV_AUTOPILOT_ARDUPILOTMEGA, -1):
-            raise AutopilotError(f"{self.url}: the autopilot is MAV_AUTOPILOT {self._autopilot_type}, "
-                                 f"not ArduPilot ({MAV_AUTOPILOT_ARDUPILOTMEGA}); choose its flavour (--flavour)")
+        if self.autopilot_type not in (mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, -1):
+            raise AutopilotError(f"{self.url}: the autopilot is MAV_AUTOPILOT {self.autopilot_type}, "
+                                 f"not ArduPilot ({mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA}); "
+                                 "choose its flavour (--flavour)")
 
     async def _after_connect(self) -> None:
         refused = []
@@ -70,12 +70,12 @@ class ArduPilotLink(AutopilotLink):
                 result = await self.set_message_interval(message_id, rate)
             except AutopilotTimeout:
                 result = -1
-            if result != 0:
+            if result != mavlink.MAV_RESULT_ACCEPTED:
                 refused.append(message_id)
         if refused:
             # Older firmware knows only the grouped streams: ask for all of them at once.
             log.info("SET_MESSAGE_INTERVAL refused for %s; asking with REQUEST_DATA_STREAM", refused)
-            self.send_message("REQUEST_DATA_STREAM", {"req_stream_id": MAV_DATA_STREAM_ALL,
+            self.send_message("REQUEST_DATA_STREAM", {"req_stream_id": mavlink.MAV_DATA_STREAM_ALL,
                                                       "req_message_rate": 10, "start_stop": 1})
 
     def _resend_target(self, sample: Telemetry) -> None:
@@ -88,7 +88,7 @@ class ArduPilotLink(AutopilotLink):
         n, e, d = self._target
         with_yaw = self._yaw_in_target and self._target_yaw_deg is not None
         self.send_message("SET_POSITION_TARGET_LOCAL_NED", {
-            "time_boot_ms": stamp_ms, "coordinate_frame": MAV_FRAME_LOCAL_NED,
+            "time_boot_ms": stamp_ms, "coordinate_frame": mavlink.MAV_FRAME_LOCAL_NED,
             "type_mask": TYPE_MASK_POSITION_YAW if with_yaw else TYPE_MASK_POSITION,
             "x": n, "y": e, "z": d, "vx": 0.0, "vy": 0.0, "vz": 0.0, "afx": 0.0, "afy": 0.0, "afz": 0.0,
             "yaw": math.radians(self._target_yaw_deg) if with_yaw else 0.0, "yaw_rate": 0.0})
@@ -97,7 +97,8 @@ class ArduPilotLink(AutopilotLink):
         def has_estimate() -> bool:
             # GPS_RAW_INT may not be streamed by every setup: when it never came, the EKF's finite
             # local position is the estimate to go by.
-            return self.latest() is not None and (self._gps_fix < 0 or self._gps_fix >= 3)
+            fix = self._feed.gps_fix
+            return self.latest() is not None and (fix < 0 or fix >= mavlink.GPS_FIX_TYPE_3D_FIX)
 
         await self.until_state(has_estimate, timeout_s, "no position estimate (gps fix and local position)")
 
@@ -111,7 +112,7 @@ class ArduPilotLink(AutopilotLink):
             return str(exc)
 
     async def _command_takeoff(self, altitude_m: float) -> None:
-        await self.command_long(MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, altitude_m)
+        await self.command_long(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, altitude_m)
 
     async def _hover_after_takeoff(self, start: Telemetry, reached: Telemetry, altitude_m: float,
                                    timeout_s: float) -> None:
@@ -128,24 +129,24 @@ class ArduPilotLink(AutopilotLink):
         now = self.latest()
         self._send_target(now.time_boot_ms if now else 0)
         if new_yaw and self._yaw_command_ok:
-            self.command_nowait(MAV_CMD_CONDITION_YAW, yaw_deg % 360.0, 0.0, 0.0, 0.0)
+            self.command_nowait(mavlink.MAV_CMD_CONDITION_YAW, yaw_deg % 360.0, 0.0, 0.0, 0.0)
         elif new_yaw and not self._yaw_in_target:
             # param1 heading (0..360), param2 rate (0: the autopilot's default), param3 direction
             # (0: the shorter way), param4 0: absolute.
-            result = await self.command_long(MAV_CMD_CONDITION_YAW, yaw_deg % 360.0, 0.0, 0.0, 0.0, check=False)
-            self._yaw_command_ok = result == 0
-            if result == 3:  # UNSUPPORTED: carry the heading in the position target instead
+            result = await self.command_long(mavlink.MAV_CMD_CONDITION_YAW, yaw_deg % 360.0, 0.0, 0.0, 0.0, check=False)
+            self._yaw_command_ok = result == mavlink.MAV_RESULT_ACCEPTED
+            if result == mavlink.MAV_RESULT_UNSUPPORTED:  # carry the heading in the position target instead
                 log.info("autopilot %d has no CONDITION_YAW: yaw travels in the position target (mask %d)",
                          self.sysid, TYPE_MASK_POSITION_YAW)
                 self._yaw_in_target = True
                 self._send_target(now.time_boot_ms if now else 0)
-            elif result != 0:
-                raise AutopilotError(f"autopilot {self.sysid}: CONDITION_YAW {MAV_RESULT.get(result, result)}"
+            elif result != mavlink.MAV_RESULT_ACCEPTED:
+                raise AutopilotError(f"autopilot {self.sysid}: CONDITION_YAW {RESULT_NAMES.get(result, result)}"
                                      + self.recent_status())
 
     async def set_gimbal(self, tilt_deg: float, wait: bool = True) -> None:
         tilt = max(0.0, min(90.0, float(tilt_deg)))
-        mount = (MAV_CMD_DO_MOUNT_CONTROL, -tilt, 0.0, 0.0, 0, 0, 0, MAV_MOUNT_MODE_MAVLINK_TARGETING)
+        mount = (mavlink.MAV_CMD_DO_MOUNT_CONTROL, -tilt, 0.0, 0.0, 0, 0, 0, mavlink.MAV_MOUNT_MODE_MAVLINK_TARGETING)
         if self._mount_control:
             if wait:
                 await self.command_long(*mount)
@@ -163,4 +164,5 @@ class ArduPilotLink(AutopilotLink):
     async def land(self, timeout_s: float = 120.0) -> None:
         self._target = None
         await self.set_mode(COPTER_LAND)
-        await self.wait_until(lambda s: s.landed_state == 1 or not s.armed, timeout_s, "landed")
+        await self.wait_until(lambda s: s.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND or not s.armed,
+                              timeout_s, "landed")

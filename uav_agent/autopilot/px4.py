@@ -14,20 +14,21 @@ from __future__ import annotations
 
 import math
 
-from .link import MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_LOCAL_NED, AutopilotLink, log
+from pymavlink.dialects.v20 import common as mavlink
+
+from .link import AutopilotLink, log
 from .types import AutopilotError, AutopilotTimeout, Telemetry
 
-MAV_AUTOPILOT_PX4 = 12
-PX4_OFFBOARD = 6 << 16
+PX4_OFFBOARD = 6 << 16            # PX4's custom mode: main mode 6 (OFFBOARD) in bits 16-23
 SETPOINT_PERIOD_MS = 50           # 20 Hz of the vehicle's clock, as MAVSDK's offboard plugin
 OFFBOARD_PRESTREAM_MS = 1000      # PX4 wants about a second of setpoints before OFFBOARD
 TYPE_MASK_POSITION_YAW = 2552     # x, y, z and yaw used; velocity, acceleration and yaw rate ignored
-MAV_SYS_STATUS_SENSOR_GPS = 32
-MAV_SYS_STATUS_PREARM_CHECK = 1 << 28
-# SYSTEM_TIME, SCALED_PRESSURE, ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, MISSION_CURRENT, VFR_HUD,
-# HIGHRES_IMU, ALTITUDE, GIMBAL_MANAGER_STATUS, ODOMETRY: the agent reads LOCAL_POSITION_NED, ATTITUDE and
-# the gimbal's attitude instead.
-UNUSED_STREAMS = (2, 29, 31, 33, 42, 74, 105, 141, 281, 331)
+# The agent reads LOCAL_POSITION_NED, ATTITUDE and the gimbal's attitude instead of these.
+UNUSED_STREAMS = (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE,
+                  mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                  mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, mavlink.MAVLINK_MSG_ID_VFR_HUD,
+                  mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, mavlink.MAVLINK_MSG_ID_ALTITUDE,
+                  mavlink.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS, mavlink.MAVLINK_MSG_ID_ODOMETRY)
 
 
 class Px4Link(AutopilotLink):
@@ -38,7 +39,7 @@ class Px4Link(AutopilotLink):
         super().__init__(*args, **kwargs)
         self._setpoint: tuple[float, float, float, float] | None = None  # n, e, d (m), yaw (rad)
         self._last_setpoint_ms = -10**9
-        self._on_sample.append(self._stream_setpoint)
+        self._feed.on_sample.append(self._stream_setpoint)
 
     async def _after_connect(self) -> None:
         # PX4 streams to a companion link what a ground station shows; these the agent never reads.
@@ -51,9 +52,9 @@ class Px4Link(AutopilotLink):
                 log.info("autopilot %d: no answer to stopping stream %d; it goes on", self.sysid, message_id)
 
     def _check_flavour(self) -> None:
-        if self._autopilot_type not in (MAV_AUTOPILOT_PX4, -1):
-            raise AutopilotError(f"{self.url}: the autopilot is MAV_AUTOPILOT {self._autopilot_type}, "
-                                 f"not PX4 ({MAV_AUTOPILOT_PX4}); choose its flavour (--flavour)")
+        if self.autopilot_type not in (mavlink.MAV_AUTOPILOT_PX4, -1):
+            raise AutopilotError(f"{self.url}: the autopilot is MAV_AUTOPILOT {self.autopilot_type}, "
+                                 f"not PX4 ({mavlink.MAV_AUTOPILOT_PX4}); choose its flavour (--flavour)")
 
     def _stream_setpoint(self, sample: Telemetry) -> None:
         if self._setpoint is None or sample.time_boot_ms - self._last_setpoint_ms < SETPOINT_PERIOD_MS:
@@ -64,7 +65,7 @@ class Px4Link(AutopilotLink):
     def _send_setpoint(self, stamp_ms: int) -> None:
         n, e, d, yaw = self._setpoint
         self.send_message("SET_POSITION_TARGET_LOCAL_NED", {
-            "time_boot_ms": stamp_ms, "coordinate_frame": MAV_FRAME_LOCAL_NED,
+            "time_boot_ms": stamp_ms, "coordinate_frame": mavlink.MAV_FRAME_LOCAL_NED,
             "type_mask": TYPE_MASK_POSITION_YAW, "x": n, "y": e, "z": d, "vx": 0.0, "vy": 0.0, "vz": 0.0,
             "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": yaw, "yaw_rate": 0.0})
 
@@ -73,14 +74,15 @@ class Px4Link(AutopilotLink):
         # dispatches rather than asked of MAVSDK: its own view is updated on its threads, a moment
         # apart from ours, and a lockstep agent must see the vehicle healthy in the very step it is.
         def healthy() -> bool:
-            return (self.sensor_healthy(MAV_SYS_STATUS_SENSOR_GPS) and self.sensor_healthy(MAV_SYS_STATUS_PREARM_CHECK)
+            return (self.sensor_healthy(mavlink.MAV_SYS_STATUS_SENSOR_GPS)
+                    and self.sensor_healthy(mavlink.MAV_SYS_STATUS_PREARM_CHECK)
                     and self.home is not None and self.latest() is not None)
 
         try:
             await self.until_state(healthy, timeout_s, "not healthy (GPS, pre-arm checks, home, local position)")
         except AutopilotTimeout as exc:
-            raise AutopilotTimeout(f"{exc} (SYS_STATUS health bits {self._sensors_health:#x} of "
-                                   f"{self._sensors_present:#x} present, home {self.home})") from None
+            raise AutopilotTimeout(f"{exc} (SYS_STATUS health bits {self._feed.sensors_health:#x} of "
+                                   f"{self._feed.sensors_present:#x} present, home {self.home})") from None
 
     async def _try_arm(self) -> str | None:
         return await self._command_arm()
@@ -88,7 +90,7 @@ class Px4Link(AutopilotLink):
     async def _command_takeoff(self, altitude_m: float) -> None:
         # PX4 climbs to MIS_TAKEOFF_ALT above home when NAV_TAKEOFF's param7 (an AMSL altitude) is unset.
         await self.set_param("MIS_TAKEOFF_ALT", altitude_m)
-        await self.command_long(MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7))
+        await self.command_long(mavlink.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7))
 
     async def _hover_after_takeoff(self, start: Telemetry, reached: Telemetry, altitude_m: float,
                                    timeout_s: float) -> None:
@@ -117,6 +119,6 @@ class Px4Link(AutopilotLink):
         self._setpoint = None
         start = self.latest()
         # Unset yaw and position: land where it is, facing as it does.
-        await self.command_long(MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, *([math.nan] * 4))
-        await self.wait_until(lambda s: s.landed_state == 1 or not s.armed, timeout_s, "landed",
-                              after_ms=start.time_boot_ms if start else None)
+        await self.command_long(mavlink.MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, *([math.nan] * 4))
+        await self.wait_until(lambda s: s.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND or not s.armed,
+                              timeout_s, "landed", after_ms=start.time_boot_ms if start else None)

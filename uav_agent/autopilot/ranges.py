@@ -19,15 +19,15 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from .types import RangeReading
 
 UINT16_MAX = 65535
-MAV_SENSOR_ROTATION_CUSTOM = 100
-MAV_FRAME_BODY_FRD = 12
-# MAV_SENSOR_ROTATION -> (bearing from the nose clockwise, elevation), degrees.
-_SENSOR_ROTATION = {i: (45.0 * i, 0.0) for i in range(8)}
-_SENSOR_ROTATION[24] = (0.0, 90.0)   # ROTATION_PITCH_90: looks up
-_SENSOR_ROTATION[25] = (0.0, -90.0)  # ROTATION_PITCH_270: looks down
+# MAV_SENSOR_ROTATION -> (bearing from the nose clockwise, elevation), degrees: NONE, YAW_45 .. YAW_315.
+_SENSOR_ROTATION = {i: (45.0 * i, 0.0) for i in range(mavlink.MAV_SENSOR_ROTATION_YAW_315 + 1)}
+_SENSOR_ROTATION[mavlink.MAV_SENSOR_ROTATION_PITCH_90] = (0.0, 90.0)    # looks up
+_SENSOR_ROTATION[mavlink.MAV_SENSOR_ROTATION_PITCH_270] = (0.0, -90.0)  # looks down
 
 
 def _direction_from_quaternion(q: Any) -> tuple[float, float] | None:
@@ -55,7 +55,7 @@ def _distance_m(value_cm: float, min_cm: float, max_cm: float) -> float:
 def from_distance_sensor(fields: Mapping[str, Any], *, default_half_fov_deg: float) -> RangeReading | None:
     """One DISTANCE_SENSOR message; None when its orientation cannot be known."""
     orientation = int(fields.get("orientation", 0))
-    if orientation == MAV_SENSOR_ROTATION_CUSTOM:
+    if orientation == mavlink.MAV_SENSOR_ROTATION_CUSTOM:
         direction = _direction_from_quaternion(fields.get("quaternion"))
     else:
         direction = _SENSOR_ROTATION.get(orientation)
@@ -98,7 +98,7 @@ def from_obstacle_distance(fields: Mapping[str, Any], *, yaw_deg: float = 0.0,
         return []
     offset = float(fields.get("angle_offset", 0.0) or 0.0)
     frame = int(fields.get("frame", 0))
-    to_body = 0.0 if frame == MAV_FRAME_BODY_FRD else -yaw_deg
+    to_body = 0.0 if frame == mavlink.MAV_FRAME_BODY_FRD else -yaw_deg
     min_cm, max_cm = float(fields.get("min_distance", 0)), float(fields.get("max_distance", UINT16_MAX))
     stamp_ms = int(fields.get("time_usec", 0)) // 1000
     half_fov, max_range_m = increment / 2.0, max_cm / 100.0

@@ -1,7 +1,8 @@
 """A UDP transport of the link's own under MAVSDK (its ``raw://`` connection), for ``udpin`` URLs.
 
 Why: the lockstep time master lets a step pass only once the vehicle has applied everything the agent
-sent before asking for time (DESIGN.md, lockstep traps; flight_sim/mission_host.py's gate). The
+sent before asking for time (docs/design.md#lockstep-traps;
+flight_sim/mission_host.py's gate). The
 agent tells it how far it got with the ``mavlink_seq`` note: the number of MAVLink packets its
 MAVSDK instance has put on the wire, counted as the vehicle counts them (the 8-bit sequence number
 unwrapped, starting at 0). Every packet leaves through :meth:`UdpRawTransport.send_packed`, where the
@@ -59,7 +60,8 @@ def parse_udpin(url: str) -> tuple[str, int] | None:
 
 # Requests a vehicle answers (COMMAND_INT, COMMAND_LONG, PARAM_REQUEST_READ, PARAM_SET): the link counts
 # those it starts, so that an agent can wait until MAVSDK's threads have really sent them.
-REQUEST_IDS = frozenset({75, 76, 20, 23})
+REQUEST_IDS = frozenset({mavlink_common.MAVLINK_MSG_ID_COMMAND_INT, mavlink_common.MAVLINK_MSG_ID_COMMAND_LONG,
+                         mavlink_common.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink_common.MAVLINK_MSG_ID_PARAM_SET})
 
 
 def frames(data: bytes):
@@ -147,7 +149,6 @@ class UdpRawTransport:
         self.sock.setblocking(False)
         self.peer: tuple[str, int] | None = None
         self._lock = threading.Lock()
-        self._handed_cond = threading.Condition(self._lock)   # notified whenever MAVSDK hands a packet over
         self._last_seq: int | None = None
         self._sent = 0
         self._next_seq = 0         # the sequence number the next packet sent gets
@@ -209,7 +210,6 @@ class UdpRawTransport:
                 self._held.append(data)
             else:
                 self._send(data)
-            self._handed_cond.notify_all()
 
     def _renumber(self, data: bytes) -> bytes:
         out = bytearray(data)
@@ -244,12 +244,6 @@ class UdpRawTransport:
                         msgid)
         self._crc_extras[msgid] = found
         return found
-
-    def wait_handed(self, message_id: int, more_than: int, timeout_s: float) -> bool:
-        """Wait (wall clock) until MAVSDK has handed over more than ``more_than`` packets of
-        ``message_id``; False at the timeout."""
-        with self._handed_cond:
-            return self._handed_cond.wait_for(lambda: self.handed[message_id] > more_than, timeout_s)
 
     def _send(self, data: bytes) -> None:
         peer = self.peer
