@@ -4,8 +4,7 @@ Pure functions and small classes, no I/O except loading and saving trained netwo
 Both the RC station and the UAV agents import it; see README.md here for the contract.
 """
 
-from .actions import (ActionRanges, Bounds, CandidateSet, hover_candidate, sample_candidates, wrap_deg,
-                      heading_deg)
+from .actions import ActionRanges, Bounds, CandidateSet, heading_deg, hover_candidate, sample_candidates
 from .cfa import (CfaCall, cfa_penalties, cfa_terms, choose_cfa_candidate, reached, should_call_for_aid,
                   should_join)
 from .coverage import Category, RegionHistory

@@ -19,11 +19,6 @@ N_ACTION = 5
 TILT_HARDWARE_DEG = (0.0, 90.0)
 
 
-def wrap_deg(angle):
-    """Angles into [-180, 180)."""
-    return (np.asarray(angle, dtype=np.float64) + 180.0) % 360.0 - 180.0
-
-
 def heading_deg(angle):
     """Headings into [0, 360)."""
     return np.asarray(angle, dtype=np.float64) % 360.0

@@ -23,7 +23,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .actions import CandidateSet, wrap_deg
+from d3arc.angles import wrap_deg
+
+from .actions import CandidateSet
 
 
 @dataclass(frozen=True)

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from d3arc.angles import wrap_rad
+
 from ..physics.model import QuadParams
 from ..physics.quad import BodyState
 from . import kernels
 from .attitude import AttitudeControl, RateControl, attitude_from_thrust
 from .limits import ControlLimits
-from .mathutil import quat_from_euler, wrap_pi
+from .mathutil import quat_from_euler
 from .mixer import Mixer
 from .position import PositionControl, Setpoint
 
@@ -68,17 +70,17 @@ class FlightController:
             if sp.yaw == sp.yaw:
                 # Ramp the heading at the yaw-rate limit (PX4 does this in its trajectory setpoint) so
                 # the attitude error stays mostly tilt and yawing never borrows the tilt budget.
-                err = wrap_pi(sp.yaw - self.yaw_sp)
+                err = wrap_rad(sp.yaw - self.yaw_sp)
                 step = self.limits.yaw_rate_max * pdt
                 if abs(err) > step:
                     err = step if err > 0.0 else -step
                     yaw_ff = err / pdt
                 else:
                     yaw_ff = 0.0
-                self.yaw_sp = wrap_pi(self.yaw_sp + err)
+                self.yaw_sp = wrap_rad(self.yaw_sp + err)
             elif sp.yaw_rate == sp.yaw_rate:
                 yr = max(-self.limits.yaw_rate_max, min(self.limits.yaw_rate_max, sp.yaw_rate))
-                self.yaw_sp = wrap_pi(self.yaw_sp + yr * pdt)
+                self.yaw_sp = wrap_rad(self.yaw_sp + yr * pdt)
                 yaw_ff = yr
             else:
                 yaw_ff = 0.0

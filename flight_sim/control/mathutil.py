@@ -8,10 +8,6 @@ import math
 Quat = tuple[float, float, float, float]  # (w, x, y, z), rotates FRD body into NED
 
 
-def wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> Quat:
     cr, sr = math.cos(roll * 0.5), math.sin(roll * 0.5)
     cp, sp = math.cos(pitch * 0.5), math.sin(pitch * 0.5)

@@ -207,6 +207,7 @@ def sector_scan(x, y, z, headings_rad, half_width_rad, max_range, elevations_rad
             if D <= r:
                 dist = 0.0           # the sensor is inside the disc
             else:
+                # d3arc.angles.wrap_rad inlined: numba cannot call a plain Python function
                 delta = abs((theta - headings_rad[s] + math.pi) % (2.0 * math.pi) - math.pi)
                 if delta <= half_width_rad:
                     dist = D - r

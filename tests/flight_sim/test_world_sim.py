@@ -8,7 +8,7 @@ import math
 import pytest
 
 from d3arc.config import Config
-from flight_sim.geo import GeoFrame
+from d3arc.geo import GeoFrame
 
 
 def test_geo_round_trip_and_scale():
