@@ -28,11 +28,12 @@ import zenoh
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from d3arc.channel import ChannelModel  # noqa: E402
-from comms.clock import ClockStopped, LockstepClock, TimeMaster  # noqa: E402
+from comms.clock import ClockStopped, LockstepClock  # noqa: E402
 from comms.keys import Keys  # noqa: E402
 from comms.link import LinkShaper, fixed_positions  # noqa: E402
 from comms.messages import Frame, OffloadBatch, ReadinessReport, decode, guarded  # noqa: E402
 from comms.session import open_client, open_router  # noqa: E402
+from comms.time_master import TimeMaster  # noqa: E402
 from d3arc.config import Config  # noqa: E402
 
 KEYS = Keys("bench")

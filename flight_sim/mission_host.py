@@ -30,11 +30,10 @@ they join the clock (MAVSDK waits for a heartbeat on the wall clock), so until t
 MAVLink at mission time 0 and sends a heartbeat per wall second (``Simulation.keepalive``). Nothing it
 does then moves a vehicle.
 
-The MAVLink gate (DESIGN.md: "A participant's time request should carry ... the MAVLink sequence
-number of its last command"): ``gate`` holds a step while a participant's ``mavlink_seq`` note (the
-MAVLink packets its agent has put on the wire) is ahead of what its vehicle's endpoint has applied
-(``MavlinkEndpoint.applied_seq``), taking the vehicle's MAVLink input in at the present mission time
-meanwhile. A participant without the note is not held: then the order of a setpoint and the next step
+The MAVLink gate (docs/design.md#lockstep-traps): ``gate`` holds a step while a participant's
+``mavlink_seq`` note (the MAVLink packets its agent has put on the wire) is ahead of what its
+vehicle's endpoint has applied (``MavlinkEndpoint.applied_seq``), taking the vehicle's MAVLink input in
+at the present mission time meanwhile. A participant without the note is not held: then the order of a setpoint and the next step
 relies on loopback UDP arriving before the agent's Zenoh time request. While time is held the
 simulation's own keepalive thread keeps each link's heartbeat going on the wall clock.
 
@@ -56,11 +55,11 @@ import time
 from dataclasses import dataclass
 
 from d3arc.channel import ChannelModel
-from comms.clock import TimeMaster
 from comms.keys import RC, SIM, Keys, uav_index, uav_node
 from comms.link import LinkShaper
 from comms.messages import Frame, MissionControl, OffloadBatch, TimeRequest, decode
 from comms.session import declare_presence, open_router, watch_presence
+from comms.time_master import TimeMaster
 
 from .camera import Camera, Degradation
 from .camera.worker import RenderWorker

@@ -18,11 +18,12 @@ import threading
 import time
 
 from d3arc.channel import ChannelModel
-from comms.clock import LockstepClock, TimeMaster
+from comms.clock import LockstepClock
 from comms.keys import Keys
 from comms.link import LinkShaper
 from comms.messages import Frame, MotionCommand, OffloadBatch, ReadinessReport
 from comms.session import open_client, open_router
+from comms.time_master import TimeMaster
 from d3arc.config import Config
 
 STEPS = 6

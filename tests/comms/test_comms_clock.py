@@ -7,8 +7,9 @@ import time
 
 import pytest
 
-from comms.clock import ClockStopped, LockstepClock, TimeMaster, WallClock
+from comms.clock import ClockStopped, LockstepClock, WallClock
 from comms.keys import Keys
+from comms.time_master import TimeMaster
 
 
 def run_threads(*bodies, timeout=20):

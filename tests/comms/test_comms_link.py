@@ -9,10 +9,11 @@ import threading
 import pytest
 
 from d3arc.channel import ChannelModel
-from comms.clock import LockstepClock, TimeMaster, WallClock
+from comms.clock import LockstepClock, WallClock
 from comms.keys import Keys, uav_node
 from comms.link import BROADCAST, LinkShaper, fixed_positions
 from comms.messages import Cfa, Frame, LinkNotice, MissionControl, MotionCommand, OffloadBatch
+from comms.time_master import TimeMaster
 from d3arc.config import Config
 from .conftest import wait_matching
 

@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 
 from d3arc.channel import ChannelModel
-from comms.clock import LockstepClock, TimeMaster
+from comms.clock import LockstepClock
 from comms.keys import Keys
 from comms.link import LinkShaper, fixed_positions
 from comms.messages import (DetectionResult, Frame, MissionControl, MotionCommand, OffloadBatch, ReadinessReport,
                             RobotOut)
 from comms.session import open_client, open_router
+from comms.time_master import TimeMaster
 from d3arc.config import load
 from rc_station.station import RcStation
 
