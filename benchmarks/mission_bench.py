@@ -9,7 +9,7 @@ the ratios, and the CPU seconds each role used (sampled from /proc for the role'
 also adds up the work that stays whatever the roles' scheduling and messaging between them (the CPU of
 flight-sim's physics thread: flight dynamics, control, LiDAR and the autopilots' own MAVLink streams;
 of the onboard CNNs; of the camera worker; from the roles' logs) and says what that alone allows on
-this machine's cores. Target (issue 6): >= 20x real time. The detectors' shipped weights are used when
+this machine's cores. The detectors' shipped weights are used when
 present, else the seeded untrained stub of tests/e2e (same network, same cost).
 """
 
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="start the RC and the agents as fresh interpreters (d3arc run --no-prefork)")
     args = ap.parse_args(argv)
 
-    from launcher.commands.run import MissionRun
+    from launcher.mission import MissionRun
     from d3arc.config import load
     from detectors.detector import weights_path
 

@@ -1,7 +1,7 @@
 """Zenoh sessions for the stack: loopback by default, explicit endpoints, no multicast scouting.
 
 Topology. One process runs a *router* (normally flight-sim, which also hosts the time master; or
-``d3arc router``); every other process is a *client* of it. Clients never link to each other, so
+``python -m comms.session``); every other process is a *client* of it. Clients never link to each other, so
 there is nothing for gossip to discover and no interface other than the ones named here is used.
 A peer-to-peer mesh is possible (``mode="peer"``) but then every peer needs its own loopback listen
 endpoint: without gossip, peers do not relay for each other.
@@ -130,7 +130,7 @@ def open_client(port: int = DEFAULT_PORT) -> zenoh.Session:
         return open_session(spec)
     except zenoh.ZError as exc:
         raise ConnectionError(f"no Zenoh router at {', '.join(spec.connect)} within {CLIENT_CONNECT_WAIT_S:g} s "
-                              f"(is flight-sim, or `d3arc router`, running?): {exc}") from exc
+                              f"(is `flight-sim --lockstep`, or `python -m comms.session`, running?): {exc}") from exc
 
 
 def declare_presence(session: zenoh.Session, presence_key: str) -> zenoh.LivelinessToken:
@@ -157,13 +157,14 @@ def watch_presence(session: zenoh.Session, presence_pattern: str, on_change) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m comms.session --port P``: run a bare router (what ``d3arc router`` will wrap)."""
+    """``python -m comms.session --zenoh-port P``: run a bare router (a ground station's, or for tests)."""
     import argparse
     import signal
     import threading
 
     ap = argparse.ArgumentParser(prog="python -m comms.session", description="Run a Zenoh router for the stack")
-    ap.add_argument("--port", type=int, default=DEFAULT_PORT, help="loopback port (D3ARC_ZENOH_LISTEN overrides)")
+    ap.add_argument("--zenoh-port", "--port", dest="port", type=int, default=DEFAULT_PORT,
+                    help="loopback port (D3ARC_ZENOH_LISTEN overrides)")
     args = ap.parse_args(argv)
     spec = router_spec(args.port)
     session = open_session(spec)

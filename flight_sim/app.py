@@ -1,10 +1,5 @@
-"""The flight-sim process: N vehicles in one world, PX4 SITL's ports, one clock.
-
-    flight-sim --vehicles 3 --speed 1 --scenario my.toml
-
-Vehicle i (sysid i+1) listens on 127.0.0.1:<listen-port + i> and sends to 127.0.0.1:<base-port + i>
-(MAVSDK: ``udpin://0.0.0.0:14540+i``); every vehicle also sends to the GCS port (QGroundControl's 14550).
-"""
+"""The flight-sim process: N vehicles in one world, PX4 SITL's ports, one clock. Its options are
+``flight_sim/cli.py``'s (the ``flight-sim`` command without a tool)."""
 
 from __future__ import annotations
 
@@ -15,36 +10,11 @@ import signal
 import sys
 import time
 
-from d3arc.config import add_scenario_options
+from d3arc.cli_options import log_level, mission_out_dir
 
 from .sim import Ports, Simulation
 
 log = logging.getLogger("flight_sim")
-
-
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="flight-sim", description=__doc__.split("\n\n")[0])
-    p.add_argument("--vehicles", "-n", type=int, default=1, help="number of vehicles (1..16)")
-    add_scenario_options(p)
-    p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4", help="autopilot the vehicles imitate")
-    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
-    p.add_argument("--fast", action="store_true", help="run as fast as the CPU allows (benchmarks)")
-    p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
-    p.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to this + i")
-    p.add_argument("--listen-port", type=int, default=14580, help="vehicle i listens on this + i")
-    p.add_argument("--gcs-port", type=int, default=14550, help="GCS port every vehicle sends to (0: none)")
-    p.add_argument("--gcs-bind-port", type=int, default=18570, help="vehicle i's GCS link binds this + i")
-    p.add_argument("--spawn", default=None, metavar="X,Y[;X,Y...]",
-                   help="spawn points in world ENU metres (default: near the base station)")
-    p.add_argument("--tlog-dir", default="flight_sim_logs", help="where vehicle<sysid>.tlog files go")
-    p.add_argument("--no-tlog", action="store_true", help="write no telemetry logs")
-    p.add_argument("--lockstep", action="store_true",
-                   help="host the mission: Zenoh router, radio shaping, the lockstep time master, camera frames")
-    p.add_argument("--zenoh-port", type=int, default=None, help="--lockstep: Zenoh router port on loopback (7447)")
-    p.add_argument("--no-degradation", action="store_true",
-                   help="--lockstep: leave limited-detection robots' cameras undegraded (their cap still applies)")
-    p.add_argument("--quiet", "-q", action="store_true", help="log warnings only")
-    return p
 
 
 def _spawn(text: str | None):
@@ -62,9 +32,9 @@ def _spawn(text: str | None):
     return pts
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
+def run(args: argparse.Namespace) -> int:
+    """The simulator, with ``flight-sim``'s options parsed; the exit status."""
+    logging.basicConfig(level=log_level(args),
                         format="%(asctime)s flight-sim %(levelname)s %(message)s", stream=sys.stderr)
     from d3arc.config import ConfigError, load
     try:
@@ -84,9 +54,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"flight-sim: --spawn: {e}", file=sys.stderr)
         return 2
     ports = Ports(args.base_port, args.listen_port, args.gcs_port, args.gcs_bind_port)
+    tlog_dir = None if args.no_tlog else (args.tlog_dir or str(mission_out_dir(config)))
     try:
-        sim = Simulation(config, args.vehicles, args.flavour, ports=ports, spawn=spawn,
-                         tlog_dir=None if args.no_tlog else args.tlog_dir)
+        sim = Simulation(config, args.vehicles, args.flavour, ports=ports, spawn=spawn, tlog_dir=tlog_dir)
     except OSError as e:
         print(f"flight-sim: cannot open the MAVLink ports: {e}", file=sys.stderr)
         return 1
@@ -105,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         log.info("vehicle %d (sysid %d, %s): udp listen 127.0.0.1:%d -> 127.0.0.1:%d, spawn ENU (%.1f, %.1f, %.1f)",
                  v.index, v.sysid, args.flavour, ports.listen + v.index, ports.base + v.index, x, y, z)
     log.info("GCS port %s, speed %s, tlogs %s", ports.gcs or "off", "max" if args.fast else f"{args.speed:g}x",
-             "off" if args.no_tlog else args.tlog_dir)
+             tlog_dir or "off")
     try:
         if args.lockstep:
             return _run_lockstep(sim, config, stop, args)
@@ -141,7 +111,3 @@ def _run_lockstep(sim: Simulation, config, stop, args) -> int:
     finally:
         host.close()
     return 1 if host.failed else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
 from .commands import register_all
+from d3arc.cli_options import log_level
 from d3arc.config import ConfigError
 
 
@@ -18,6 +20,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if hasattr(args, "verbose"):   # the commands with -v/-q (d3arc.cli_options.add_verbosity_options)
+        logging.basicConfig(level=log_level(args), format="d3arc: %(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
     except ConfigError as exc:

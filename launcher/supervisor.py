@@ -44,6 +44,16 @@ def _tail(path: Path, lines: int = 8) -> str:
         return ""
 
 
+def read_tail(path: Path, size: int = 20000) -> str:
+    """The last ``size`` bytes of a role's log as text ("" if it cannot be read)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(max(0, path.stat().st_size - size))
+            return f.read().decode(errors="replace")
+    except OSError:
+        return ""
+
+
 def exit_text(returncode: int) -> str:
     """``exit status N`` or ``killed by signal NAME``, for a process's return code."""
     if returncode >= 0:

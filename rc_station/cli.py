@@ -1,4 +1,5 @@
-"""``rc-station --scenario FILE [--set k=v ...] [--mission NAME] [--out DIR]``: the remote controller."""
+"""``rc-station [--scenario FILE] [--set k=v ...] [--mission NAME] [--out DIR] [--zenoh-port P] [-v|-q]``:
+the remote controller."""
 
 from __future__ import annotations
 
@@ -9,10 +10,11 @@ import signal
 import sys
 from pathlib import Path
 
+from d3arc.cli_options import add_verbosity_options, add_zenoh_port_option, log_level, mission_out_dir
 from d3arc.config import ConfigError, add_scenario_options, load
 from d3arc.decision import MissingNetworkError, needs_networks, rc_policy
 
-# The strategy of the default scenario while no trained networks ship (issue 6).
+# The strategy of the default scenario while no trained networks ship.
 DEFAULT_STRATEGY_NOTE = "ch-rbs"
 
 
@@ -20,21 +22,22 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rc-station", description="The D3ARC remote controller (RC) of one mission.")
     add_scenario_options(p)
     p.add_argument("--mission", metavar="NAME", help="mission name (the Zenoh key namespace); overrides mission.name")
-    p.add_argument("--out", metavar="DIR", help="where mission.jsonl and summary.json go (default: runs/<mission>)")
+    p.add_argument("--out", metavar="DIR",
+                   help="where mission.jsonl and summary.json go (default: out/<mission name>-<seed>)")
     p.add_argument("--models", metavar="DIR", default="models",
                    help="trained RFNNs and reward normaliser for d3arc/d3ar (default: models)")
     p.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
                    help="mission clock: lockstep with flight-sim's time master (simulation) or the wall clock "
                         "(real hardware)")
-    p.add_argument("--port", type=int, default=None, help="Zenoh router port on loopback (default 7447; "
-                                                          "D3ARC_ZENOH_CONNECT overrides)")
-    p.add_argument("--log-level", default="INFO", help="Python log level (default INFO)")
+    # --port: this option's name before every command called it --zenoh-port.
+    add_zenoh_port_option(p, default="7447; D3ARC_ZENOH_CONNECT overrides", old=("--port",))
+    add_verbosity_options(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(), format="rc-station: %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=log_level(args), format="rc-station: %(levelname)s %(name)s: %(message)s")
     overrides = list(args.overrides) + ([f"mission.name={args.mission}"] if args.mission else [])
     try:
         config = load(args.scenario, overrides)
@@ -64,8 +67,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from .station import RcStation
 
-    out_dir = Path(args.out) if args.out else Path("runs") / config.mission.name
-    session = open_client(args.port or DEFAULT_PORT)
+    out_dir = Path(args.out) if args.out else mission_out_dir(config)
+    session = open_client(args.zenoh_port or DEFAULT_PORT)
     keys = Keys(config.mission.name)
     clock = LockstepClock(session, keys, "rc") if args.clock == "lockstep" else WallClock(session, keys, "rc")
     station = RcStation(config, clock, session, out_dir, args.models, detector=detector, policy=policy,

@@ -18,6 +18,7 @@ import logging
 import signal
 import sys
 
+from d3arc.cli_options import add_verbosity_options, add_zenoh_port_option, log_level
 from d3arc.config import ConfigError, add_scenario_options, load
 
 from . import exits
@@ -44,11 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_scenario_options(p)
     p.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
                    help="mission clock: lockstep with flight-sim's time master (simulation) or the wall clock")
-    p.add_argument("--zenoh-port", type=int, default=None, help="Zenoh router port on loopback (default 7447)")
+    add_zenoh_port_option(p, default="7447; D3ARC_ZENOH_CONNECT overrides")
     p.add_argument("--rc-position", type=_vector, metavar="X,Y,Z",
                    help="the RC's (base station's) world ENU position in metres, for the distance and rate")
     p.add_argument("--models", default="models", help="folder of trained networks (d3arc/d3ar strategies)")
-    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    add_verbosity_options(p)
     return p
 
 
@@ -58,7 +59,7 @@ def _interrupt(_signum, _frame) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+    logging.basicConfig(level=log_level(args),
                         format=f"%(asctime)s uav/{args.id} %(levelname)s %(name)s: %(message)s")
     logging.getLogger("mavsdk").setLevel(logging.WARNING)
     try:

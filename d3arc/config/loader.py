@@ -17,6 +17,8 @@ from typing import Any, Iterable, get_args, get_origin, get_type_hints
 
 import tomli_w
 
+from d3arc.cli_options import add_deprecated
+
 from .schema import ORDERED_PAIRS, Config
 
 
@@ -184,14 +186,14 @@ def dumps(config: Config, *, comments: bool = True) -> str:
     return "\n".join(lines)
 
 
-def add_scenario_options(parser: argparse.ArgumentParser, *, flag: str | None = "--scenario") -> None:
-    """The scenario file and ``--set`` overrides of every command that takes a scenario, parsed into
-    ``args.scenario`` and ``args.overrides`` (the arguments of :func:`load`). ``flag=None`` makes the
-    scenario a positional argument."""
-    help_file = "scenario TOML file (default: the paper's values)"
-    if flag is None:
-        parser.add_argument("scenario", nargs="?", help=help_file)
-    else:
-        parser.add_argument(flag, dest="scenario", metavar="FILE", default=None, help=help_file)
+def add_scenario_options(parser: argparse.ArgumentParser, *, old: tuple[str, ...] = ()) -> None:
+    """``--scenario FILE`` and the ``--set`` overrides, the same in every command that takes a scenario,
+    parsed into ``args.scenario`` and ``args.overrides`` (the arguments of :func:`load`). ``old``:
+    former spellings of the file, still accepted, hidden and deprecated (``"--config"``, or
+    ``"SCENARIO"`` for the optional positional argument ``d3arc`` took)."""
+    parser.add_argument("--scenario", metavar="FILE", default=None,
+                        help="scenario TOML file (default: the paper's values)")
+    for spelling in old:
+        add_deprecated(parser, spelling, "--scenario FILE", dest="scenario")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="override one field, e.g. --set mission.robots=3 (repeatable)")

@@ -4,7 +4,7 @@
     flight-sim render --site 3 --looking-at --distance 250 --altitude 40 -o far.png
     flight-sim map -o map.png
 
-``argv[0]`` is the tool name (``render`` or ``map``); ``flight_sim/cli.py`` dispatches here.
+The tools are subcommands of ``flight-sim`` (``flight_sim/cli.py`` adds them with :func:`register`).
 """
 
 from __future__ import annotations
@@ -12,24 +12,24 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-
-import cv2
-import numpy as np
+from typing import TYPE_CHECKING
 
 from d3arc.config import add_scenario_options
 
+if TYPE_CHECKING:
+    import numpy as np
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="flight-sim", description="Tools for looking at the flight_sim world.")
-    sub = p.add_subparsers(dest="tool", required=True, metavar="TOOL")
+
+def register(sub) -> None:
+    """Add ``render`` and ``map`` to ``flight-sim``'s subcommands (``args.tool`` names the one given)."""
 
     def common(sp):
-        add_scenario_options(sp, flag="--config")
+        add_scenario_options(sp, old=("--config",))
         sp.add_argument("--base-station", type=int, default=None, metavar="B",
                         help="base-station site (default: the scenario's mission.base_station_site)")
         sp.add_argument("-o", "--output", required=True, help="PNG file to write")
 
-    r = sub.add_parser("render", help="render one camera view")
+    r = sub.add_parser("render", help="render one camera view", description="Render one camera view.")
     common(r)
     r.add_argument("--site", type=int, default=None, metavar="S",
                    help="fire site 0..N-1 (default: the scenario's mission.fire_site)")
@@ -55,11 +55,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--degrade", choices=("blur", "glare", "dark", "bright"), default=None,
                    help="a limited-detection camera")
 
-    m = sub.add_parser("map", help="draw the top-down map")
+    m = sub.add_parser("map", help="draw the top-down map", description="Draw the top-down map.")
     common(m)
     m.add_argument("--site", type=int, default=None, metavar="S", help="highlight this fire site")
     m.add_argument("--size", type=int, default=800, help="map side in pixels")
-    return p
 
 
 class ToolError(ValueError):
@@ -156,17 +155,26 @@ def _map(args) -> int:
 
 
 def _write(path: str, rgb: np.ndarray) -> None:
+    import cv2
+
     if not cv2.imwrite(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
         raise ToolError(f"cannot write {path} (a .png path in an existing folder is expected)")
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+def run(args: argparse.Namespace) -> int:
+    """Run the tool ``args.tool`` names (``flight-sim render|map ...`` parsed); the exit status."""
     try:
         return _render(args) if args.tool == "render" else _map(args)
     except (ToolError, ValueError) as exc:
         print(f"flight-sim {args.tool}: error: {exc}", file=sys.stderr)
         return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``flight-sim`` with ``argv`` (``["render", ...]`` or ``["map", ...]``)."""
+    from flight_sim.cli import main as flight_sim
+
+    return flight_sim(argv)
 
 
 if __name__ == "__main__":

@@ -8,8 +8,8 @@ import math
 import sys
 from pathlib import Path
 
-from d3arc.config import load
-from d3arc.config import add_scenario_options
+from d3arc.cli_options import add_verbosity_options
+from d3arc.config import add_scenario_options, load
 
 DEFAULT_DATA = Path("out/detector-data")
 DEFAULT_WORK = Path("out/detector-train")
@@ -78,17 +78,17 @@ def register(sub) -> None:
     det_sub = det.add_subparsers(dest="detector_command", required=True, metavar="ACTION")
 
     ds = det_sub.add_parser("dataset", help="render labelled frames from the world in the D-Fire layout")
-    add_scenario_options(ds, flag=None)
+    add_scenario_options(ds, old=("SCENARIO",))
     ds.add_argument("--out", default=str(DEFAULT_DATA), help="output folder (train/, val/, test/ inside)")
     ds.add_argument("--train-frames", type=int, default=3000)
     ds.add_argument("--val-frames", type=int, default=300)
     ds.add_argument("--test-frames", type=int, default=1000)
     ds.add_argument("--seed", type=int, default=0, help="seed of every draw of the generator")
-    ds.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_verbosity_options(ds, quiet_help="no progress bar; log warnings only")
     ds.set_defaults(func=_dataset)
 
     tr = det_sub.add_parser("train", help="train the Full CNN, quantize it, write full.pt and quantized.pt")
-    add_scenario_options(tr, flag=None)
+    add_scenario_options(tr, old=("SCENARIO",))
     tr.add_argument("--data", default=str(DEFAULT_DATA),
                     help="a D-Fire-layout folder (train/[val/] with images/ and labels/): ours or the real one")
     tr.add_argument("--weights", default=str(DEFAULT_WORK / "weights"),
@@ -100,11 +100,11 @@ def register(sub) -> None:
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--resume", action="store_true", help="go on from the checkpoint in --work")
     tr.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
-    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_verbosity_options(tr, quiet_help="no progress bar (the line per epoch stays); log warnings only")
     tr.set_defaults(func=_train)
 
     ev = det_sub.add_parser("eval", help="measure both CNNs on a held-out split")
-    add_scenario_options(ev, flag=None)
+    add_scenario_options(ev, old=("SCENARIO",))
     ev.add_argument("--data", default=str(DEFAULT_DATA), help="a D-Fire-layout folder")
     ev.add_argument("--split", default="test", help="split folder inside --data (default: test)")
     ev.add_argument("--weights", default=None, help="folder with full.pt and quantized.pt (default: shipped)")
@@ -112,4 +112,5 @@ def register(sub) -> None:
     ev.add_argument("--roc", default=None, metavar="PNG", help="write the ROC curves here")
     ev.add_argument("--grid", default=None, metavar="PNG", help="write a grid of example frames with scores here")
     ev.add_argument("--repeats", type=int, default=15, help="timed repetitions per latency figure")
+    add_verbosity_options(ev)
     ev.set_defaults(func=_eval)

@@ -27,7 +27,7 @@ def _free_tcp() -> int:
 
 @pytest.fixture
 def host(tmp_path):
-    from launcher.commands.run import pick_ports
+    from launcher.ports import pick_ports
 
     ports = pick_ports(1)
     zport = _free_tcp()

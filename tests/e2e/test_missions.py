@@ -71,7 +71,7 @@ def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_
     was lost: robot 1 from how its process ended, robot 2 in its own words, as the RC heard them."""
     from pymavlink import mavutil
 
-    from launcher.commands.run import MissionRun
+    from launcher.mission import MissionRun
     from d3arc.config import load
     from launcher.supervisor import JsonlFollower
 

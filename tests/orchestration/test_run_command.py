@@ -6,7 +6,9 @@ import io
 import random
 import socket
 
-from launcher.commands.run import MALLOC_TUNING, Progress, pick_ports, role_commands, role_environment
+from launcher.console import Progress
+from launcher.ports import pick_ports
+from launcher.roles import MALLOC_TUNING, role_commands, role_environment
 from d3arc.config import load
 
 

@@ -75,7 +75,7 @@ def test_jsonl_follower_reads_only_whole_new_lines(tmp_path):
 def test_the_summary_says_why_each_lost_robot_was_lost(tmp_path):
     import signal
 
-    from launcher.commands.run import say_why_robots_were_lost
+    from launcher.mission import say_why_robots_were_lost
 
     crash = ("import sys; print('2026-12-15 06:11:14,713 uav/0 ERROR uav_agent: robot 0 is out of the mission: "
              "the vehicle disarmed in flight, 1.1 m from its goal (autopilot said: Crash detected: collision with "
