@@ -107,7 +107,7 @@ def main() -> int:
               f"{d['packets_sent'] / (d['sim_s'] + 31.5):>11.0f} {d['crashed']:>7}")
         for why in d['crash_reasons']:
             print(f"{'':>8} crash: {why}")
-    print("targets (issue 7, 2-core machine): >= 50x with 1 vehicle, >= 15x with 4")
+    print("targets (2-core machine): >= 50x with 1 vehicle, >= 15x with 4")
     print(f"load average now: {' '.join(f'{x:.1f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     return 0
 

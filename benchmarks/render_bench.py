@@ -1,6 +1,6 @@
 """Camera rendering speed: a 33-frame sensing window at the CNN input resolution, and one 1920x1080 frame.
 
-Targets (issue 3), on one core: the window in <= 150 ms, the full-HD frame in <= 250 ms, each from a
+Targets, on one core: the window in <= 150 ms, the full-HD frame in <= 250 ms, each from a
 fresh pose (the static background rendered once, then every frame's fire, smoke and camera effects).
 
     .venv/bin/python benchmarks/render_bench.py [--repeats N]

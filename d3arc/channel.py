@@ -1,4 +1,5 @@
-"""The 2.4 GHz robot-to-RC channel of the paper's appendix, with the power-control reading of DESIGN.md.
+"""The 2.4 GHz robot-to-RC channel of the paper's appendix, with the power-control reading of
+docs/design.md#transmit-power-control.
 
 Link budget for a robot at distance ``d`` from its receiver (all powers in dBm, losses in dB):
 
@@ -195,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shadowing", type=float, default=0.0, help="shadow-fading draw X in dB (extra loss)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--plot", metavar="PNG", help="draw rate and window time against distance")
-    ap.add_argument("--config", metavar="TOML", help="scenario file (defaults: the paper's values)")
+    ap.add_argument("--scenario", "--config", dest="config", metavar="FILE",
+                    help="scenario TOML file (default: the paper's values)")
     args = ap.parse_args(argv)
     if args.distance is None and not args.plot:
         ap.error("give --distance and/or --plot")

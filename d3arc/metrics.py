@@ -1,4 +1,4 @@
-"""The mission summary (issue 6's summary.json) computed from the mission log records.
+"""The mission summary (summary.json) computed from the mission log records.
 
 Input: the records of one mission.jsonl, in order (``mission_start``, ``report``, ``command``,
 ``timestep``, ``cfa``, ``cfa_exit``, ``remote_detection``, ``robot_lost``, ``mission_end``; see

@@ -1,6 +1,6 @@
 """Sensing and detection of one window: camera frames over Zenoh, the onboard CNNs, the SCS.
 
-Frames are pull-based (DESIGN.md, lockstep traps): the agent asks the camera for the window it is
+Frames are pull-based (docs/design.md#lockstep-traps): the agent asks the camera for the window it is
 sensing, ``n`` frames at ``fps`` from ``t0`` on the mission clock, on the key ``uav/<i>/frames``.
 The onboard CNN runs for real on every frame (its outputs are the confidences), while the time it is
 charged is the paper's T_computation at this timestep's CPU frequency, never this machine's.

@@ -123,7 +123,7 @@ class RandomRobot:
 
 
 class ThresholdRobot:
-    """H-RBS offload rule (DESIGN.md, "Baselines"): transmission ratio d / (b_max * se_max) against thr1,
+    """H-RBS offload rule (docs/design.md#h-rbs-offload-rule): transmission ratio d / (b_max * se_max) against thr1,
     processing ratio f / f_max against thr2. Only one clears -> that one; both -> random; neither -> the one
     closer to its threshold (random on a tie). The onboard model is drawn at random."""
 

@@ -43,7 +43,7 @@ class Resources:
 
 
 def draw_resources(config: Config, robot_id: int, timestep: int) -> Resources:
-    """The time-varying resources of one robot at one timestep (DESIGN.md, "Reading the paper").
+    """The time-varying resources of one robot at one timestep (docs/design.md#time-varying-resources).
 
     CPU frequency uniform in [f_min, f_max] unless the scenario fixes it, from its own stream. Bandwidth
     (uniform in [b_min, b_max] unless fixed) and shadowing (normal in dB, the scenario's sigma) are

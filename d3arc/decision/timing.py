@@ -1,6 +1,6 @@
 """The paper's time model: movement, onboard computation and transmission of one sensing window.
 
-Durations are modelled (DESIGN.md, "Time"), never measured on this machine. Every function returns
+Durations are modelled (docs/design.md#modelled-and-measured-durations), never measured on this machine. Every function returns
 seconds of the mission clock.
 """
 

@@ -23,7 +23,7 @@ MISSION_S = 60.0
 
 # The stub detector's SCS is just under 0.5: a CFA threshold of 0.45 makes every first window a call.
 # With both heuristic thresholds at 0 both ratios always clear them, so ch-rbs draws offload or onboard
-# at random on every task (H-RBS's rule, DESIGN.md): both kinds of detection within a few tasks.
+# at random on every task (H-RBS's rule, docs/design.md#h-rbs-offload-rule): both kinds of detection within a few tasks.
 CFA_SCENARIO = [f"mission.time_limit_s={MISSION_S:g}", "d3arc.eta_cfa=0.45",
                 "heuristic.transmission_threshold=0.0", "heuristic.processing_threshold=0.0"]
 
