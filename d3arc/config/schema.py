@@ -207,6 +207,16 @@ class WorldConfig:
 
 
 @dataclass(frozen=True)
+class CampaignConfig:
+    cpus_per_mission: float = param(
+        2.0, "CPUs one mission of a campaign asks of a Dask worker's CPU resource (its processes' share)",
+        lo=0.01)
+    mission_wall_limit_s: float = param(
+        900.0, "Wall seconds after which a campaign's mission is given up and recorded as failed",
+        unit="s", lo=1.0)
+
+
+@dataclass(frozen=True)
 class Config:
     mission: MissionConfig = field(default_factory=MissionConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
@@ -218,6 +228,7 @@ class Config:
     cv: CvConfig = field(default_factory=CvConfig)
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
+    campaign: CampaignConfig = field(default_factory=CampaignConfig)
 
 
 # Pairs (section, low field, high field) that must satisfy low <= high, and strict orderings.

@@ -1,0 +1,243 @@
+"""The campaign runner: plan, resume, submit every mission to Dask, record each as it finishes.
+
+The engine is Dask distributed. By default a ``LocalCluster`` on 127.0.0.1 with ``workers`` worker
+processes of one thread each; with ``address`` the runner joins a running scheduler instead
+(``dask scheduler`` / ``dask worker``, dask-jobqueue, dask-kubernetes) and uses whatever workers it
+has. Each mission asks for ``cpus_per_mission`` of the workers' ``CPU`` resource, so a worker started
+with ``--resources CPU=8`` runs four 2-CPU missions at once and the scheduler packs them by itself.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import socket
+import sys
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+from d3arc.config import dumps, load
+
+from . import task
+from .plan import CampaignRequest, PlannedMission, plan
+from .store import CampaignError, CampaignStore
+
+# Dask's scheduler tries a task again on another worker when the one running it dies; a mission that
+# took down its worker this many times is recorded as failed instead of taking down more.
+ALLOWED_WORKER_DEATHS = 2
+# Wall seconds the runner waits for a worker that can run a mission to join the scheduler.
+WORKER_WAIT_S = 120.0
+# Wall seconds a mission left running by an earlier runner gets to stop after SIGINT.
+ORPHAN_STOP_S = 20.0
+
+
+@dataclass
+class Options:
+    workers: int = 1
+    address: str | None = None
+    cpus_per_mission: float = 2.0
+    wall_limit_s: float = 900.0
+    retry_failed: bool = False
+    keep_tlogs: bool = False
+    progress: bool = True
+    verbose: bool = False
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+
+
+def stop_orphans(store: CampaignStore, missions: list[PlannedMission], out: TextIO) -> None:
+    """Stop the missions an earlier runner on this host left running (its workers died with it, and
+    their missions got SIGINT; a worker that was SIGKILLed before that leaves them to us)."""
+    host = socket.gethostname()
+    for m in missions:
+        marker = store.mission_dir(m) / task.RUNNING
+        try:
+            info = json.loads(marker.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            continue
+        pid = int(info.get("pid", 0))
+        if info.get("host") != host or pid <= 0 or not _alive(pid):
+            continue
+        print(f"[campaign] {m.id}: stopping the d3arc run (pid {pid}) an earlier runner left", file=out)
+        try:
+            os.killpg(pid, signal.SIGINT)
+        except ProcessLookupError:
+            continue
+        deadline = time.monotonic() + ORPHAN_STOP_S
+        while _alive(pid) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        if _alive(pid):
+            os.killpg(pid, signal.SIGKILL)
+
+
+class _Tally:
+    """Finished, failed and successful missions, overall and per setup, and the rate they come at."""
+
+    def __init__(self):
+        self.t0 = time.monotonic()
+        self.done = self.failed = self.succeeded = 0
+        self.per_setup: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])  # ok, failed, successes
+
+    def add(self, mission: PlannedMission, record: dict, *, new: bool) -> None:
+        row = self.per_setup[mission.setup_text()]
+        if record["status"] == "ok":
+            row[0] += 1
+            metrics = record.get("metrics") or {}
+            # The paper's MSR leaves out successes that were false positives.
+            success = bool(metrics.get("success")) and not metrics.get("false_positive")
+            row[2] += success
+            self.succeeded += success and new
+        else:
+            row[1] += 1
+            self.failed += new
+        self.done += new
+
+    def rate_per_hour(self) -> float:
+        elapsed = time.monotonic() - self.t0
+        return self.done / elapsed * 3600.0 if elapsed > 0 and self.done else 0.0
+
+    def postfix(self) -> str:
+        ok = self.done - self.failed
+        success = f"{self.succeeded / ok:.0%}" if ok else "-"
+        return f"failed {self.failed}, success {success}, {self.rate_per_hour():.1f} missions/h"
+
+
+def _engine(options: Options, out: TextIO):
+    import dask
+    from distributed import Client, LocalCluster
+
+    if options.address:
+        client = Client(options.address, timeout="30s")
+        return client, None
+    # The scheduler reads this when it starts; a scheduler of one's own sets it in its own config.
+    dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_WORKER_DEATHS})
+    cluster = LocalCluster(n_workers=options.workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=None, resources={"CPU": options.cpus_per_mission},
+                           memory_limit=0, silence_logs=logging.ERROR,
+                           preload=["launcher.campaign.worker"])
+    return Client(cluster), cluster
+
+
+def _wait_for_workers(client, cpus: float, wait_s: float, out: TextIO) -> None:
+    """Until a worker that can run a mission has joined the scheduler (workers of a cluster may come
+    up after the runner), or ``wait_s`` passes."""
+    deadline = time.monotonic() + wait_s
+    said = False
+    while True:
+        workers = client.scheduler_info().get("workers", {})
+        able = [w for w in workers.values() if w.get("resources", {}).get("CPU", 0) >= cpus]
+        if able:
+            break
+        if time.monotonic() > deadline:
+            raise CampaignError(
+                f"no worker of the scheduler offers CPU={cpus:g} after {wait_s:.0f} s (workers: {len(workers)}); "
+                f"start workers with `dask worker ADDRESS --resources CPU={cpus:g}` or lower "
+                f"campaign.cpus_per_mission")
+        if not said:
+            print(f"[campaign] waiting for a worker with CPU={cpus:g} ({len(workers)} connected)", file=out)
+            said = True
+        time.sleep(0.5)
+    print(f"[campaign] {len(able)} worker(s) can run missions "
+          f"({', '.join(sorted(w.get('host', w['id']) for w in able))})", file=out)
+
+
+def run(request: CampaignRequest, out_dir: Path, options: Options, *, stdout: TextIO = sys.stdout,
+        stderr: TextIO = sys.stderr) -> int:
+    """Run what is left of the campaign. Exit status: 0 every mission recorded (some may have failed),
+    1 the engine failed, 2 a bad request, 130 interrupted (what finished is kept)."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    missions = plan(request)
+    store = CampaignStore(out_dir)
+    store.open(request)
+    records = store.records()
+    by_id = {m.id: m for m in missions}
+    todo = [m for m in missions
+            if m.id not in records or (options.retry_failed and records[m.id]["status"] == "failed")]
+    tally = _Tally()
+    for m in missions:
+        if m.id in records and m not in todo:
+            tally.add(m, records[m.id], new=False)
+    kept = len(missions) - len(todo)
+    print(f"[campaign] {len(missions)} missions in {out_dir}: {kept} already recorded, {len(todo)} to run",
+          file=stderr)
+    if not todo:
+        _report(store, missions, records, tally, stdout)
+        return 0
+    stop_orphans(store, todo, stderr)
+    scenarios = {}
+    for m in todo:
+        scenarios[m.id] = dumps(load(request.scenario, m.overrides(request)))
+
+    client, cluster = _engine(options, stderr)
+    interrupted = False
+    bar = tqdm(total=len(todo), unit="mission", file=stderr, disable=not options.progress, dynamic_ncols=True,
+               desc="campaign")
+    try:
+        _wait_for_workers(client, options.cpus_per_mission, WORKER_WAIT_S, stderr)
+        futures = {}
+        for m in todo:
+            folder = store.clear(m)
+            fut = client.submit(task.run_mission, m.id, str(folder), scenarios[m.id], flavour=request.flavour,
+                                wall_limit_s=options.wall_limit_s, keep_tlogs=options.keep_tlogs,
+                                verbose=options.verbose,
+                                key=f"mission-{request.token()}-{m.id}-{time.time_ns()}",
+                                resources={"CPU": options.cpus_per_mission}, pure=False)
+            futures[fut] = m
+        for fut in as_completed(futures):
+            m = futures[fut]
+            try:
+                rec = fut.result()
+            except Exception as exc:  # the task itself never raises: this is the engine (a lost worker)
+                rec = {"id": m.id, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+            if rec["status"] == "interrupted":
+                continue
+            rec.update(seed=m.seed, setup=dict(m.setup), overrides=m.overrides(request))
+            store.append(rec)
+            records[m.id] = rec
+            tally.add(m, rec, new=True)
+            if rec["status"] == "failed":
+                tqdm.write(f"[campaign] {m.id} failed: {rec.get('error', '')}", file=stderr)
+            bar.update(1)
+            bar.set_postfix_str(tally.postfix())
+            store.write_csv(missions, records)
+    except KeyboardInterrupt:
+        interrupted = True
+        tqdm.write(f"[campaign] interrupted: {tally.done} missions of this run recorded, the rest run again "
+                   f"with the same command", file=stderr)
+    finally:
+        bar.close()
+        try:
+            client.close(timeout=10)
+        finally:
+            if cluster is not None:
+                cluster.close(timeout=10)
+    _report(store, [by_id[i] for i in by_id], records, tally, stdout)
+    return 130 if interrupted else 0
+
+
+def _report(store: CampaignStore, missions: list[PlannedMission], records: dict, tally: _Tally,
+            out: TextIO) -> None:
+    store.write_csv(missions, records)
+    print(f"\n{'setup':<48} {'done':>5} {'failed':>6} {'MSR':>6}", file=out)
+    for setup, (ok, failed, successes) in tally.per_setup.items():
+        msr = f"{successes / ok:.1%}" if ok else "-"
+        print(f"{setup:<48} {ok:>5} {failed:>6} {msr:>6}", file=out)
+    if tally.done:
+        print(f"this run: {tally.done} missions in {time.monotonic() - tally.t0:.0f} s wall, "
+              f"{tally.rate_per_hour():.1f} missions/h", file=out)
+    print(f"records: {store.records_path}, {store.out / 'summary.csv'}", file=out)

@@ -1,0 +1,99 @@
+"""One campaign mission, on whichever Dask worker runs it: ``d3arc run`` as a process, exactly as a
+person would start it, with the scenario resolved by the runner (so a worker on another machine needs
+the project installed, not the runner's files). Nothing here raises: every way a mission can end
+becomes a record, and the runner decides what to keep."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .store import METRICS
+
+# Lines of the mission's console (d3arc run's stdout and stderr) kept in a failed mission's record:
+# d3arc run ends by naming the role that failed, with the tail of that role's log.
+TAIL_LINES = 25
+PR_SET_PDEATHSIG = 1
+# d3arc run's status after SIGINT: the mission was stopped, not failed, and runs again next time.
+INTERRUPTED = 130
+# Marks a folder whose d3arc run is alive: {"host", "pid"}; a runner started again waits for it.
+RUNNING = ".running"
+
+
+def _die_with_parent() -> None:
+    # A worker that is killed (a lost node, the runner's Ctrl-C closing the cluster) takes its
+    # mission with it: d3arc run gets SIGINT and stops every role it started.
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGINT)
+    except OSError:
+        pass
+
+
+def _tail(path: Path, lines: int = TAIL_LINES) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return ""
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+        return get_worker().address
+    except (ImportError, ValueError):
+        return ""
+
+
+def run_mission(mission_id: str, folder: str, scenario_toml: str, *, flavour: str = "px4",
+                wall_limit_s: float = 900.0, keep_tlogs: bool = False, verbose: bool = False,
+                python: str | None = None) -> dict:
+    """Run one mission into ``folder`` and return its record (``status`` ``ok`` or ``failed``)."""
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = out / "scenario.toml"
+    scenario.write_text(scenario_toml, encoding="utf-8")
+    console = out / "run.log"
+    argv = [python or sys.executable, "-m", "launcher.cli", "run", "--scenario", str(scenario), "--out", str(out),
+            "--flavour", flavour, "--wall-limit", f"{wall_limit_s:g}", *(["-v"] if verbose else [])]
+    record = {"id": mission_id, "host": socket.gethostname(), "worker": _worker_name()}
+    running = out / RUNNING
+    t0 = time.monotonic()
+    try:
+        with open(console, "wb") as log:
+            # Its own session: the terminal's Ctrl-C goes to the runner, which stops the missions.
+            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                    preexec_fn=_die_with_parent, start_new_session=True,
+                                    env={**os.environ, "PYTHONUNBUFFERED": "1"})
+            running.write_text(json.dumps({"host": record["host"], "pid": proc.pid}), encoding="utf-8")
+            status = proc.wait()
+    except OSError as exc:
+        return {**record, "status": "failed", "error": f"could not start d3arc run: {exc}", "wall_s": 0.0}
+    finally:
+        running.unlink(missing_ok=True)
+    record["wall_s"] = time.monotonic() - t0
+    if status == INTERRUPTED:
+        return {**record, "status": "interrupted"}
+    if not keep_tlogs:
+        for tlog in out.glob("vehicle*.tlog"):
+            tlog.unlink(missing_ok=True)
+    summary_path = out / "summary.json"
+    if status == 0 and summary_path.is_file():
+        try:
+            summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            return {**record, "status": "failed", "error": f"unreadable summary.json: {exc}",
+                    "log_tail": _tail(console)}
+        return {**record, "status": "ok", "metrics": {k: summary.get(k) for k in METRICS},
+                "lost_robots": sorted(int(r) for r, v in summary.get("robots", {}).items() if v.get("lost"))}
+    reason = (f"d3arc run was killed by signal {signal.Signals(-status).name}" if status < 0
+              else f"d3arc run exited with status {status}")
+    if status == 0:
+        reason += " without a summary.json"
+    return {**record, "status": "failed", "error": reason, "log_tail": _tail(console)}
