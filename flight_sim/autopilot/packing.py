@@ -7,7 +7,7 @@ pymavlink builds a message object for every message it sends and packs it throug
 for the vehicle's telemetry streams (about 150 messages per simulated second per vehicle) that was a
 tenth of the physics thread. Here each message is packed straight from the class's struct layout,
 wire order, array lengths and CRC_EXTRA, with MAVLink 2's zero truncation, into the bytes pymavlink
-would send (tests/flight_sim/test_packing.py compares them). pymavlink still sends whatever this does
+would send (tests/flight_sim/autopilot/test_packing.py compares them). pymavlink still sends whatever this does
 not vouch for: text fields, signed links, MAVLink 1, a send callback. Everything else on the object
 is pymavlink's.
 """

@@ -2,7 +2,7 @@
 rotor commands, for every 5 ms physics frame of every vehicle.
 
 The same arithmetic as the plain-Python loops it replaced, in the same order and precision: when it
-replaced them, a three-vehicle flight with a collision (tests/flight_sim/test_world_sim.py's) and a
+replaced them, a three-vehicle flight with a collision (tests/flight_sim/test_sim.py's) and a
 whole mission (seed 2's mission.jsonl) came out the same to the last bit. ``_max`` and ``_min`` keep
 Python's ``max(a, b)`` / ``min(a, b)`` (the first argument wins a tie, so a signed zero comes out as
 Python gives it). The state a loop carries (the rate integrators, the last rates) lives in small

@@ -15,7 +15,7 @@ The world's arrays travel as two tuples: ``terrain_arrays`` (``Terrain.kernel_ar
 replaced in the same order and the same precision: when it replaced it, every scan, downward reading
 and ray of a 3000-origin sample came out the same to the last bit. The tests hold the composition to
 that (``lidar_scan`` against ``Terrain.raycast`` and ``Forest.sector_distances`` asked separately,
-tests/world/test_lidar_sectors.py) and the march to the exact surface (tests/world/test_terrain_march.py).
+tests/flight_sim/sensors/test_lidar_sectors.py) and the march to the exact surface (tests/flight_sim/world/test_terrain_march.py).
 
 In numpy each step of these loops cost a dozen array operations on a few hundred elements, which for
 the LiDAR (10 scans a second per vehicle) was almost all interpreter overhead. Compiled once per

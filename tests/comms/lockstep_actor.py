@@ -1,4 +1,4 @@
-"""One process of the three-process lockstep test (test_comms_lockstep.py): ``master``, ``uav`` or ``rc``.
+"""One process of the three-process lockstep test (test_lockstep.py): ``master``, ``uav`` or ``rc``.
 
     python lockstep_actor.py ROLE ZENOH_PORT UDP_PORT OUT_JSON SLOW
 

@@ -70,6 +70,7 @@ def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_
     flight and tells the RC why). The mission completes with robot 0, and the summary says why each
     was lost: robot 1 from how its process ended, robot 2 in its own words, as the RC heard them."""
     from pymavlink import mavutil
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
     from launcher.mission import MissionRun
     from d3arc.config import load
@@ -93,10 +94,10 @@ def test_a_killed_agent_is_reported_and_the_mission_completes_with_the_rest(tmp_
                     os.killpg(agent.process.pid, signal.SIGKILL)
                     killed["t"] = r["t"]
                 if r["type"] == "report" and r["robot"] == 2 and r["task_k"] >= 1 and not terminated:
-                    # MAV_CMD_DO_FLIGHTTERMINATION to vehicle 3 (robot 2) on its MAVLink port.
+                    # Flight termination to vehicle 3 (robot 2) on its MAVLink port.
                     gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{run.ports['listen'] + 2}",
                                                      source_system=255, source_component=190)
-                    gcs.mav.command_long_send(3, 1, 185, 0, 1, 0, 0, 0, 0, 0, 0)
+                    gcs.mav.command_long_send(3, 1, mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 0, 1, 0, 0, 0, 0, 0, 0)
                     gcs.close()
                     terminated["t"] = r["t"]
             time.sleep(0.1)

@@ -10,9 +10,16 @@ import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from d3arc.config import Config  # noqa: E402
 from flight_sim.sim import Ports, Simulation  # noqa: E402
+
+# PX4's custom modes (px4_custom_mode.h), which pymavlink's dialects do not name: main modes, and the
+# sub modes of AUTO and of POSCTL.
+PX4_POSCTL, PX4_AUTO, PX4_OFFBOARD = 3, 4, 6
+PX4_AUTO_LOITER, PX4_AUTO_MISSION = 3, 4
+PX4_POSCTL_ORBIT = 1
 
 
 @contextlib.contextmanager
@@ -70,13 +77,18 @@ class Client:
         self.mav.command_long_send(target, 1, cmd, 0, *p)
         return self.wait("COMMAND_ACK", timeout, lambda a: a.command == cmd).result
 
+    def set_mode(self, main_mode, sub_mode=0, timeout=5.0):
+        """DO_SET_MODE to a custom mode (PX4: main and sub mode); the COMMAND_ACK's result."""
+        return self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main_mode,
+                            sub_mode, timeout=timeout)
+
     def drain(self):
         while self.m.recv_match(blocking=False) is not None:
             pass
 
-    def upload_mission(self, items, mission_type: int = 0) -> int:
+    def upload_mission(self, items, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION) -> int:
         """Upload ``items`` (seq, frame, command, param1..4, x, y, z) as a ground station does; the
-        MISSION_ACK type (0: accepted)."""
+        MISSION_ACK type (a MAV_MISSION_RESULT: MAV_MISSION_ACCEPTED when it is taken)."""
         self.drain()
         self.mav.mission_count_send(1, 1, len(items), mission_type)
         for _ in items:

@@ -10,8 +10,8 @@ import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from .conftest import FlatWorld
-from .harness import Client, running_sim, wait_until
+from ..conftest import FlatWorld
+from ..harness import PX4_OFFBOARD, Client, running_sim, wait_until
 
 PORT = 25940
 
@@ -23,7 +23,12 @@ STEERING = {"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_POSITION_TARGET_LOCA
             "GIMBAL_MANAGER_SET_PITCHYAW", "SET_ATTITUDE_TARGET", "MANUAL_CONTROL", "RC_CHANNELS_OVERRIDE",
             "SET_HOME_POSITION", "SET_GPS_GLOBAL_ORIGIN", "PARAM_EXT_SET", "FILE_TRANSFER_PROTOCOL"}
 ALL_COMMANDS = False   # the handler-exception sweep flips it
-SAFE_COMMANDS = [511, 512, 510, 520, 1000, 1001, 205, 178, 4242, 0, 65535, 31000]
+SAFE_COMMANDS = [mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                 mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                 mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
+                 mavlink.MAV_CMD_DO_MOUNT_CONTROL, mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                 4242, 0, 65535,                      # no such commands
+                 mavlink.MAV_CMD_WAYPOINT_USER_1]
 FLOATS = [0.0, -0.0, 1.0, -1.0, math.nan, math.inf, -math.inf, 1e38, -1e38, 1e-38, 123.456]
 
 
@@ -66,8 +71,9 @@ def test_fuzz_flying_vehicle_still_flies_and_answers():
             v = sim.vehicles[0]
             wait_until(lambda: v.commander.gps_ok, 5, "gps")
             c.drain()
-            c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 6.0, 9)
-            assert c.command(400, 1) == 0 and c.command(22, *[math.nan] * 7) == 0
+            c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 6.0, mavlink.MAV_PARAM_TYPE_REAL32)
+            assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+            assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == mavlink.MAV_RESULT_ACCEPTED
             wait_until(lambda: v.commander.mode == "HOLD" and v.position()[2] > 5.0, 20, "takeoff")
             time.sleep(0.5)
             hold = v.position()
@@ -113,7 +119,8 @@ def test_fuzz_flying_vehicle_still_flies_and_answers():
             c.drain()
             c.mav.param_request_read_send(1, 1, b"MIS_TAKEOFF_ALT", -1)
             assert c.wait("PARAM_VALUE", 5, lambda m: m.param_id == "MIS_TAKEOFF_ALT").param_value == 6.0
-            assert c.command(511, 30, 50000) == 0
+            attitude = mavlink.MAVLINK_MSG_ID_ATTITUDE
+            assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, attitude, 50000) == mavlink.MAV_RESULT_ACCEPTED
         finally:
             c.close()
 
@@ -125,30 +132,36 @@ def test_nan_inf_and_out_of_range_setpoints():
             c.wait("HEARTBEAT", 5)
             v = sim.vehicles[0]
             wait_until(lambda: v.commander.gps_ok, 5, "gps")
-            assert c.command(400, 1) == 0 and c.command(22, *[math.nan] * 7) == 0
+            assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+            assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == mavlink.MAV_RESULT_ACCEPTED
             wait_until(lambda: v.commander.mode == "HOLD" and v.position()[2] > 2.0, 20, "takeoff")
             n0, e0, _ = v.world_to_local(*v.position())
-            c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, n0, e0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0)
-            assert c.command(176, 1, 6, 0) == 0
+            ned = mavlink.MAV_FRAME_LOCAL_NED
+            c.mav.set_position_target_local_ned_send(0, 1, 1, ned, 2552, n0, e0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0)
+            assert c.set_mode(PX4_OFFBOARD) == mavlink.MAV_RESULT_ACCEPTED
             before = v.navigator.offboard.copy()
             for bad in ([math.inf, 0, -5], [math.nan, math.nan, math.nan], [0, -math.inf, -5]):
-                c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, *bad, 0, 0, 0, 0, 0, 0, 0, 0)
+                c.mav.set_position_target_local_ned_send(0, 1, 1, ned, 2552, *bad, 0, 0, 0, 0, 0, 0, 0, 0)
             time.sleep(0.3)
             assert repr(v.navigator.offboard) == repr(before)          # ignored, not applied
             # far outside the world: clamped inside the fence
-            c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, 1e9, -1e9, -1e9, 0, 0, 0, 0, 0, 0, 0, 0)
+            c.mav.set_position_target_local_ned_send(0, 1, 1, ned, 2552, 1e9, -1e9, -1e9, 0, 0, 0, 0, 0, 0, 0, 0)
             time.sleep(0.3)
             sp = v.navigator.offboard
             assert 0 < sp.e < 530 and 0 < sp.n < 530 and -sp.d < 165
             # wrong target system: ignored
-            c.mav.command_long_send(7, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0)
+            arm_disarm = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+            c.mav.command_long_send(7, 1, arm_disarm, 0, 0, 21196, 0, 0, 0, 0, 0)   # a forced disarm (21196: force)
             time.sleep(0.3)
             assert v.commander.armed
             # NaN/Inf in commands
-            assert c.command(400, math.nan) == 2
-            assert c.command(511, math.inf, 1000) == 2
-            assert c.command(1000, math.inf, 0, math.nan, math.nan, 0, 0, 1) == 2
-            assert c.command(192, -1, 1, 0, 0, 91.0, 8.5, 500) == 2
+            denied = mavlink.MAV_RESULT_DENIED
+            assert c.command(arm_disarm, math.nan) == denied
+            assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, math.inf, 1000) == denied
+            pitchyaw = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+            assert c.command(pitchyaw, math.inf, 0, math.nan, math.nan, 0, 0, 1) == denied
+            assert c.command(mavlink.MAV_CMD_DO_REPOSITION, -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0,
+                             91.0, 8.5, 500) == denied                       # latitude 91
             assert not v.commander.crashed and v.commander.armed
         finally:
             c.close()

@@ -47,6 +47,6 @@ def test_what_does_not_check_out_is_left_to_pymavlink():
         mavlink.MAVLink(None).decode(bad)
     assert decoder.fields(bytes(buf[:-3]), start, end, msgid) is None    # cut short
     signed = bytearray(buf)
-    signed[2] |= 0x01                                 # MAVLINK_IFLAG_SIGNED
+    signed[2] |= mavlink.MAVLINK_IFLAG_SIGNED
     assert decoder.fields(bytes(signed), start, end, msgid) is None
     assert decoder.fields(bytes(buf), start, end, 999999) is None          # not in the dialect

@@ -6,20 +6,23 @@ from __future__ import annotations
 
 import math
 
-from .conftest import FlatWorld
-from .harness import Client, running_sim, streaming, wait_until
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ..conftest import FlatWorld
+from ..harness import Client, running_sim, streaming, wait_until
 
 PORT = 26140
-GUIDED, LOITER, RTL, LAND = 4, 5, 6, 9
 
 
 def _guided_takeoff(c, v, alt: float) -> None:
     """GUIDED, arm, NAV_TAKEOFF with the altitude in param7: how ArduPilot Copter is taken off."""
     c.drain()
-    c.mav.set_mode_send(1, 1, GUIDED)
-    assert c.wait("COMMAND_ACK", 3, lambda a: a.command == 11).result == 0
-    assert c.command(400, 1) == 0
-    assert c.command(22, 0, 0, 0, 0, 0, 0, alt) == 0
+    c.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mavlink.COPTER_MODE_GUIDED)
+    # ArduPilot acks SET_MODE with the message's id for the command
+    ack = c.wait("COMMAND_ACK", 3, lambda a: a.command == mavlink.MAVLINK_MSG_ID_SET_MODE)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+    assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt) == mavlink.MAV_RESULT_ACCEPTED
     wait_until(lambda: v.position()[2] - v.home[2] > alt - 0.5, 20, "guided takeoff")
 
 
@@ -29,10 +32,11 @@ def test_ardupilot_guided_flight():
         try:
             v = sim.vehicles[0]
             hb = c.wait("HEARTBEAT", 5)
-            assert hb.autopilot == 3 and hb.type == 2 and hb.custom_mode == LOITER
+            assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.type == mavlink.MAV_TYPE_QUADROTOR
+            assert hb.custom_mode == mavlink.COPTER_MODE_LOITER
             # nothing but heartbeats until streams are asked for
             assert c.m.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=1.0) is None
-            c.mav.request_data_stream_send(1, 1, 0, 4, 1)
+            c.mav.request_data_stream_send(1, 1, mavlink.MAV_DATA_STREAM_ALL, 4, 1)
             c.wait("GLOBAL_POSITION_INT", 5)
             # parameters: cast, not bytewise
             c.drain()
@@ -40,25 +44,28 @@ def test_ardupilot_guided_flight():
             assert c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "DISARM_DELAY").param_value == 10.0
             wait_until(lambda: v.commander.gps_ok, 5, "gps")
             # takeoff outside GUIDED / disarmed: refused as ArduPilot does
-            assert c.command(22, 0, 0, 0, 0, 0, 0, 8.0) == 4
+            assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 8.0) == mavlink.MAV_RESULT_FAILED
             _guided_takeoff(c, v, 8.0)
             assert v.commander.mode == "GUIDED"
             # position target, ArduPilot's position-only mask 3576, once (no stream rule in GUIDED)
             n0, e0, _ = v.world_to_local(*v.home)
-            c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 3576, n0 + 10, e0 - 5, -8.0, 0, 0, 0, 0, 0, 0, 0, 0)
+            c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 3576, n0 + 10, e0 - 5, -8.0,
+                                                     0, 0, 0, 0, 0, 0, 0, 0)
             wait_until(lambda: math.dist(v.world_to_local(*v.position())[:2], (n0 + 10, e0 - 5)) < 0.5, 20, "goto")
             # velocity mask 3527 for a second: moves east
             x0 = v.position()[0]
-            with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 3527, 0, 0, 0, 0.0, 2.0, 0.0,
-                                                                            0, 0, 0, 0, 0)):
+            with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 3527,
+                                                                            0, 0, 0, 0.0, 2.0, 0.0, 0, 0, 0, 0, 0)):
                 wait_until(lambda: v.position()[0] - x0 > 3.0, 10, "velocity")
             # LAND: lands and disarms on touchdown
             c.drain()
-            c.mav.command_long_send(1, 1, 176, 0, 1, LAND, 0, 0, 0, 0, 0)
-            assert c.wait("COMMAND_ACK", 3, lambda a: a.command == 176).result == 0
+            set_mode = mavlink.MAV_CMD_DO_SET_MODE
+            c.mav.command_long_send(1, 1, set_mode, 0, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                    mavlink.COPTER_MODE_LAND, 0, 0, 0, 0, 0)
+            assert c.wait("COMMAND_ACK", 3, lambda a: a.command == set_mode).result == mavlink.MAV_RESULT_ACCEPTED
             wait_until(lambda: not v.commander.armed, 40, "land and disarm")
             hb = c.wait("HEARTBEAT", 3, fresh=True)
-            assert hb.custom_mode == LAND and not hb.base_mode & 128
+            assert hb.custom_mode == mavlink.COPTER_MODE_LAND and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         finally:
             c.close()
 
@@ -71,24 +78,26 @@ def test_ardupilot_reports_only_the_nav_items_it_reaches():
         try:
             v = sim.vehicles[0]
             c.wait("HEARTBEAT", 5)
-            c.mav.request_data_stream_send(1, 1, 0, 4, 1)
+            c.mav.request_data_stream_send(1, 1, mavlink.MAV_DATA_STREAM_ALL, 4, 1)
             wait_until(lambda: v.commander.gps_ok, 5, "gps")
             _guided_takeoff(c, v, 6.0)
             hx, hy, _ = v.home
             lat1, lon1, _ = v.geo.to_geodetic(hx + 10, hy, 0)
             lat2, lon2, _ = v.geo.to_geodetic(hx + 10, hy + 10, 0)
-            items = [(0, 3, 16, 0.0, 2.0, 0.0, math.nan, int(lat1 * 1e7), int(lon1 * 1e7), 6.0),
-                     (1, 2, 178, 1.0, 4.0, -1.0, 0.0, 0, 0, math.nan),
-                     (2, 3, 16, 0.0, 2.0, 0.0, math.nan, int(lat2 * 1e7), int(lon2 * 1e7), 6.0)]
-            assert c.upload_mission(items) == 0
+            frame, wp = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_CMD_NAV_WAYPOINT
+            mission = mavlink.MAV_FRAME_MISSION
+            items = [(0, frame, wp, 0.0, 2.0, 0.0, math.nan, int(lat1 * 1e7), int(lon1 * 1e7), 6.0),
+                     (1, mission, mavlink.MAV_CMD_DO_CHANGE_SPEED, 1.0, 4.0, -1.0, 0.0, 0, 0, math.nan),
+                     (2, frame, wp, 0.0, 2.0, 0.0, math.nan, int(lat2 * 1e7), int(lon2 * 1e7), 6.0)]
+            assert c.upload_mission(items) == mavlink.MAV_MISSION_ACCEPTED
             c.drain()
-            c.mav.set_mode_send(1, 1, 3)    # AUTO
+            c.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mavlink.COPTER_MODE_AUTO)
             reached = []
             while 2 not in reached:
                 reached.append(c.wait("MISSION_ITEM_REACHED", 40).seq)
             assert reached == [0, 2]
-            c.wait("MISSION_CURRENT", 5, lambda m: m.mission_state == 5)
-            assert c.command(34, 10.0, 2.0) == 3     # DO_ORBIT is PX4's: unsupported here
+            c.wait("MISSION_CURRENT", 5, lambda m: m.mission_state == mavlink.MISSION_STATE_COMPLETE)
+            assert c.command(mavlink.MAV_CMD_DO_ORBIT, 10.0, 2.0) == mavlink.MAV_RESULT_UNSUPPORTED   # PX4's only
         finally:
             c.close()
 
@@ -108,21 +117,25 @@ def test_ardupilot_guided_waypoint_and_reposition_fly_there():
 
             def guided_item():
                 c.drain()
-                c.mav.mission_item_int_send(1, 1, 0, 3, 16, 2, 0, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 9.0, 0)
+                c.mav.mission_item_int_send(1, 1, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                            mavlink.MAV_CMD_NAV_WAYPOINT, 2, 0, 0, 0, 0, 0, int(lat * 1e7),
+                                            int(lon * 1e7), 9.0, mavlink.MAV_MISSION_TYPE_MISSION)
                 return c.wait("MISSION_ACK", 3).type
 
-            assert guided_item() == 1            # in LOITER: ERROR
+            assert guided_item() == mavlink.MAV_MISSION_ERROR            # in LOITER
             _guided_takeoff(c, v, 6.0)
-            assert guided_item() == 0
+            assert guided_item() == mavlink.MAV_MISSION_ACCEPTED
             wait_until(lambda: math.dist(v.position(), (hx + 12, hy - 8, hz + 9.0)) < 0.7, 30, "guided waypoint")
             assert v.mission.items(0) == []     # not a mission upload
             # DO_REPOSITION outside GUIDED: DENIED without the change-mode flag, flown in GUIDED with it
             c.drain()
-            c.mav.set_mode_send(1, 1, LOITER)
+            c.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mavlink.COPTER_MODE_LOITER)
             wait_until(lambda: v.commander.mode == "HOLD", 5, "LOITER")
             lat2, lon2, _ = v.geo.to_geodetic(hx, hy, 0)
-            assert c.command(192, -1, 0, 0, 0, lat2, lon2, v.geo.alt0_m + hz + 7.0) == 2
-            assert c.command(192, -1, 1, 0, 0, lat2, lon2, v.geo.alt0_m + hz + 7.0) == 0
+            reposition, change_mode = mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+            alt = v.geo.alt0_m + hz + 7.0
+            assert c.command(reposition, -1, 0, 0, 0, lat2, lon2, alt) == mavlink.MAV_RESULT_DENIED
+            assert c.command(reposition, -1, change_mode, 0, 0, lat2, lon2, alt) == mavlink.MAV_RESULT_ACCEPTED
             assert v.commander.mode == "GUIDED"
             wait_until(lambda: math.dist(v.position(), (hx, hy, hz + 7.0)) < 0.7, 30, "reposition")
         finally:

@@ -46,17 +46,18 @@ def test_the_bytes_pymavlink_sends(cls):
 
 def test_text_signing_and_mavlink1_go_through_pymavlink():
     ref_out, ref, fast_out, fast = _pair()
-    fast.statustext_send(6, b"Takeoff complete")
-    ref.statustext_send(6, b"Takeoff complete")
+    fast.statustext_send(mavlink.MAV_SEVERITY_INFO, b"Takeoff complete")
+    ref.statustext_send(mavlink.MAV_SEVERITY_INFO, b"Takeoff complete")
     assert "statustext_send" not in vars(fast) and fast_out.out == ref_out.out
-    fast.heartbeat_send(2, 12, 0, 0, 3, force_mavlink1=True)
-    ref.heartbeat_send(2, 12, 0, 0, 3, force_mavlink1=True)
-    assert fast_out.out == ref_out.out and fast_out.out[-1][0] == 0xFE
+    heartbeat = (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, mavlink.MAV_STATE_STANDBY)
+    fast.heartbeat_send(*heartbeat, force_mavlink1=True)
+    ref.heartbeat_send(*heartbeat, force_mavlink1=True)
+    assert fast_out.out == ref_out.out and fast_out.out[-1][0] == mavlink.PROTOCOL_MARKER_V1
     for m in (ref, fast):
         m.signing.secret_key = bytes(32)
         m.signing.sign_outgoing = True
         m.signing.timestamp = 1000
         m.attitude_send(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
-    assert fast_out.out == ref_out.out and fast_out.out[-1][2] & 0x01    # signed, by pymavlink
+    assert fast_out.out == ref_out.out and fast_out.out[-1][2] & mavlink.MAVLINK_IFLAG_SIGNED   # by pymavlink
     with pytest.raises(TypeError):
         fast.attitude_send(1, 0.1)                     # the missing arguments are named, as pymavlink would

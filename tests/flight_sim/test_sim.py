@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from d3arc.config import Config
 from d3arc.geo import GeoFrame
@@ -51,7 +52,7 @@ def take_off_all(sim, altitude_m: float) -> None:
     sim.step_until(1.5)
     for v in sim.vehicles:
         v.params.set("MIS_TAKEOFF_ALT", altitude_m)
-        assert v.commander.arm(sim.t, False) == 0
+        assert v.commander.arm(sim.t, False) == mavlink.MAV_RESULT_ACCEPTED
         v.commander.set_mode(F.TAKEOFF, sim.t)
 
 
@@ -80,7 +81,7 @@ def test_the_downward_sensor_reads_the_ground_below_and_a_tree_top():
         v = sim.vehicles[0]
         sim.step_until(1.5)
         v.params.set("MIS_TAKEOFF_ALT", 6.0)
-        assert v.commander.arm(sim.t, False) == 0
+        assert v.commander.arm(sim.t, False) == mavlink.MAV_RESULT_ACCEPTED
         v.commander.set_mode(F.TAKEOFF, sim.t)
         sim.step_until(12.0)
         # From the sensor (at the body's centre) straight down to the flat ground.

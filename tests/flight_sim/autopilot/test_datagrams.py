@@ -14,7 +14,7 @@ from d3arc.config import Config  # noqa: E402
 from flight_sim.autopilot.links import LOOPBACK, MAX_DATAGRAM, UdpLink  # noqa: E402
 from flight_sim.sim import Ports, Simulation  # noqa: E402
 
-from .conftest import FlatWorld  # noqa: E402
+from ..conftest import FlatWorld  # noqa: E402
 
 PORT = 27740
 

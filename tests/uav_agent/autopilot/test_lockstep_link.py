@@ -6,7 +6,12 @@ import socket
 import time
 
 import pytest
-from pymavlink.dialects.v20 import common as mavlink2
+from pymavlink.dialects.v20 import common as mavlink
+
+# HEARTBEAT fields (type, autopilot, base_mode, custom_mode, system_status): a PX4 quadrotor's, MAVSDK's own.
+VEHICLE_HEARTBEAT = (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, mavlink.MAV_STATE_ACTIVE)
+MAVSDK_HEARTBEAT = (mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
+HEARTBEAT, LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 
 
 def test_every_agent_ticks_on_one_grid():
@@ -45,10 +50,10 @@ def test_transport_counts_what_it_hands_to_mavsdk_and_says_when_the_socket_is_em
     transport = UdpRawTransport(sink, "127.0.0.1", port)
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         step = b"".join(mav.local_position_ned_encode(100 * k, 0, 0, 0, 0, 0, 0).pack(mav) for k in range(3))
         for _ in range(4):
-            vehicle.sendto(step + mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav), ("127.0.0.1", port))
+            vehicle.sendto(step + mav.heartbeat_encode(*VEHICLE_HEARTBEAT).pack(mav), ("127.0.0.1", port))
         # Loopback delivers within sendto: the datagrams are waiting, or being handed over, now.
         assert transport.input_pending()
         deadline = time.monotonic() + 5.0
@@ -56,7 +61,7 @@ def test_transport_counts_what_it_hands_to_mavsdk_and_says_when_the_socket_is_em
             time.sleep(0.001)
         assert not transport.input_pending()
         assert len(sink.passed) == 4
-        assert transport.received[(1, 32)] == 12 and transport.received[(1, 0)] == 4
+        assert transport.received[(1, LOCAL_POSITION_NED)] == 12 and transport.received[(1, HEARTBEAT)] == 4
     finally:
         vehicle.close()
         transport.close()
@@ -75,19 +80,20 @@ def test_transport_numbers_the_links_packets_and_mavsdks_in_one_sequence():
     vehicle.bind(("127.0.0.1", 0))
     vehicle.settimeout(2.0)
     try:
-        vehicle.sendto(mavlink2.MAVLink(None, 1, 1).heartbeat_encode(2, 12, 0, 0, 4).pack(mavlink2.MAVLink(None, 1, 1)),
+        mav = mavlink.MAVLink(None, 1, 1)
+        vehicle.sendto(mav.heartbeat_encode(*VEHICLE_HEARTBEAT).pack(mav),
                        ("127.0.0.1", port))       # the vehicle speaks first: now the transport knows its peer
         deadline = time.monotonic() + 5.0
         while transport.peer is None and time.monotonic() < deadline:
             time.sleep(0.001)
-        link_side = mavlink2.MAVLink(None, srcSystem=245, srcComponent=190)
-        mavsdk_side = mavlink2.MAVLink(None, srcSystem=245, srcComponent=190)
+        link_side = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+        mavsdk_side = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
         for _ in range(130):
             mavsdk_side.seq = 77            # MAVSDK's own counter, unrelated to the link's
-            transport._outgoing(mavsdk_side.heartbeat_encode(18, 8, 0, 0, 4).pack(mavsdk_side))
+            transport._outgoing(mavsdk_side.heartbeat_encode(*MAVSDK_HEARTBEAT).pack(mavsdk_side))
             transport.send_packed(link_side.set_position_target_local_ned_encode(
-                0, 1, 1, 1, 2552, 1.0, 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0.5, 0).pack(link_side))
-        parser = mavlink2.MAVLink(None)
+                0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 2552, 1.0, 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0.5, 0).pack(link_side))
+        parser = mavlink.MAVLink(None)
         got = []
         while len(got) < 260:
             got += [m for m in parser.parse_buffer(vehicle.recv(65535)) or []]
@@ -124,12 +130,13 @@ def test_transport_decodes_what_the_link_listens_to_and_drops_a_corrupt_frame_wi
     port = _free_udp_port()
     transport = UdpRawTransport(sink, "127.0.0.1", port)
     got: list = []
-    transport.listen({32, 330}, got.extend)
+    transport.listen({LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE}, got.extend)
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        mav = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+        mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
         position = mav.local_position_ned_encode(1200, 1.5, -2.25, -40.0, 0.1, 0.0, -0.5).pack(mav)
-        obstacles = mav.obstacle_distance_encode(1200, 0, [150] * 72, 0, 20, 3000, 5.0, 0.0, 12).pack(mav)
+        obstacles = mav.obstacle_distance_encode(1200, mavlink.MAV_DISTANCE_SENSOR_LASER, [150] * 72, 0, 20, 3000, 5.0,
+                                                 0.0, mavlink.MAV_FRAME_BODY_FRD).pack(mav)
         attitude = mav.attitude_encode(1200, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0).pack(mav)
         corrupt = bytearray(mav.local_position_ned_encode(1300, 9.0, 9.0, 9.0, 0, 0, 0).pack(mav))
         corrupt[-1] ^= 0xFF                                  # a checksum byte: the frame fails its CRC
@@ -138,12 +145,14 @@ def test_transport_decodes_what_the_link_listens_to_and_drops_a_corrupt_frame_wi
         assert transport.wait_input(lambda: len(sink.passed) == 2 and not transport.input_pending(), 5.0)
         # Only the ids listened to, in order, with pymavlink's field names and values.
         assert [(name, sysid, compid, msgid) for name, sysid, compid, msgid, _ in got] == [
-            ("LOCAL_POSITION_NED", 3, 1, 32), ("OBSTACLE_DISTANCE", 3, 1, 330), (None, 3, 0, 32)]
+            ("LOCAL_POSITION_NED", 3, 1, LOCAL_POSITION_NED),
+            ("OBSTACLE_DISTANCE", 3, 1, mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE), (None, 3, 0, LOCAL_POSITION_NED)]
         fields = got[0][4]
         assert (fields["time_boot_ms"], fields["x"], fields["y"], fields["z"]) == (1200, 1.5, -2.25, -40.0)
-        assert got[1][4]["distances"] == [150] * 72 and got[1][4]["frame"] == 12
+        assert got[1][4]["distances"] == [150] * 72 and got[1][4]["frame"] == mavlink.MAV_FRAME_BODY_FRD
         assert got[2][4] is None
-        assert any("dropped" in r.getMessage() and "message 32" in r.getMessage() for r in caplog.records)
+        assert any("dropped" in r.getMessage() and f"message {LOCAL_POSITION_NED}" in r.getMessage()
+                   for r in caplog.records)
         # MAVSDK still got every datagram, whole.
         assert sink.passed == [position + attitude + obstacles, bytes(corrupt)]
     finally:
@@ -158,19 +167,19 @@ def test_transport_withholds_from_mavsdk_the_telemetry_only_the_link_reads():
     port = _free_udp_port()
     transport = UdpRawTransport(sink, "127.0.0.1", port)
     got: list = []
-    transport.listen({0, 32}, got.extend, withhold_ids={32})
+    transport.listen({HEARTBEAT, LOCAL_POSITION_NED}, got.extend, withhold_ids={LOCAL_POSITION_NED})
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         position = mav.local_position_ned_encode(100, 1.0, 2.0, -3.0, 0, 0, 0).pack(mav)
-        heartbeat = mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav)
+        heartbeat = mav.heartbeat_encode(*VEHICLE_HEARTBEAT).pack(mav)
         vehicle.sendto(position + heartbeat, ("127.0.0.1", port))
         vehicle.sendto(position, ("127.0.0.1", port))
         assert transport.wait_input(lambda: len(got) == 3 and not transport.input_pending(), 5.0)
         # The link hears all of it; MAVSDK only the heartbeat (a datagram of withheld frames only is not passed).
         assert [name for name, *_ in got] == ["LOCAL_POSITION_NED", "HEARTBEAT", "LOCAL_POSITION_NED"]
         assert sink.passed == [heartbeat]
-        assert transport.received[(1, 32)] == 2 and transport.received[(1, 0)] == 1
+        assert transport.received[(1, LOCAL_POSITION_NED)] == 2 and transport.received[(1, HEARTBEAT)] == 1
     finally:
         vehicle.close()
         transport.close()
@@ -213,7 +222,7 @@ def test_state_waits_wake_on_the_message_that_changes_the_state():
         waiter = asyncio.ensure_future(link.until_state(lambda: link.armed, 5.0, "armed"))
         await asyncio.sleep(0)
         assert not waiter.done()
-        link._dispatch("HEARTBEAT", 1, 1, '{"autopilot": 12, "base_mode": 128, "custom_mode": 0}')
+        _armed_heartbeat(link)
         for _ in range(8):
             await asyncio.sleep(0)
         return waiter.done()
@@ -225,6 +234,11 @@ def test_state_waits_wake_on_the_message_that_changes_the_state():
     from uav_agent.autopilot import AutopilotTimeout
     with pytest.raises(AutopilotTimeout, match="never armed"):
         asyncio.run(never())
+
+
+def _armed_heartbeat(link) -> None:
+    link._dispatch("HEARTBEAT", 1, 1, f'{{"autopilot": {mavlink.MAV_AUTOPILOT_PX4}, '
+                                      f'"base_mode": {mavlink.MAV_MODE_FLAG_SAFETY_ARMED}, "custom_mode": 0}}')
 
 
 def _attitude(link, stamp_ms: int) -> None:
@@ -245,7 +259,6 @@ def test_a_command_is_repeated_on_the_vehicles_clock_not_the_wall_clock():
     """A lockstep vehicle answers only as it steps; however long this machine takes for a step, the
     command goes out once until the vehicle's own clock has run a second without an answer (MAVSDK's
     sender repeated it after 0.5 s of the wall clock: a second NAV_TAKEOFF in a loaded run)."""
-    from pymavlink.dialects.v20.common import MAV_CMD_NAV_TAKEOFF
     from uav_agent.autopilot.requests import RETRY_VEHICLE_MS
 
     async def scenario():
@@ -253,40 +266,40 @@ def test_a_command_is_repeated_on_the_vehicles_clock_not_the_wall_clock():
         sent = []
         link.send_message = lambda name, fields: sent.append((name, fields))
         _attitude(link, 5000)
-        call = asyncio.ensure_future(link.command_long(MAV_CMD_NAV_TAKEOFF, *([float("nan")] * 7)))
+        call = asyncio.ensure_future(link.command_long(mavlink.MAV_CMD_NAV_TAKEOFF, *([float("nan")] * 7)))
         await _turns()
         assert [f["confirmation"] for _, f in sent] == [0] and sent[0][1]["param7"] is None
         await asyncio.sleep(0.7)                       # the wall clock runs, the vehicle's does not
         _attitude(link, 5000 + RETRY_VEHICLE_MS - 1)
-        _ack(link, MAV_CMD_NAV_TAKEOFF, 0, target_system=200)   # another ground station's answer
+        # another ground station's answer
+        _ack(link, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_RESULT_ACCEPTED, target_system=200)
         await _turns()
         assert len(sent) == 1 and not call.done()
         _attitude(link, 5000 + RETRY_VEHICLE_MS)      # a whole second of the vehicle's clock: lost
         await _turns()
         assert [f["confirmation"] for _, f in sent] == [0, 1]
-        _ack(link, MAV_CMD_NAV_TAKEOFF, 0)
+        _ack(link, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_RESULT_ACCEPTED)
         result = await asyncio.wait_for(call, 2.0)
         return result, link.requests_unanswered()
 
-    assert asyncio.run(scenario()) == (0, False)
+    assert asyncio.run(scenario()) == (mavlink.MAV_RESULT_ACCEPTED, False)
 
 
 def test_a_command_in_progress_is_not_repeated_and_its_final_answer_counts():
     from uav_agent.autopilot import AutopilotError
-    from pymavlink.dialects.v20.common import MAV_CMD_COMPONENT_ARM_DISARM
 
     async def scenario():
         link = _offline_link()
         sent = []
         link.send_message = lambda name, fields: sent.append(fields)
         _attitude(link, 0)
-        call = asyncio.ensure_future(link.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+        call = asyncio.ensure_future(link.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
         await _turns()
-        _ack(link, MAV_CMD_COMPONENT_ARM_DISARM, 5)   # IN_PROGRESS
+        _ack(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_IN_PROGRESS)
         _attitude(link, 3000)
         await _turns()
         assert len(sent) == 1 and not call.done()
-        _ack(link, MAV_CMD_COMPONENT_ARM_DISARM, 1)   # TEMPORARILY_REJECTED, final
+        _ack(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)   # final
         await asyncio.wait_for(call, 2.0)
 
     with pytest.raises(AutopilotError, match="TEMPORARILY_REJECTED"):
@@ -313,8 +326,6 @@ def test_a_wait_for_the_vehicle_says_so_while_it_waits_and_answers_are_counted()
     """``Vehicle.call`` lets mission time pass at once for a call that waits on the vehicle (rather
     than holding every clock for a wall-clock grace first), and after a step waits for the call to
     take in an answer only when the step carried one: both rest on these two counts."""
-    from pymavlink.dialects.v20.common import MAV_CMD_COMPONENT_ARM_DISARM
-
     async def scenario():
         link = _offline_link()
         link.send_message = lambda name, fields: None
@@ -326,14 +337,14 @@ def test_a_wait_for_the_vehicle_says_so_while_it_waits_and_answers_are_counted()
         await _turns()
         waiting = link.waiting_for_vehicle(before)
         since_then = link.waiting_for_vehicle(link.vehicle_waits_started)   # a wait begun earlier: not ours
-        link._dispatch("HEARTBEAT", 1, 1, '{"autopilot": 12, "base_mode": 128, "custom_mode": 0}')
+        _armed_heartbeat(link)
         await asyncio.wait_for(waiter, 2.0)
         after = link.waiting_for_vehicle(before)
         heard = link.answers_heard()
         _attitude(link, 0)
-        call = asyncio.ensure_future(link.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+        call = asyncio.ensure_future(link.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
         await _turns()
-        _ack(link, MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        _ack(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_ACCEPTED)
         await asyncio.wait_for(call, 2.0)
         return waiting, since_then, after, link.answers_heard() - heard
 
@@ -372,8 +383,8 @@ def test_one_heartbeat_brings_the_link_up_when_the_system_id_is_known():
     port = _free_udp_port()
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     vehicle.settimeout(0.1)
-    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    parser = mavlink2.MAVLink(None)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    parser = mavlink.MAVLink(None)
     parser.robust_parsing = True
     done = threading.Event()
 
@@ -387,8 +398,9 @@ def test_one_heartbeat_brings_the_link_up_when_the_system_id_is_known():
                 return
             for msg in parser.parse_buffer(data) or ():
                 if msg.get_type() == "COMMAND_LONG":
-                    vehicle.sendto(mav.command_ack_encode(msg.command, 0, 0, 0, msg.get_srcSystem(),
-                                                          msg.get_srcComponent()).pack(mav), peer)
+                    ack = mav.command_ack_encode(msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(),
+                                                 msg.get_srcComponent())
+                    vehicle.sendto(ack.pack(mav), peer)
 
     link = open_link("px4", f"udpin://127.0.0.1:{port}", system_id=1, connect_timeout_s=3.0)
     runner = LinkRunner()
@@ -399,7 +411,7 @@ def test_one_heartbeat_brings_the_link_up_when_the_system_id_is_known():
         deadline = time.monotonic() + 5.0
         while link._transport is None and time.monotonic() < deadline:   # its socket is bound
             time.sleep(0.01)
-        vehicle.sendto(mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav), ("127.0.0.1", port))   # the only one
+        vehicle.sendto(mav.heartbeat_encode(*VEHICLE_HEARTBEAT).pack(mav), ("127.0.0.1", port))   # the only one
         connecting.result(10.0)
         assert link.sysid == 1
     finally:

@@ -7,9 +7,11 @@ import math
 import struct
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from .conftest import FlatWorld
-from .harness import Client, running_sim, streaming, wait_until
+from ..conftest import FlatWorld
+from ..harness import (PX4_AUTO, PX4_AUTO_LOITER, PX4_AUTO_MISSION, PX4_OFFBOARD, PX4_POSCTL, PX4_POSCTL_ORBIT,
+                       Client, running_sim, streaming, wait_until)
 
 PORT = 25540
 
@@ -29,22 +31,36 @@ def _airborne(sim, c, alt=5.0):
     v = sim.vehicles[0]
     wait_until(lambda: v.commander.gps_ok, 5, "gps")
     c.drain()
-    c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", alt, 9)
+    c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", alt, mavlink.MAV_PARAM_TYPE_REAL32)
     c.wait("PARAM_VALUE", 5, lambda m: m.param_id == "MIS_TAKEOFF_ALT")
-    assert c.command(400, 1) == 0
-    assert c.command(22, *[math.nan] * 7) == 0
+    assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+    assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == mavlink.MAV_RESULT_ACCEPTED
     wait_until(lambda: v.commander.mode == "HOLD" and v.position()[2] - v.home[2] > alt - 0.7, 20, "takeoff")
     return v
+
+
+def _offboard_here(c, v, yaw: float = 0.0) -> None:
+    """A few position setpoints where the vehicle is (OFFBOARD wants a setpoint stream first), then OFFBOARD."""
+    n, e, d = v.world_to_local(*v.position())
+    for _ in range(5):
+        c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 2552, n, e, d,
+                                                 0, 0, 0, 0, 0, 0, yaw, 0)
+    assert c.set_mode(PX4_OFFBOARD) == mavlink.MAV_RESULT_ACCEPTED
 
 
 def test_heartbeat_identity_and_unique_uid(px4):
     sim, c = px4
     hb = c.wait("HEARTBEAT", 3, lambda m: m.get_srcSystem() == 1)
-    assert (hb.type, hb.autopilot, hb.base_mode & 1) == (2, 12, 1)
-    assert hb.custom_mode == (4 << 16) | (3 << 24)        # AUTO.LOITER (Hold)
-    c.mav.command_long_send(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)
+    assert (hb.type, hb.autopilot) == (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4)
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert hb.custom_mode == (PX4_AUTO << 16) | (PX4_AUTO_LOITER << 24)        # AUTO.LOITER (Hold)
+    c.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                            0, 0, 0, 0, 0, 0)
     av1 = c.wait("AUTOPILOT_VERSION", 3)
-    assert av1.capabilities & (4 | 8 | 16 | 128 | 8192) == 4 | 8 | 16 | 128 | 8192
+    caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+    assert av1.capabilities & caps == caps
     uids = {ep.uid for ep in sim.endpoints}
     assert len(uids) == 2 and av1.uid in uids
 
@@ -62,14 +78,15 @@ def test_full_parameter_list_and_bytewise_ints(px4):
     by_name = {m.param_id: m for m in got.values()}
     assert "MIS_TAKEOFF_ALT" in by_name and "SYS_AUTOSTART" in by_name
     sa = by_name["SYS_AUTOSTART"]
-    assert sa.param_type == 6 and struct.unpack("<i", struct.pack("<f", sa.param_value))[0] == 4001
+    assert sa.param_type == mavlink.MAV_PARAM_TYPE_INT32
+    assert struct.unpack("<i", struct.pack("<f", sa.param_value))[0] == 4001
     # set an INT32 bytewise, read it back
     c.drain()
-    c.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", 7.5, 9)
+    c.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", 7.5, mavlink.MAV_PARAM_TYPE_REAL32)
     c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "COM_DISARM_PRFLT")
     wire = struct.unpack("<f", struct.pack("<i", 3))[0]
     c.drain()
-    c.mav.param_set_send(1, 1, b"GF_ACTION", wire, 6)
+    c.mav.param_set_send(1, 1, b"GF_ACTION", wire, mavlink.MAV_PARAM_TYPE_INT32)
     v = c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "GF_ACTION")
     assert struct.unpack("<i", struct.pack("<f", v.param_value))[0] == 3
     assert sim.vehicles[0].params["GF_ACTION"] == 3
@@ -82,23 +99,26 @@ def test_commands_in_the_wrong_state(px4):
     sim, c = px4
     v = sim.vehicles[0]
     wait_until(lambda: v.commander.gps_ok, 5, "gps")
-    assert c.command(4242) == 3                            # unknown command: UNSUPPORTED
-    assert c.command(192, -1, 1, 0, math.nan, 47.3978, 8.5456, 520) == 1   # reposition disarmed
-    assert c.command(176, 1, 6, 0) == 1                   # OFFBOARD without a setpoint stream
-    assert c.command(176, 1, 99, 0) == 2                  # no such mode
+    assert c.command(4242) == mavlink.MAV_RESULT_UNSUPPORTED                    # no such command
+    assert c.command(mavlink.MAV_CMD_DO_REPOSITION, -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan,
+                     47.3978, 8.5456, 520) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED    # reposition disarmed
+    assert c.set_mode(PX4_OFFBOARD) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED   # without a setpoint stream
+    assert c.set_mode(99) == mavlink.MAV_RESULT_DENIED                          # no such mode
     v = _airborne(sim, c, 4.0)
-    assert c.command(400, 0) == 2                          # disarm in the air without force: DENIED
+    assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mavlink.MAV_RESULT_DENIED   # in the air, no force
     assert v.commander.armed
 
 
 def test_message_interval_request_ping_timesync(px4):
     sim, c = px4
-    assert c.command(511, 30, 1e6 / 2) == 0               # ATTITUDE at 2 Hz of simulated time
-    assert sim.endpoints[0].streams[30][0] == pytest.approx(0.5)
-    assert c.command(511, 30, -1) == 0
-    assert 30 not in sim.endpoints[0].streams
-    assert c.command(511, 9999, 1000) == 3
-    c.mav.command_long_send(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0)
+    interval, attitude = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE
+    assert c.command(interval, attitude, 1e6 / 2) == mavlink.MAV_RESULT_ACCEPTED   # ATTITUDE at 2 Hz of simulated time
+    assert sim.endpoints[0].streams[attitude][0] == pytest.approx(0.5)
+    assert c.command(interval, attitude, -1) == mavlink.MAV_RESULT_ACCEPTED
+    assert attitude not in sim.endpoints[0].streams
+    assert c.command(interval, 9999, 1000) == mavlink.MAV_RESULT_UNSUPPORTED       # no such message
+    c.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+                            0, 0, 0, 0, 0, 0)
     c.wait("HOME_POSITION", 3)
     c.mav.ping_send(123456, 7, 0, 0)
     p = c.wait("PING", 3, lambda m: m.get_srcSystem() == 1)
@@ -122,15 +142,15 @@ def test_telemetry_streams_present(px4):
               "BATTERY_STATUS", "GPS_RAW_INT", "SYS_STATUS", "DISTANCE_SENSOR", "OBSTACLE_DISTANCE",
               "GIMBAL_DEVICE_ATTITUDE_STATUS", "GIMBAL_MANAGER_STATUS", "VFR_HUD"):
         c.wait(t, 4)
-    ss = c.wait("SYS_STATUS", 3, lambda m: m.onboard_control_sensors_health & (1 << 28))
-    assert ss.onboard_control_sensors_health & 32
+    ss = c.wait("SYS_STATUS", 3, lambda m: m.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+    assert ss.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_GPS
     b = c.wait("BATTERY_STATUS", 3)
     assert 95 <= b.battery_remaining <= 100 and b.voltages[0] > 4000
     ds = [c.wait("DISTANCE_SENSOR", 3) for _ in range(14)]
     assert {d.id for d in ds} == set(range(7))       # six LiDARs, then the downward sensor
     assert all(d.max_distance == 4000 for d in ds)
     down = [d for d in ds if d.id == 6]
-    assert all(d.orientation == 25 for d in down)    # MAV_SENSOR_ROTATION_PITCH_270
+    assert all(d.orientation == mavlink.MAV_SENSOR_ROTATION_PITCH_270 for d in down)
     # Standing on the ground: the body's centre is a few decimetres above it.
     assert all(10 <= d.current_distance < 100 for d in down)
     gp = c.wait("GLOBAL_POSITION_INT", 3, fresh=True)
@@ -153,16 +173,14 @@ def test_odometry_imu_and_barometer(px4):
     assert abs(baro.press_abs - 1013.25 * (1 - 2.25577e-5 * amsl) ** 5.25588) < 0.5
     assert abs(imu.pressure_alt - amsl) < 1.0
     v = _airborne(sim, c, alt=6.0)
-    n, e, d = v.world_to_local(*v.position())
-    for _ in range(5):
-        c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, n, e, d, 0, 0, 0, 0, 0, 0, 0.0, 0)
-    assert c.command(176, 1, 6, 0) == 0
-    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0b100111000111, 0, 0, 0,
+    _offboard_here(c, v)
+    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED,
+                                                                    0b100111000111, 0, 0, 0,
                                                                     0.0, 2.0, 0.0, 0, 0, 0, 0.0, 0)):
         wait_until(lambda: abs(v.body.state.vx - 2.0) < 0.1 and math.cos(v.body.state.yaw) > 0.999, 15, "east")
         odo = c.wait("ODOMETRY", 3, fresh=True)
         lp = c.wait("LOCAL_POSITION_NED", 3, fresh=True)
-    assert (odo.frame_id, odo.child_frame_id) == (1, 12)       # LOCAL_NED pose, BODY_FRD velocity
+    assert (odo.frame_id, odo.child_frame_id) == (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD)
     assert abs(odo.vy - 2.0) < 0.2 and abs(odo.vx) < 0.3
     assert math.dist((odo.x, odo.y, odo.z), (lp.x, lp.y, lp.z)) < 1.0
     assert abs(odo.q[0]) > 0.99 and math.isnan(odo.pose_covariance[0])
@@ -178,32 +196,33 @@ def test_mission_upload_download_clear_and_auto(px4):
     items = []
     for i, (x, y) in enumerate(wps):
         lat, lon, _ = geo.to_geodetic(x, y, 0)
-        items.append((i, 6, 16, 0.0, 1.0, 0.0, math.nan, int(lat * 1e7), int(lon * 1e7), 8.0))
-    assert c.upload_mission(items) == 0
+        items.append((i, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT, 0.0, 1.0, 0.0,
+                      math.nan, int(lat * 1e7), int(lon * 1e7), 8.0))
+    assert c.upload_mission(items) == mavlink.MAV_MISSION_ACCEPTED
     # download
     c.drain()
-    c.mav.mission_request_list_send(1, 1, 0)
+    c.mav.mission_request_list_send(1, 1, mavlink.MAV_MISSION_TYPE_MISSION)
     assert c.wait("MISSION_COUNT", 3).count == 2
-    c.mav.mission_request_int_send(1, 1, 1, 0)
+    c.mav.mission_request_int_send(1, 1, 1, mavlink.MAV_MISSION_TYPE_MISSION)
     it = c.wait("MISSION_ITEM_INT", 3)
     assert (it.seq, it.x, it.y, it.z) == (1, items[1][7], items[1][8], 8.0)
-    c.mav.mission_ack_send(1, 1, 0, 0)
+    c.mav.mission_ack_send(1, 1, mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_MISSION)
     # fence and rally lists, as QGroundControl asks at connect: empty but answered
-    for mt in (1, 2):
+    for mt in (mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
         c.drain()
         c.mav.mission_request_list_send(1, 1, mt)
         assert c.wait("MISSION_COUNT", 3, lambda m: m.mission_type == mt).count == 0
     # AUTO from the ground: arm, mission mode, visits both waypoints
-    assert c.command(400, 1) == 0
-    assert c.command(176, 1, 4, 4) == 0
+    assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+    assert c.set_mode(PX4_AUTO, PX4_AUTO_MISSION) == mavlink.MAV_RESULT_ACCEPTED
     reached = set()
     while len(reached) < 2:
         reached.add(c.wait("MISSION_ITEM_REACHED", 40).seq)
     x, y, z = v.position()
     assert math.hypot(x - wps[1][0], y - wps[1][1]) < 2.5 and abs(z - v.home[2] - 8.0) < 1.0
     # clear
-    c.mav.mission_clear_all_send(1, 1, 0)
-    assert c.wait("MISSION_ACK", 3).type == 0
+    c.mav.mission_clear_all_send(1, 1, mavlink.MAV_MISSION_TYPE_MISSION)
+    assert c.wait("MISSION_ACK", 3).type == mavlink.MAV_MISSION_ACCEPTED
     assert v.mission.items(0) == []
 
 
@@ -217,21 +236,24 @@ def test_every_mission_item_done_is_reported_and_a_mission_ending_in_rtl_is_comp
     geo, (hx, hy, _) = v.geo, v.home
     lat1, lon1, _ = geo.to_geodetic(hx + 12, hy, 0)
     lat2, lon2, _ = geo.to_geodetic(hx + 12, hy + 12, 0)
-    items = [(0, 6, 16, 0.0, 2.0, 0.0, math.nan, int(lat1 * 1e7), int(lon1 * 1e7), 6.0),
-             (1, 2, 178, 1.0, 4.0, -1.0, 0.0, 0, 0, math.nan),
-             (2, 6, 16, 0.0, 2.0, 0.0, math.nan, int(lat2 * 1e7), int(lon2 * 1e7), 6.0),
-             (3, 2, 20, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)]
-    assert c.upload_mission(items) == 0
-    assert c.command(176, 1, 4, 4) == 0
+    frame, mission = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_MISSION
+    wp = mavlink.MAV_CMD_NAV_WAYPOINT
+    items = [(0, frame, wp, 0.0, 2.0, 0.0, math.nan, int(lat1 * 1e7), int(lon1 * 1e7), 6.0),
+             (1, mission, mavlink.MAV_CMD_DO_CHANGE_SPEED, 1.0, 4.0, -1.0, 0.0, 0, 0, math.nan),
+             (2, frame, wp, 0.0, 2.0, 0.0, math.nan, int(lat2 * 1e7), int(lon2 * 1e7), 6.0),
+             (3, mission, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)]
+    assert c.upload_mission(items) == mavlink.MAV_MISSION_ACCEPTED
+    assert c.set_mode(PX4_AUTO, PX4_AUTO_MISSION) == mavlink.MAV_RESULT_ACCEPTED
     reached = []
     while len(reached) < 3:
         reached.append(c.wait("MISSION_ITEM_REACHED", 40).seq)
     assert reached == [0, 1, 2]
     assert v.navigator.speed == 4.0
-    done = c.wait("MISSION_CURRENT", 10, lambda m: m.mission_state == 5)
+    complete = mavlink.MISSION_STATE_COMPLETE
+    done = c.wait("MISSION_CURRENT", 10, lambda m: m.mission_state == complete)
     assert done.total == 4
     wait_until(lambda: v.commander.mode == "RTL", 5, "RTL")
-    c.wait("MISSION_CURRENT", 5, lambda m: m.mission_state == 5, fresh=True)   # still complete, in RTL
+    c.wait("MISSION_CURRENT", 5, lambda m: m.mission_state == complete, fresh=True)   # still complete, in RTL
     assert c.m.recv_match(type="MISSION_ITEM_REACHED", blocking=True, timeout=1.0) is None
 
 
@@ -241,7 +263,8 @@ def test_reposition_takes_its_heading_in_radians_as_px4_does(px4):
     sim, c = px4
     v = _airborne(sim, c)
     lat, lon, _ = v.geo.to_geodetic(v.home[0] + 4, v.home[1] + 4, 0)
-    assert c.command(192, -1, 1, 0, math.pi / 2, lat, lon, v.geo.alt0_m + v.home[2] + 5.0) == 0
+    assert c.command(mavlink.MAV_CMD_DO_REPOSITION, -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.pi / 2,
+                     lat, lon, v.geo.alt0_m + v.home[2] + 5.0) == mavlink.MAV_RESULT_ACCEPTED
     wait_until(lambda: abs(math.degrees(v.body.state.yaw) - 90.0) < 2.0, 20, "heading 90 deg")
 
 
@@ -252,12 +275,13 @@ def test_orbit_circles_at_its_radius_facing_the_centre(px4):
     sim, c = px4
     v = sim.vehicles[0]
     wait_until(lambda: v.commander.gps_ok, 5, "gps")
-    assert c.command(34, 10.0, 2.0, 0, math.nan, math.nan, math.nan, math.nan) == 1    # on the ground
+    orbit = mavlink.MAV_CMD_DO_ORBIT
+    assert c.command(orbit, 10.0, 2.0, 0, *[math.nan] * 4) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # on the ground
     v = _airborne(sim, c, alt=8.0)
     cx, cy, cz = v.position()
-    assert c.command(34, 10.0, 2.0, 0, math.nan, math.nan, math.nan, math.nan) == 0
+    assert c.command(orbit, 10.0, 2.0, 0, *[math.nan] * 4) == mavlink.MAV_RESULT_ACCEPTED
     hb = c.wait("HEARTBEAT", 3, fresh=True)
-    assert hb.custom_mode == (3 << 16) | (1 << 24)
+    assert hb.custom_mode == (PX4_POSCTL << 16) | (PX4_POSCTL_ORBIT << 24)
     status = c.wait("ORBIT_EXECUTION_STATUS", 3)
     lat, lon, alt = v.geo.to_geodetic(cx, cy, cz)
     assert status.radius == 10.0 and abs(status.x - lat * 1e7) < 50 and abs(status.y - lon * 1e7) < 50
@@ -282,10 +306,10 @@ def test_orbit_circles_at_its_radius_facing_the_centre(px4):
         t0 = v.t
         wait_until(lambda: v.t > t0 + 1.0, 5, "a second")
     assert all((b - a + math.pi) % (2 * math.pi) - math.pi < 0 for a, b in zip(angles, angles[1:]))  # clockwise
-    assert c.command(34, 10.0, 0.0, 0, math.nan, math.nan, math.nan, math.nan) == 0      # speed 0: stops
+    assert c.command(orbit, 10.0, 0.0, 0, *[math.nan] * 4) == mavlink.MAV_RESULT_ACCEPTED      # speed 0: stops
     wait_until(lambda: math.hypot(v.body.state.vx, v.body.state.vy) < 0.2, 15, "orbit at speed 0")
-    assert c.command(34, 0.2, 2.0) == 2                                              # radius below 1 m
-    assert c.command(176, 1, 4, 3) == 0                                              # HOLD: no orbit status
+    assert c.command(orbit, 0.2, 2.0) == mavlink.MAV_RESULT_DENIED                             # radius below 1 m
+    assert c.set_mode(PX4_AUTO, PX4_AUTO_LOITER) == mavlink.MAV_RESULT_ACCEPTED                # HOLD: no orbit status
     c.drain()
     assert c.m.recv_match(type="ORBIT_EXECUTION_STATUS", blocking=True, timeout=1.0) is None
 
@@ -296,45 +320,50 @@ def test_mission_outside_fence_is_refused(px4):
     wait_until(lambda: v.commander.gps_ok, 5, "gps")
     lat, lon, _ = v.geo.to_geodetic(-50.0, 20.0, 0.0)      # west of the world box
     c.drain()
-    c.mav.mission_count_send(1, 1, 1, 0)
+    c.mav.mission_count_send(1, 1, 1, mavlink.MAV_MISSION_TYPE_MISSION)
     c.wait("MISSION_REQUEST_INT", 3)
-    c.mav.mission_item_int_send(1, 1, 0, 6, 16, 0, 1, 0, 2, 0, math.nan, int(lat * 1e7), int(lon * 1e7), 10, 0)
-    assert c.wait("MISSION_ACK", 3).type == 0
-    assert c.command(300, 0, 0) == 2
+    c.mav.mission_item_int_send(1, 1, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1,
+                                0, 2, 0, math.nan, int(lat * 1e7), int(lon * 1e7), 10, mavlink.MAV_MISSION_TYPE_MISSION)
+    assert c.wait("MISSION_ACK", 3).type == mavlink.MAV_MISSION_ACCEPTED
+    assert c.command(mavlink.MAV_CMD_MISSION_START, 0, 0) == mavlink.MAV_RESULT_DENIED
 
 
 def test_gimbal_v2(px4):
     sim, c = px4
     v = sim.vehicles[0]
-    c.mav.command_long_send(1, 1, 512, 0, 280, 0, 0, 0, 0, 0, 0)
+    c.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION,
+                            0, 0, 0, 0, 0, 0)
     info = c.wait("GIMBAL_MANAGER_INFORMATION", 3)
     assert info.gimbal_device_id == 1 and info.pitch_min == pytest.approx(-math.pi / 2)
-    c.mav.command_long_send(1, 1, 512, 0, 283, 0, 0, 0, 0, 0, 0)
+    c.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_GIMBAL_DEVICE_INFORMATION,
+                            0, 0, 0, 0, 0, 0)
     assert c.wait("GIMBAL_DEVICE_INFORMATION", 3).gimbal_device_id == 1
-    assert c.command(1001, -2, -2, -1, -1, 0, 0, 1) == 0          # take primary control
+    configure, pitchyaw = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+    assert c.command(configure, -2, -2, -1, -1, 0, 0, 1) == mavlink.MAV_RESULT_ACCEPTED          # take primary control
     st = c.wait("GIMBAL_MANAGER_STATUS", 3, lambda m: m.primary_control_sysid == 255)
     assert st.primary_control_compid == 190
-    assert c.command(1000, -60, 30, math.nan, math.nan, 0, 0, 1) == 0
+    assert c.command(pitchyaw, -60, 30, math.nan, math.nan, 0, 0, 1) == mavlink.MAV_RESULT_ACCEPTED
     wait_until(lambda: abs(v.gimbal.pitch + 60) < 0.5 and abs(v.gimbal.yaw_rel - 30) < 0.5, 5, "slew")
     att = c.wait("GIMBAL_DEVICE_ATTITUDE_STATUS", 3, fresh=True)
     from flight_sim.control.mathutil import euler_from_quat
     _, pitch, yaw = euler_from_quat(tuple(att.q))
     assert math.degrees(pitch) == pytest.approx(-60, abs=1) and math.degrees(yaw) == pytest.approx(30, abs=1)
     # tilt is clamped to 0..-90, slewed at the rate limit
-    assert c.command(1000, -150, 0, math.nan, math.nan, 0, 0, 1) == 0
+    assert c.command(pitchyaw, -150, 0, math.nan, math.nan, 0, 0, 1) == mavlink.MAV_RESULT_ACCEPTED
     wait_until(lambda: abs(v.gimbal.pitch + 90) < 0.5, 5, "clamp")
     # another sysid is not primary: denied
     # a second GCS speaking to the vehicle's listen port from its own port: answered there
     other = Client(0, sysid=42, url=f"udpout:127.0.0.1:{PORT + 40}")
     try:
-        other.mav.command_long_send(1, 1, 1000, 0, -10, 0, math.nan, math.nan, 0, 0, 1)
-        assert other.wait("COMMAND_ACK", 3, lambda a: a.command == 1000).result == 2
+        other.mav.command_long_send(1, 1, pitchyaw, 0, -10, 0, math.nan, math.nan, 0, 0, 1)
+        assert other.wait("COMMAND_ACK", 3, lambda a: a.command == pitchyaw).result == mavlink.MAV_RESULT_DENIED
     finally:
         other.close()
     # stream-mode attitude setpoint with yaw lock
     from flight_sim.control.mathutil import quat_from_euler
     q = quat_from_euler(0, math.radians(-20), math.radians(90))
-    c.mav.gimbal_manager_set_attitude_send(1, 1, 16, 1, list(q), math.nan, math.nan, math.nan)
+    c.mav.gimbal_manager_set_attitude_send(1, 1, mavlink.GIMBAL_MANAGER_FLAGS_YAW_LOCK, 1, list(q),
+                                           math.nan, math.nan, math.nan)
     wait_until(lambda: abs(v.gimbal.pitch + 20) < 0.5 and v.gimbal.yaw_lock, 5, "set_attitude")
 
 
@@ -342,8 +371,9 @@ def test_offboard_loss_fails_safe_to_hold_then_land(px4):
     sim, c = px4
     v = _airborne(sim, c, 5.0)
     for _ in range(5):
-        c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, 2.0, 0.0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0)
-    assert c.command(176, 1, 6, 0) == 0
+        c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 2552, 2.0, 0.0, -5.0,
+                                                 0, 0, 0, 0, 0, 0, 0, 0)
+    assert c.set_mode(PX4_OFFBOARD) == mavlink.MAV_RESULT_ACCEPTED
     assert v.commander.mode == "OFFBOARD"
     # stop streaming: hold after COM_OF_LOSS_T of wall time, then land
     wait_until(lambda: v.commander.mode == "HOLD", 3, "failsafe hold")
@@ -355,9 +385,11 @@ def test_geofence_holds_at_the_world_box(px4):
     v = _airborne(sim, c, 5.0)
     n, e, _ = v.world_to_local(*v.position())
     # stream a velocity setpoint west, towards x = 0 (the world's western wall)
-    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 0.0, -5.0,
+    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED,
+                                                                    0b110111000111, 0, 0, 0, 0.0, -5.0,
                                                                     0.0, 0, 0, 0, 0, 0)):
-        wait_until(lambda: v.commander.mode == "OFFBOARD" or c.command(176, 1, 6, 0) == 0, 3, "offboard")
+        wait_until(lambda: v.commander.mode == "OFFBOARD" or c.set_mode(PX4_OFFBOARD) == mavlink.MAV_RESULT_ACCEPTED,
+                   3, "offboard")
         wait_until(lambda: v.commander.failsafe == "geofence", 30, "fence")
     x, y, z = v.position()
     assert v.commander.mode == "HOLD" and x > -0.5
@@ -399,12 +431,14 @@ def test_terrain_collision_is_a_crash_that_stays(tmp_path):
             v = _airborne(sim, c, 8.0)
             lat, lon, _ = v.geo.to_geodetic(100.0, 40.0, 0.0)
             # reposition east, through the cliff face at x = 70 m, 8 m up a 30 m cliff
-            assert c.command(192, -1, 1, 0, math.nan, lat, lon, v.geo.alt0_m + 8.0) == 0
+            assert c.command(mavlink.MAV_CMD_DO_REPOSITION, -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0,
+                             math.nan, lat, lon, v.geo.alt0_m + 8.0) == mavlink.MAV_RESULT_ACCEPTED
             wait_until(lambda: v.commander.crashed, 30, "crash")
-            assert any(sev == 0 and "Crash" in t for sev, t in v.statustexts)
+            assert any(sev == mavlink.MAV_SEVERITY_EMERGENCY and "Crash" in t for sev, t in v.statustexts)
             hb = c.wait("HEARTBEAT", 3, fresh=True)
-            assert hb.system_status == 6 and not hb.base_mode & 128
-            assert c.command(400, 1) == 2            # stays crashed
+            assert hb.system_status == mavlink.MAV_STATE_EMERGENCY
+            assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_DENIED   # stays crashed
             x, y, z = v.position()
             sim_z = z
             wait_until(lambda: True, 1)
@@ -416,7 +450,7 @@ def test_terrain_collision_is_a_crash_that_stays(tmp_path):
 def test_flight_termination_falls_and_crashes(px4):
     sim, c = px4
     v = _airborne(sim, c, 10.0)
-    assert c.command(185, 1) == 0
+    assert c.command(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1) == mavlink.MAV_RESULT_ACCEPTED
     wait_until(lambda: v.commander.crashed, 15, "impact")
     assert any("impact" in t for _, t in v.statustexts)
 
@@ -445,11 +479,12 @@ def test_paused_clock_keeps_link_and_offboard(tmp_path):
         v.commander.set_mode("TAKEOFF", sim.t)
         sim.step_until(10.0)
         c.wait("HEARTBEAT", 2)                # the client learns where the vehicle is
-        c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, 0.0, 0.0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 2552, 0.0, 0.0, -5.0,
+                                                 0, 0, 0, 0, 0, 0, 0, 0)
         import time
         time.sleep(0.05)
         sim.step_until(sim.t + 0.05)
-        assert v.commander.set_mode("OFFBOARD", sim.t) == 0
+        assert v.commander.set_mode("OFFBOARD", sim.t) == mavlink.MAV_RESULT_ACCEPTED
         c.drain()
         time.sleep(2.5)                       # 2.5 wall seconds, no simulated time, no setpoints
         hb = [m for m in iter(lambda: c.m.recv_match(type="HEARTBEAT", blocking=False), None)]
@@ -470,19 +505,18 @@ def test_body_ned_velocity_and_takeoff_param7(px4):
     sim, c = px4
     v = sim.vehicles[0]
     wait_until(lambda: v.commander.gps_ok, 5, "gps")
-    assert c.command(400, 1) == 0
+    assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
     # PX4 reads NAV_TAKEOFF param7 as AMSL; it applies to this take-off, MIS_TAKEOFF_ALT is unchanged
-    assert c.command(22, math.nan, 0, 0, math.nan, math.nan, math.nan, v.geo.alt0_m + v.home[2] + 7.0) == 0
+    assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, math.nan, 0, 0, math.nan, math.nan, math.nan,
+                     v.geo.alt0_m + v.home[2] + 7.0) == mavlink.MAV_RESULT_ACCEPTED
     wait_until(lambda: v.commander.mode == "HOLD" and v.position()[2] - v.home[2] > 6.3, 20, "takeoff")
     assert v.params["MIS_TAKEOFF_ALT"] == 2.5
     # yaw to east, then a BODY_NED velocity "forward" must move the vehicle east
-    n, e, d = v.world_to_local(*v.position())
-    for _ in range(5):
-        c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, n, e, d, 0, 0, 0, 0, 0, 0, math.pi / 2, 0)
-    assert c.command(176, 1, 6, 0) == 0
+    _offboard_here(c, v, yaw=math.pi / 2)
     wait_until(lambda: abs(math.degrees(v.body.state.yaw) % 360 - 90) < 3, 10, "yaw east")
     x0, y0, _ = v.position()
-    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, 8, 0b110111000111, 0, 0, 0, 2.0, 0, 0,
+    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_BODY_NED,
+                                                                    0b110111000111, 0, 0, 0, 2.0, 0, 0,
                                                                     0, 0, 0, 0, 0)):
         wait_until(lambda: v.position()[0] - x0 > 4.0, 10, "forward = east")
     assert abs(v.position()[1] - y0) < 1.0
@@ -494,15 +528,12 @@ def test_offboard_acceleration_setpoints_are_flown(px4):
     "nothing to fly"; with MAVSDK the offboard failsafe then took the vehicle to HOLD and LAND)."""
     sim, c = px4
     v = _airborne(sim, c, alt=8.0)
-    n, e, d = v.world_to_local(*v.position())
-    for _ in range(5):
-        c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, n, e, d, 0, 0, 0, 0, 0, 0, 0, 0)
-    assert c.command(176, 1, 6, 0) == 0
+    _offboard_here(c, v)
     wait_until(lambda: v.commander.mode == "OFFBOARD", 5, "offboard")
     t0 = v.t
     # 1 m/s^2 north for two simulated seconds, the height held by a zero vertical acceleration
-    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 3135, 0, 0, 0, 0, 0, 0,
-                                                                    1.0, 0, 0, 0, 0)):
+    with streaming(lambda: c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 3135,
+                                                                    0, 0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0)):
         wait_until(lambda: v.t > t0 + 2.0, 10, "two seconds")
         vy = v.body.state.vy
         assert v.commander.mode == "OFFBOARD"
@@ -516,7 +547,7 @@ def test_position_mode_flies_manual_control_sticks(px4):
     hold, yaw and throttle sticks turn and climb; COM_RC_IN_MODE 4 (stick input disabled) ignores them."""
     sim, c = px4
     v = _airborne(sim, c, alt=8.0)
-    assert c.command(176, 1, 3, 0) == 0                      # POSCTL
+    assert c.set_mode(PX4_POSCTL) == mavlink.MAV_RESULT_ACCEPTED
     vmax = v.params["MPC_VEL_MANUAL"]
 
     def sticks(x=0, y=0, z=500, r=0):
@@ -551,13 +582,14 @@ def test_rtl_returns_lands_and_disarms(px4):
     v = _airborne(sim, c, 5.0)
     for name, value in ((b"RTL_RETURN_ALT", 10.0), (b"RTL_DESCEND_ALT", 5.0)):
         c.drain()
-        c.mav.param_set_send(1, 1, name, value, 9)
+        c.mav.param_set_send(1, 1, name, value, mavlink.MAV_PARAM_TYPE_REAL32)
         c.wait("PARAM_VALUE", 3, lambda m, n=name.decode(): m.param_id == n)
     hx, hy, _ = v.home
     lat, lon, _ = v.geo.to_geodetic(hx + 25.0, hy + 10.0, 0.0)
-    assert c.command(192, -1, 1, 0, math.nan, lat, lon, v.geo.alt0_m + v.home[2] + 5.0) == 0
+    assert c.command(mavlink.MAV_CMD_DO_REPOSITION, -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan,
+                     lat, lon, v.geo.alt0_m + v.home[2] + 5.0) == mavlink.MAV_RESULT_ACCEPTED
     wait_until(lambda: math.hypot(v.position()[0] - hx - 25.0, v.position()[1] - hy - 10.0) < 1.0, 20, "away")
-    assert c.command(20) == 0
+    assert c.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH) == mavlink.MAV_RESULT_ACCEPTED
     assert v.commander.mode == "RTL"
     peak = [0.0]
 
@@ -577,7 +609,8 @@ def test_offboard_attitude_target(px4):
     from flight_sim.control.mathutil import quat_from_euler
     q = {"q": quat_from_euler(0.0, 0.0, 0.0), "thrust": hover}
     with streaming(lambda: c.mav.set_attitude_target_send(0, 1, 1, 0b00000111, list(q["q"]), 0, 0, 0, q["thrust"])):
-        wait_until(lambda: v.commander.set_mode("OFFBOARD", v.t) == 0 or v.commander.mode == "OFFBOARD", 3, "ofb")
+        wait_until(lambda: v.commander.set_mode("OFFBOARD", v.t) == mavlink.MAV_RESULT_ACCEPTED
+                   or v.commander.mode == "OFFBOARD", 3, "ofb")
         y0 = v.position()[1]
         q["q"], q["thrust"] = quat_from_euler(0.0, math.radians(-8.0), 0.0), hover * 1.02
         wait_until(lambda: v.position()[1] - y0 > 3.0, 10, "pitching forward flies north")
@@ -601,11 +634,12 @@ def test_message_intervals_are_per_link_as_px4s_mavlink_instances(tmp_path):
         sim.step_until(0.5)
         for client in (api, gcs):                   # each has heard the vehicle, so it can answer it
             client.wait("HEARTBEAT", 3)
-        api.mav.command_long_send(1, 1, 511, 0, 30, -1, 0, 0, 0, 0, 0)   # ATTITUDE off, on the API link
+        interval, attitude = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE
+        api.mav.command_long_send(1, 1, interval, 0, attitude, -1, 0, 0, 0, 0, 0)   # off, on the API link
         time.sleep(0.05)
         sim.step_until(0.6)
-        assert api.wait("COMMAND_ACK", 3, lambda a: a.command == 511).result == 0
-        assert 30 not in sim.endpoints[0].link_streams[0] and 30 in sim.endpoints[0].link_streams[1]
+        assert api.wait("COMMAND_ACK", 3, lambda a: a.command == interval).result == mavlink.MAV_RESULT_ACCEPTED
+        assert attitude not in sim.endpoints[0].link_streams[0] and attitude in sim.endpoints[0].link_streams[1]
         api.drain()
         gcs.drain()
         sim.step_until(2.0)
@@ -636,10 +670,11 @@ def test_a_keepalive_heartbeat_repeats_the_last_one_and_brings_no_news(tmp_path)
         v.commander.arm(sim.t, False)                    # news, as a command taken in while time is held
         ep.keepalive(quiet_s=0.0)
         held = c.wait("HEARTBEAT", 3, lambda m: m.get_srcSystem() == 1)
-        assert not held.base_mode & 128                  # not armed yet, as far as any client can tell
+        armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert not held.base_mode & armed                # not armed yet, as far as any client can tell
         sim.step_until(sim.t + 1.0)                      # the stream's next heartbeat brings it
-        streamed = c.wait("HEARTBEAT", 3, lambda m: m.get_srcSystem() == 1 and m.base_mode & 128)
-        assert streamed.base_mode & 128
+        streamed = c.wait("HEARTBEAT", 3, lambda m: m.get_srcSystem() == 1 and m.base_mode & armed)
+        assert streamed.base_mode & armed
     finally:
         c.close()
         sim.close()

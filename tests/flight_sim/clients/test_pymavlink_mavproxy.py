@@ -10,11 +10,12 @@ import time
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from d3arc.config import Config
 from flight_sim.autopilot.params import px4_params
 
-from .harness import Client
+from ..harness import Client
 from .simproc import ROOT, flight_sim, log_text, stop_process
 
 
@@ -26,7 +27,7 @@ def test_pymavlink_connect_params_arm_takeoff(tmp_path):
         c = Client(base)
         try:
             hb = c.wait("HEARTBEAT", 10)
-            assert hb.autopilot == 12 and hb.type == 2
+            assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4 and hb.type == mavlink.MAV_TYPE_QUADROTOR
             c.drain()
             c.mav.param_request_list_send(1, 1)
             first = c.wait("PARAM_VALUE", 5)
@@ -35,16 +36,17 @@ def test_pymavlink_connect_params_arm_takeoff(tmp_path):
                 names.add(c.wait("PARAM_VALUE", 5).param_id)
             assert {"MIS_TAKEOFF_ALT", "MPC_XY_CRUISE", "COM_OF_LOSS_T"} <= names
             c.drain()
-            c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 6.0, 9)
+            c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 6.0, mavlink.MAV_PARAM_TYPE_REAL32)
             c.wait("PARAM_VALUE", 5, lambda m: m.param_id == "MIS_TAKEOFF_ALT" and m.param_value == 6.0)
             deadline = time.monotonic() + 15
-            while c.command(400, 1) != 0:        # the estimator needs a moment after start
+            # the estimator needs a moment after start
+            while c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != mavlink.MAV_RESULT_ACCEPTED:
                 assert time.monotonic() < deadline, "arming refused"
                 time.sleep(0.3)
-            assert c.command(22, *[float("nan")] * 7) == 0
+            assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 7) == mavlink.MAV_RESULT_ACCEPTED
             c.wait("GLOBAL_POSITION_INT", 30, lambda m: m.relative_alt > 5500)
             hb = c.wait("HEARTBEAT", 5, fresh=True)
-            assert hb.base_mode & 128
+            assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         except BaseException:
             print(log_text(tmp_path)[-3000:])
             raise

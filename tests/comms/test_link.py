@@ -1,6 +1,6 @@
 """The shaped link on the simulation clock: offload timing at 100 m, one radio per robot, CFA radius,
 link outage, direct mode. Real Zenoh on loopback; the participants are threads here (the process test
-is test_comms_lockstep.py)."""
+is test_lockstep.py)."""
 
 import dataclasses
 import math

@@ -15,7 +15,7 @@ from uav_agent.autopilot import AutopilotError, open_link
 from uav_agent.autopilot.telemetry import yaw_error_deg
 from uav_agent.autopilot.px4 import PX4_OFFBOARD
 
-from .agent_simproc import flight_sim
+from ..agent_simproc import flight_sim
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(150)]
 
