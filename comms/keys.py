@@ -2,19 +2,20 @@
 
 Nothing else in the code base spells a key. Layout (``<i>`` is the robot index 0..N-1):
 
-    d3arc/<m>/uav/<i>/state        ReadinessReport     robot -> RC      (shaped uplink)
-    d3arc/<m>/uav/<i>/cmd          MotionCommand       RC -> robot      (downlink)
-    d3arc/<m>/uav/<i>/frames       camera window       flight-sim -> robot, a queryable (pull-based)
-    d3arc/<m>/uav/<i>/offload      OffloadBatch        robot -> RC      (shaped uplink)
-    d3arc/<m>/uav/<i>/detection    DetectionResult     RC -> robot      (downlink)
-    d3arc/<m>/cfa                  Cfa                 robot -> robots in delta_CFA and the RC
-    d3arc/<m>/control              MissionControl      RC / operator -> everyone
-    d3arc/<m>/clock                TimeGrant           time master -> participants
-    d3arc/<m>/clock/req/<pid>      TimeRequest         participant -> time master
-    d3arc/<m>/radio/tx/<node>      radio envelopes     a node's radio -> the link shaper
-    d3arc/<m>/radio/rx/<node>      radio envelopes     the link shaper -> a node's radio
+    d3arc/<m>/radio/tx/<node>      RadioEnvelope       a node's radio -> the link shaper
+    d3arc/<m>/radio/rx/<node>      RadioEnvelope       the link shaper -> a node's radio (``all``: broadcasts
+                                                       in direct mode, where no shaper runs)
     d3arc/<m>/radio/log            TransferRecord      every transfer, for loggers
+    d3arc/<m>/uav/<i>/frames       camera window       flight-sim -> robot, a queryable (pull-based)
+    d3arc/<m>/control              MissionControl      RC / operator -> everyone
+    d3arc/<m>/clock                TimeGrant           time master -> observers (progress, the stop)
+    d3arc/<m>/clock/req/<pid>      TimeRequest         participant -> time master
+    d3arc/<m>/clock/grant/<pid>    TimeGrant           time master -> that participant
     d3arc/<m>/presence/<node>      liveliness token    one per running agent, RC, flight-sim
+
+Every message between the robots and the RC crosses the radio: its envelope names the topic
+(``state`` ReadinessReport, ``offload`` OffloadBatch, ``out`` RobotOut, ``cfa`` Cfa from a robot;
+``cmd`` MotionCommand, ``detection`` DetectionResult, ``cfa`` relayed, ``control`` from the RC).
 
 Node ids (radio and clock participants) are ``rc``, ``uav/<i>`` and ``sim``.
 """

@@ -123,6 +123,7 @@ class MissionHost:
         self.base_station = tuple(float(c) for c in sim.world.base_station[:3])
         self.ended = threading.Event()
         self.end_reason = ""
+        self._end_lock = threading.Lock()
         self._own_session = session is None
         self._entities = []
         self._poses = [collections.deque(maxlen=POSE_HISTORY) for _ in sim.vehicles]
@@ -291,10 +292,16 @@ class MissionHost:
             self._on_control(msg)
 
     def _on_control(self, msg: MissionControl) -> None:
-        if msg.command == "terminate" and not self.ended.is_set():
+        if msg.command != "terminate":
+            return
+        # The end comes both over the radio and on the control key, on two callback threads: the
+        # first one ends the mission, once.
+        with self._end_lock:
+            if self.ended.is_set():
+                return
             self.end_reason = msg.reason or ("success" if msg.success else "terminated")
-            log.info("the RC ended the mission at %.3f s (%s)", msg.at_s, self.end_reason)
             self.ended.set()
+        log.info("the RC ended the mission at %.3f s (%s)", msg.at_s, self.end_reason)
 
     # -- the whole mission ------------------------------------------------------------------------------
     def preroll(self, should_stop=lambda: False) -> bool:

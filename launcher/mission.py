@@ -175,6 +175,13 @@ class MissionRun:
             if fatal is not None:
                 self._say(f"{fatal.name} is essential: ending the mission")
                 return 1
+            if len(dead_agents) == len(agents) and not progress.ended \
+                    and any(a.process.returncode != 0 for a in agents):
+                # Nobody is left to fly: a mission whose agents all died before its first timestep
+                # would otherwise wait for ever, its time limit counting from that timestep.
+                self._say("every robot's agent is gone: ending the mission")
+                self._stop_rc(rc, progress, follower)
+                return 1
             if self._clock.stalled() and not progress.ended:
                 self._say(stall_report(self._clock, sim.log_path))
                 self._stop_rc(rc, progress, follower)
