@@ -19,7 +19,7 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Callable, TextIO
 
 from d3arc.config import dumps, load
 
@@ -119,6 +119,10 @@ def _engine(options: Options, out: TextIO):
     import dask
     from distributed import Client, LocalCluster
 
+    if not options.verbose:
+        # The engine's own INFO lines (workers starting and closing) drown the campaign's.
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+
     if options.address:
         client = Client(options.address, timeout="30s")
         return client, None
@@ -155,9 +159,13 @@ def _wait_for_workers(client, cpus: float, wait_s: float, out: TextIO) -> None:
 
 
 def run(request: CampaignRequest, out_dir: Path, options: Options, *, stdout: TextIO = sys.stdout,
-        stderr: TextIO = sys.stderr) -> int:
-    """Run what is left of the campaign. Exit status: 0 every mission recorded (some may have failed),
-    1 the engine failed, 2 a bad request, 130 interrupted (what finished is kept)."""
+        stderr: TextIO = sys.stderr, on_record: Callable[[PlannedMission, dict, Path], bool] | None = None,
+        done: Callable[[PlannedMission], bool] | None = None) -> int:
+    """Run what is left of the campaign. Exit status: 0 every mission recorded (some may have failed)
+    or ``on_record`` asked to stop, 1 the engine failed, 2 a bad request, 130 interrupted (what
+    finished is kept). ``on_record(mission, record, folder)`` runs after each mission is recorded and
+    returns True to stop the campaign there; ``done(mission)`` says a mission needs no run whatever the
+    records say (a consumer that kept its result elsewhere)."""
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -167,7 +175,8 @@ def run(request: CampaignRequest, out_dir: Path, options: Options, *, stdout: Te
     records = store.records()
     by_id = {m.id: m for m in missions}
     todo = [m for m in missions
-            if m.id not in records or (options.retry_failed and records[m.id]["status"] == "failed")]
+            if (m.id not in records or (options.retry_failed and records[m.id]["status"] == "failed"))
+            and not (done is not None and done(m))]
     tally = _Tally()
     for m in missions:
         if m.id in records and m not in todo:
@@ -187,16 +196,20 @@ def run(request: CampaignRequest, out_dir: Path, options: Options, *, stdout: Te
     interrupted = False
     bar = tqdm(total=len(todo), unit="mission", file=stderr, disable=not options.progress, dynamic_ncols=True,
                desc="campaign")
+    futures = {}
     try:
         _wait_for_workers(client, options.cpus_per_mission, WORKER_WAIT_S, stderr)
-        futures = {}
-        for m in todo:
+        # Seed by seed across the setups, in that order (Dask runs higher priorities first): a campaign
+        # stopped early, or still running, has every setup at about the same count.
+        index = {m.id: i for i, m in enumerate(missions)}
+        order = sorted(todo, key=lambda m: (m.seed, index[m.id]))
+        for rank, m in enumerate(order):
             folder = store.clear(m)
             fut = client.submit(task.run_mission, m.id, str(folder), scenarios[m.id], flavour=request.flavour,
                                 wall_limit_s=options.wall_limit_s, keep_tlogs=options.keep_tlogs,
                                 verbose=options.verbose,
                                 key=f"mission-{request.token()}-{m.id}-{time.time_ns()}",
-                                resources={"CPU": options.cpus_per_mission}, pure=False)
+                                resources={"CPU": options.cpus_per_mission}, pure=False, priority=-rank)
             futures[fut] = m
         for fut in as_completed(futures):
             m = futures[fut]
@@ -215,12 +228,19 @@ def run(request: CampaignRequest, out_dir: Path, options: Options, *, stdout: Te
             bar.update(1)
             bar.set_postfix_str(tally.postfix())
             store.write_csv(missions, records)
+            if on_record is not None and on_record(m, rec, store.mission_dir(m)):
+                break
     except KeyboardInterrupt:
         interrupted = True
         tqdm.write(f"[campaign] interrupted: {tally.done} missions of this run recorded, the rest run again "
                    f"with the same command", file=stderr)
     finally:
         bar.close()
+        try:
+            # What is queued does not start; what runs on a scheduler's workers of its own runs out.
+            client.cancel(list(futures))
+        except Exception:
+            pass
         try:
             client.close(timeout=10)
         finally:
