@@ -1,0 +1,83 @@
+"""``d3arc rfnn train|eval``: the forward-looking networks from the warm-up dataset.
+
+    d3arc rfnn train                          # datasets/rfnn-warmup -> models/ (rfnn-rc.pt, rfnn-robot.pt, ...)
+    d3arc rfnn train --lr 1e-3 --epochs 300   # another learning rate than the paper's 5e-6
+    d3arc rfnn eval --json                    # the networks in models/ on the dataset's evaluation split
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from d3arc.cli_options import add_verbosity_options
+from d3arc.config import add_scenario_options, load
+
+from .warmup import DEFAULT_OUT as DEFAULT_DATA
+
+DEFAULT_MODELS = Path("models")
+
+
+def _train(args: argparse.Namespace) -> int:
+    from ..rfnn_training import train
+
+    config = load(args.scenario, args.overrides)
+    try:
+        report = train(config, Path(args.data), Path(args.out), lr=args.lr, epochs=args.epochs,
+                       progress=not args.quiet, out=sys.stderr)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"d3arc rfnn train: {exc}", file=sys.stderr)
+        return 2
+    _print(report["networks"], report["samples"], sys.stdout, header=f"{report['samples']} samples from "
+           f"{report['missions']} missions, split {report['split']}, lr {report['learning_rate']:g}")
+    print(f"wrote {args.out}/ (rfnn-rc.pt, rfnn-robot.pt, reward-normaliser.json, training.json, training-loss.png)")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from ..rfnn_training import evaluate
+
+    config = load(args.scenario, args.overrides)
+    try:
+        result = evaluate(config, Path(args.models), Path(args.data))
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"d3arc rfnn eval: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result))
+    else:
+        _print({k: {"evaluation": result[k]} for k in ("rc", "robot")}, result["samples"], sys.stdout)
+    return 0
+
+
+def _print(networks: dict, samples: int, out, header: str = "") -> None:
+    if header:
+        print(header, file=out)
+    print(f"{'network':<8} {'MAE':>9} {'mean MAE':>9} {'ratio':>6} {'RMSE':>9} {'R2':>7} {'eval n':>7}", file=out)
+    for kind, n in networks.items():
+        e = n["evaluation"]
+        ratio = e["mae"] / e["mae_mean_baseline"] if e["mae_mean_baseline"] else float("nan")
+        print(f"{kind:<8} {e['mae']:>9.4f} {e['mae_mean_baseline']:>9.4f} {ratio:>6.2f} {e['rmse']:>9.4f} "
+              f"{e['r2']:>7.3f} {e['samples']:>7}", file=out)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("rfnn", help="train and evaluate the forward-looking networks (RFNN)",
+                       description=__doc__.split("\n\n")[0])
+    rsub = p.add_subparsers(dest="rfnn_command", required=True, metavar="ACTION")
+    tr = rsub.add_parser("train", help="train both networks on the warm-up dataset")
+    add_scenario_options(tr)
+    tr.add_argument("--data", default=str(DEFAULT_DATA), metavar="DIR", help=f"warm-up dataset (default {DEFAULT_DATA})")
+    tr.add_argument("--out", default=str(DEFAULT_MODELS), metavar="DIR", help="where the networks go (default models)")
+    tr.add_argument("--lr", type=float, default=None, help="Adam learning rate (default: rfnn.learning_rate, 5e-6)")
+    tr.add_argument("--epochs", type=int, default=None, help="most epochs (default: rfnn.epochs, 2000)")
+    add_verbosity_options(tr, quiet_help="no progress bars")
+    tr.set_defaults(func=_train)
+    ev = rsub.add_parser("eval", help="the networks' MAE, RMSE and R2 on the evaluation split")
+    add_scenario_options(ev)
+    ev.add_argument("--models", default=str(DEFAULT_MODELS), metavar="DIR", help="the networks (default models)")
+    ev.add_argument("--data", default=str(DEFAULT_DATA), metavar="DIR", help=f"warm-up dataset (default {DEFAULT_DATA})")
+    ev.add_argument("--json", action="store_true", help='one JSON line: {"rc": {...}, "robot": {...}, "samples": N}')
+    ev.set_defaults(func=_eval)

@@ -1,0 +1,199 @@
+"""Training and evaluating the two forward-looking networks on the warm-up dataset.
+
+Both networks estimate the mutual reward the executed action led to: rr = mu1 * eta - mu2 * P_constr -
+mu3 * P_T, from the raw terms through the dataset's reward normaliser. The area-prioritization term is
+left out of the target because D3ARC subtracts mu4 * AP of each candidate outside the network
+(docs/design.md#rewards-and-their-normalisation), and D3AR has none.
+
+The split is by mission (85/10/5 of the missions, ``rfnn.split``), from a seeded shuffle of the
+mission ids, so that no mission has samples on both sides and ``d3arc rfnn eval`` finds the same
+evaluation split the networks were tested on.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from d3arc.decision import rfnn
+from d3arc.decision.dataset import Loaded, load
+from d3arc.decision.reward import TERMS, Normaliser
+
+SPLIT_SEED = 20_240_613
+NAMES = ("train", "validation", "evaluation")
+
+
+def targets(terms: np.ndarray, normaliser: Normaliser, mu) -> np.ndarray:
+    """rr without the area-prioritization term, for raw term rows (eta, constr, time_s, ap)."""
+    t = {name: np.asarray(normaliser.scale(name, terms[:, j]), dtype=np.float64) for j, name in enumerate(TERMS)}
+    return mu[0] * t["eta"] - mu[1] * t["constr"] - mu[2] * t["time"]
+
+
+def split_by_mission(missions: np.ndarray, shares, seed: int = SPLIT_SEED) -> dict[str, np.ndarray]:
+    """Row indices of each split; whole missions go to one side."""
+    ids = np.array(sorted(set(missions.tolist())))
+    order = np.random.default_rng(seed).permutation(len(ids))
+    n_train = int(round(shares[0] * len(ids)))
+    n_val = int(round(shares[1] * len(ids)))
+    part = {"train": ids[order[:n_train]], "validation": ids[order[n_train:n_train + n_val]],
+            "evaluation": ids[order[n_train + n_val:]]}
+    return {k: np.flatnonzero(np.isin(missions, v)) for k, v in part.items()}
+
+
+def figures(y: np.ndarray, pred: np.ndarray, baseline: float) -> dict[str, float]:
+    err = pred - y
+    ss_tot = float(((y - y.mean()) ** 2).sum()) if len(y) else 0.0
+    return {"mae": float(np.abs(err).mean()), "rmse": float(math.sqrt((err ** 2).mean())),
+            "r2": 1.0 - float((err ** 2).sum()) / ss_tot if ss_tot > 0 else float("nan"),
+            "mae_mean_baseline": float(np.abs(baseline - y).mean()), "samples": int(len(y))}
+
+
+@dataclass
+class Trained:
+    model: object
+    curve: dict[str, list[float]]
+    epochs: int
+    best_epoch: int
+    wall_s: float
+
+
+def train_one(config, kind: str, x: dict[str, np.ndarray], y: dict[str, np.ndarray], *, lr: float, epochs: int,
+              seed: int = 0, progress: bool = True, out: TextIO | None = None) -> Trained:
+    """Adam on MSE, batch ``rfnn.batch_size``, early stopping on the validation loss with the
+    configured patience; the best epoch's weights are the ones returned."""
+    import torch
+    from tqdm import tqdm
+
+    torch.manual_seed(seed)
+    model = rfnn.build_for(config, kind)
+    rfnn.set_input_scaling(model, x["train"])
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    xt, yt = (torch.as_tensor(x["train"], dtype=torch.float32), torch.as_tensor(y["train"], dtype=torch.float32))
+    xv, yv = (torch.as_tensor(x["validation"], dtype=torch.float32),
+              torch.as_tensor(y["validation"], dtype=torch.float32))
+    batch, patience = config.rfnn.batch_size, config.rfnn.early_stopping_patience
+    gen = torch.Generator().manual_seed(seed)
+    curve = {"train": [], "validation": []}
+    best, best_epoch, best_state, waited = math.inf, 0, None, 0
+    t0 = time.monotonic()
+    bar = tqdm(range(epochs), desc=f"{kind} RFNN", unit="epoch", disable=not progress, file=out, dynamic_ncols=True)
+    for epoch in bar:
+        model.train()
+        perm = torch.randperm(len(xt), generator=gen)
+        total = 0.0
+        for i in range(0, len(xt), batch):
+            idx = perm[i:i + batch]
+            opt.zero_grad()
+            loss = torch.nn.functional.mse_loss(model(xt[idx]), yt[idx])
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        model.eval()
+        with torch.no_grad():
+            val = float(torch.nn.functional.mse_loss(model(xv), yv)) if len(xv) else math.nan
+        curve["train"].append(total / max(1, len(xt)))
+        curve["validation"].append(val)
+        bar.set_postfix_str(f"train {curve['train'][-1]:.4g}, validation {val:.4g}")
+        if val < best - 1e-12:
+            best, best_epoch, waited = val, epoch, 0
+            best_state = {k: v.clone() for k, v in model.state_dict().items()}
+        else:
+            waited += 1
+            if waited >= patience:
+                break
+    bar.close()
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    model.eval()
+    return Trained(model, curve, len(curve["train"]), best_epoch, time.monotonic() - t0)
+
+
+def report_missions(data: Loaded) -> int:
+    return len(set(data.missions.tolist()))
+
+
+def features(data: Loaded, kind: str) -> np.ndarray:
+    return data.samples.rc if kind == "rc" else data.samples.robot
+
+
+def plot_curves(curves: dict[str, dict[str, list[float]]], path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(curves), figsize=(5 * len(curves), 3.6), squeeze=False)
+    for ax, (kind, curve) in zip(axes[0], curves.items()):
+        for name, values in curve.items():
+            ax.plot(range(1, len(values) + 1), values, label=name)
+        ax.set_yscale("log")
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("MSE of rr")
+        ax.set_title(f"{kind} RFNN")
+        ax.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def train(config, data_dir: Path, out_dir: Path, *, lr: float | None = None, epochs: int | None = None,
+          progress: bool = True, out: TextIO | None = None) -> dict:
+    """Both networks trained on ``data_dir``'s samples, saved with the normaliser into ``out_dir``
+    (the files the d3arc and d3ar strategies load), with ``training.json`` and ``training-loss.png``."""
+    data = load(data_dir)
+    for path, why in data.bad:
+        print(f"[rfnn] {path}: unreadable, left out ({why})", file=out)
+    if len(data.samples) < 10:
+        raise ValueError(f"{data_dir} holds {len(data.samples)} samples; run d3arc warmup first")
+    norm_path = Path(data_dir) / "normaliser.json"
+    normaliser = Normaliser.load(norm_path) if norm_path.exists() else Normaliser.fit(data.samples.terms)
+    y_all = targets(data.samples.terms, normaliser, config.d3arc.reward_mu)
+    parts = split_by_mission(data.missions, config.rfnn.split)
+    empty = [k for k, v in parts.items() if len(v) == 0]
+    if empty:
+        raise ValueError(f"{data_dir}: {report_missions(data)} missions leave no mission for the {', '.join(empty)} "
+                         f"split ({config.rfnn.split}); collect more with d3arc warmup")
+    lr = config.rfnn.learning_rate if lr is None else lr
+    epochs = config.rfnn.epochs if epochs is None else epochs
+    out_dir.mkdir(parents=True, exist_ok=True)
+    report = {"samples": int(len(data.samples)), "missions": int(len(set(data.missions.tolist()))),
+              "split": {k: int(len(v)) for k, v in parts.items()}, "learning_rate": lr, "max_epochs": epochs,
+              "split_seed": SPLIT_SEED, "data": str(data_dir), "networks": {}}
+    curves = {}
+    for kind in ("rc", "robot"):
+        x_all = features(data, kind)
+        x = {k: x_all[v] for k, v in parts.items()}
+        y = {k: y_all[v] for k, v in parts.items()}
+        t = train_one(config, kind, x, y, lr=lr, epochs=epochs, progress=progress, out=out)
+        rfnn.save(t.model, out_dir / rfnn.FILE_NAMES[kind], kind)
+        pred = rfnn.Estimator(t.model)(x["evaluation"])
+        report["networks"][kind] = {"epochs": t.epochs, "best_epoch": t.best_epoch + 1, "wall_s": round(t.wall_s, 1),
+                                    "evaluation": figures(y["evaluation"], pred, float(y["train"].mean()))}
+        curves[kind] = t.curve
+    normaliser.save(out_dir / rfnn.NORMALISER_FILE)
+    (out_dir / "training.json").write_text(json.dumps({**report, "curves": curves}, indent=1) + "\n",
+                                           encoding="utf-8")
+    plot_curves(curves, out_dir / "training-loss.png",
+                f"{report['samples']} samples, {report['missions']} missions, lr {lr:g}")
+    return report
+
+
+def evaluate(config, models_dir: Path, data_dir: Path) -> dict:
+    """The shipped networks' figures on the dataset's evaluation split (the split training used)."""
+    data = load(data_dir)
+    normaliser = Normaliser.load(Path(models_dir) / rfnn.NORMALISER_FILE)
+    y_all = targets(data.samples.terms, normaliser, config.d3arc.reward_mu)
+    parts = split_by_mission(data.missions, config.rfnn.split)
+    result = {"samples": int(len(data.samples))}
+    for kind in ("rc", "robot"):
+        est = rfnn.Estimator(rfnn.load(Path(models_dir) / rfnn.FILE_NAMES[kind], kind))
+        x = features(data, kind)
+        ev = parts["evaluation"]
+        result[kind] = figures(y_all[ev], est(x[ev]), float(y_all[parts["train"]].mean()))
+    return result

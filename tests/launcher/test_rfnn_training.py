@@ -1,0 +1,60 @@
+"""Training the two RFNNs on a warm-up dataset: a split by mission, networks that learn a reward that
+depends on their inputs, the files the d3arc strategy loads, and ``eval`` finding the same split."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from d3arc.config import load as load_config
+from d3arc.decision import rfnn
+from d3arc.decision.dataset import Provenance, write_shard
+from d3arc.decision.samples import Samples
+from launcher.rfnn_training import split_by_mission, train
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _dataset(folder: Path, missions: int = 60, per_mission: int = 30) -> None:
+    g = np.random.default_rng(7)
+    for m in range(missions):
+        rc = g.normal(size=(per_mission, 13))
+        robot = rc[:, :11].copy()
+        # Reward terms that the first inputs decide, as a mission's would be decided by its state.
+        terms = np.column_stack([0.5 + 0.4 * np.tanh(rc[:, 0]), np.maximum(rc[:, 1], 0.0), 5.0 + 2.0 * rc[:, 2],
+                                 g.random(per_mission)])
+        write_shard(folder / "shards", f"m{m:03d}", Samples(rc, robot, terms),
+                    Provenance(f"m{m:03d}", m, 2, "random", "test", "0"))
+
+
+def test_the_split_keeps_each_mission_on_one_side():
+    missions = np.repeat(np.array([f"m{i}" for i in range(40)]), 5)
+    parts = split_by_mission(missions, (0.85, 0.10, 0.05))
+    sides = [set(missions[v].tolist()) for v in parts.values()]
+    assert sum(len(s) for s in sides) == 40 and not (sides[0] & sides[1] or sides[0] & sides[2] or sides[1] & sides[2])
+    assert [len(s) for s in sides] == [34, 4, 2]
+
+
+def test_both_networks_learn_the_reward_and_eval_agrees(tmp_path):
+    data, models = tmp_path / "data", tmp_path / "models"
+    _dataset(data)
+    config = load_config(None)
+    report = train(config, data, models, lr=1e-3, epochs=80, progress=False)
+    for kind in ("rc", "robot"):
+        e = report["networks"][kind]["evaluation"]
+        assert e["mae"] <= 0.7 * e["mae_mean_baseline"], (kind, e)
+        assert (models / rfnn.FILE_NAMES[kind]).is_file()
+    assert (models / rfnn.NORMALISER_FILE).is_file() and (models / "training-loss.png").stat().st_size > 1000
+    assert json.loads((models / "training.json").read_text())["curves"]["rc"]["validation"]
+    run = subprocess.run([sys.executable, "-m", "launcher.cli", "rfnn", "eval", "--json", "--models", str(models),
+                          "--data", str(data)], cwd=ROOT, capture_output=True, text=True, env=os.environ, timeout=120)
+    assert run.returncode == 0, run.stderr
+    got = json.loads(run.stdout)
+    assert got["samples"] == 60 * 30
+    for kind in ("rc", "robot"):
+        assert abs(got[kind]["mae"] - report["networks"][kind]["evaluation"]["mae"]) < 1e-6
