@@ -12,7 +12,8 @@ from pathlib import Path
 
 from d3arc.cli_options import add_verbosity_options, add_zenoh_port_option, log_level, mission_out_dir
 from d3arc.config import ConfigError, add_scenario_options, load
-from d3arc.decision import MissingNetworkError, needs_networks, rc_policy
+from d3arc.decision import needs_networks, rc_policy
+from d3arc.decision.rfnn import NetworkFileError
 
 # The strategy of the default scenario while no trained networks ship.
 DEFAULT_STRATEGY_NOTE = "ch-rbs"
@@ -47,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     strategy = config.mission.strategy
     try:
         policy = rc_policy(strategy, config, args.models)
-    except (MissingNetworkError, FileNotFoundError) as exc:
+    except (NetworkFileError, FileNotFoundError) as exc:
         print(f"rc-station: cannot start: {exc}", file=sys.stderr)
         return 2
     try:

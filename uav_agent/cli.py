@@ -20,6 +20,7 @@ import sys
 
 from d3arc.cli_options import add_verbosity_options, add_zenoh_port_option, log_level
 from d3arc.config import ConfigError, add_scenario_options, load
+from d3arc.decision.rfnn import NetworkFileError
 
 from . import exits
 from .autopilot import FLAVOURS, AutopilotError, VehicleDown, default_url, open_link
@@ -96,7 +97,7 @@ def run(args, config) -> int:
         # Before anything connects: a robot without its networks must not take off.
         if needs_networks(config.mission.strategy):
             robot_policy(config.mission.strategy, config, args.models)
-    except FileNotFoundError as exc:
+    except (NetworkFileError, FileNotFoundError) as exc:
         log.error("cannot start: %s", exc)
         return exits.FAILURE
     # The CNNs load (torch and both networks: seconds of CPU) while the link connects, which mostly

@@ -191,7 +191,7 @@ def rc_policy(strategy: str, config: Config, models_dir: str | Path = "models") 
     if strategy == "ch-rbs":
         return LowestApRc()
     models = Path(models_dir)
-    estimator = rfnn.Estimator(rfnn.load(models / rfnn.FILE_NAMES["rc"], "rc", strategy))
+    estimator = rfnn.Estimator(rfnn.load(models / rfnn.FILE_NAMES["rc"], "rc", strategy, config))
     if strategy == "d3ar":
         return ForwardLookingRc(estimator)
     return ForwardLookingRc(estimator, config.d3arc.reward_mu[3], Normaliser.load(models / rfnn.NORMALISER_FILE))
@@ -207,7 +207,7 @@ def robot_policy(strategy: str, config: Config, models_dir: str | Path = "models
         return ThresholdRobot(config.heuristic.transmission_threshold, config.heuristic.processing_threshold,
                               n.bandwidth_max_hz * n.se_max)
     return ForwardLookingRobot(rfnn.Estimator(rfnn.load(Path(models_dir) / rfnn.FILE_NAMES["robot"], "robot",
-                                                        strategy)))
+                                                        strategy, config)))
 
 
 def choose_detection(policy: RobotPolicy, state: RobotState, rng: np.random.Generator) -> RobotAction:

@@ -20,7 +20,11 @@ FILE_NAMES = {"robot": "rfnn-robot.pt", "rc": "rfnn-rc.pt"}
 NORMALISER_FILE = "reward-normaliser.json"
 
 
-class MissingNetworkError(FileNotFoundError):
+class NetworkFileError(Exception):
+    """A network file a strategy cannot start with (missing, or made for another layout)."""
+
+
+class MissingNetworkError(NetworkFileError, FileNotFoundError):
     """A strategy that needs a trained network was asked to start without it."""
 
     def __init__(self, path: Path, strategy: str, kind: str):
@@ -28,6 +32,10 @@ class MissingNetworkError(FileNotFoundError):
         super().__init__(
             f"strategy {strategy!r} needs the trained {kind} RFNN {path}, which does not exist. Train the "
             f"networks from warm-up data first, or run a strategy that needs none (ch-rbs, h-rbs, random).")
+
+
+class IncompatibleNetworkError(NetworkFileError, ValueError):
+    """A network file whose layout is not the one the scenario configures: never run in its place."""
 
 
 def _torch():
@@ -84,8 +92,10 @@ def save(model, path: str | Path, kind: str) -> None:
                 "input_mean": model.input_mean.tolist(), "input_std": model.input_std.tolist()}, str(path))
 
 
-def load(path: str | Path, kind: str, strategy: str = "d3arc"):
-    """The network in ``path``, in eval mode; :class:`MissingNetworkError` when the file is absent."""
+def load(path: str | Path, kind: str, strategy: str = "d3arc", config=None):
+    """The network in ``path``, in eval mode; :class:`MissingNetworkError` when the file is absent and,
+    given the scenario's ``config``, :class:`IncompatibleNetworkError` when its layout is not the one
+    ``rfnn.<kind>_inputs`` / ``<kind>_layers`` configure."""
     path = Path(path)
     if not path.is_file():
         raise MissingNetworkError(path, strategy, kind)
@@ -93,7 +103,15 @@ def load(path: str | Path, kind: str, strategy: str = "d3arc"):
     blob = torch.load(str(path), map_location="cpu", weights_only=True)
     if blob.get("kind") != kind:
         raise ValueError(f"{path} holds a {blob.get('kind')!r} RFNN, expected {kind!r}")
-    model = build(int(blob["inputs"]), [int(h) for h in blob["layers"]], float(blob["dropout"]))
+    inputs, layers = int(blob["inputs"]), [int(h) for h in blob["layers"]]
+    if config is not None:
+        want = (getattr(config.rfnn, f"{kind}_inputs"), list(getattr(config.rfnn, f"{kind}_layers")))
+        if (inputs, layers) != want:
+            raise IncompatibleNetworkError(
+                f"{path} is a {kind} RFNN of {inputs} inputs and layers {layers}, but the scenario configures "
+                f"{want[0]} inputs and layers {want[1]} (rfnn.{kind}_inputs, rfnn.{kind}_layers): train it again "
+                f"with d3arc rfnn train, or set the scenario to the file's layout")
+    model = build(inputs, layers, float(blob["dropout"]))
     model.net.load_state_dict(_strip(blob["state_dict"], "net."))
     model.input_mean.copy_(torch.tensor(blob["input_mean"], dtype=torch.float32))
     model.input_std.copy_(torch.tensor(blob["input_std"], dtype=torch.float32))

@@ -46,3 +46,13 @@ def test_d3arc_strategy_without_trained_networks_refuses_to_start():
     run = agent("--id", "0", "--set", "mission.strategy=d3arc", "--models", "/nonexistent",
                 "--autopilot", "udpin://127.0.0.1:34599", timeout=30.0)
     assert run.returncode == 3
+
+
+def test_a_robot_network_of_another_layout_refuses_to_start(tmp_path):
+    from d3arc.decision import rfnn
+
+    rfnn.save(rfnn.build(11, [32], 0.1), tmp_path / rfnn.FILE_NAMES["robot"], "robot")
+    run = agent("--id", "0", "--set", "mission.strategy=d3ar", "--models", str(tmp_path),
+                "--autopilot", "udpin://127.0.0.1:34599", timeout=30.0)
+    assert run.returncode == 3
+    assert f"{tmp_path}/rfnn-robot.pt is a robot RFNN of 11 inputs and layers [32]" in run.stdout + run.stderr
