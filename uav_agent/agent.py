@@ -461,7 +461,8 @@ class Agent:
 
     def _consider_call(self, call: Cfa, here) -> None:
         c = CfaCall(call.sender, tuple(call.position_m), call.yaw_deg, call.confidence, call.timestep)
-        if should_join(self.robot, here, c, self.config.network.cfa_radius_m, self.cfa_call):
+        speed = self.config.physical.speed_m_s * self.config.d3arc.cfa_factor
+        if should_join(self.robot, here, c, speed, self.config.d3arc.cfa_max_travel_s, self.cfa_call):
             log.info("joining robot %d's call for aid (SCS %.3f, %.0f m away)", call.sender, call.confidence,
                      math.dist(here, call.position_m))
             self.cfa_call = c

@@ -148,6 +148,10 @@ class D3arcConfig:
                                                               "rotation, camera tilt) as fractions", lo=0.0,
                                           hi=1.0, length=3)
     cfa_factor: float = param(2.0, "CFA factor fv_CFA: speed multiplied and sensing divided by it", lo=1.0)
+    cfa_max_travel_s: float = param(
+        30.0, "Longest travel, at the CFA speed (cruise x fv_CFA), to a call's reported position for which a robot "
+              "joins it: the paper's 'excessive travel time' (no number given; a sixth of the 3-minute limit)",
+        unit="s", lo=0.0)
     early_stop_patience: int = param(2, "Early mission completion patience esp (consecutive timesteps)", lo=1)
     low_confidence_threshold: int = param(2, "Consecutive intermediate-confidence timesteps c_thr before the "
                                              "ranges expand", lo=1)

@@ -47,16 +47,17 @@ def should_call_for_aid(eta: float, best_before: float | None, eta_cfa: float, e
     return best_so_far and eta_cfa <= eta < eta_min
 
 
-def should_join(robot_id: int, position_m, call: CfaCall, radius_m: float,
+def should_join(robot_id: int, position_m, call: CfaCall, speed_m_s: float, max_travel_s: float,
                 current: CfaCall | None = None) -> bool:
-    """A robot joins a call when it is not the sender, the reported position is within ``radius_m``
-    (delta_CFA: further away the journey costs too much), and it is not already answering a call of
-    equal or higher confidence (a better call replaces the one it follows)."""
+    """A robot that has a call, heard within delta_CFA or relayed by the RC, joins it when it is not the
+    sender, is not already answering a call of equal or higher confidence (a better call replaces the
+    one it follows), and can reach the reported position at the CFA speed (``speed_m_s``: cruise x
+    fv_CFA) within ``max_travel_s``, the paper's "excessive travel time" (docs/design.md#cfa-reach-and-join)."""
     if robot_id == call.sender:
         return False
     if current is not None and call.confidence <= current.confidence:
         return False
-    return distance_m(position_m, call.position_m) <= radius_m
+    return distance_m(position_m, call.position_m) <= speed_m_s * max_travel_s
 
 
 def distance_m(a, b) -> float:

@@ -15,6 +15,7 @@ import os
 import signal
 import socket
 import sys
+import threading
 import time
 from collections import defaultdict
 from dataclasses import dataclass
@@ -194,6 +195,10 @@ def run(request: CampaignRequest, out_dir: Path, options: Options, *, stdout: Te
 
     client, cluster = _engine(options, stderr)
     interrupted = False
+    # SIGTERM (a scheduler's, or `kill` of a runner started in the background, where SIGINT is
+    # ignored) stops as Ctrl-C does: what finished is kept, the rest runs again next time.
+    previous = signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() \
+        else None
     bar = tqdm(total=len(todo), unit="mission", file=stderr, disable=not options.progress, dynamic_ncols=True,
                desc="campaign")
     futures = {}
@@ -235,6 +240,8 @@ def run(request: CampaignRequest, out_dir: Path, options: Options, *, stdout: Te
         tqdm.write(f"[campaign] interrupted: {tally.done} missions of this run recorded, the rest run again "
                    f"with the same command", file=stderr)
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
         bar.close()
         try:
             # What is queued does not start; what runs on a scheduler's workers of its own runs out.
@@ -248,6 +255,10 @@ def run(request: CampaignRequest, out_dir: Path, options: Options, *, stdout: Te
                 cluster.close(timeout=10)
     _report(store, [by_id[i] for i in by_id], records, tally, stdout)
     return 130 if interrupted else 0
+
+
+def _terminate(_signum, _frame) -> None:
+    raise KeyboardInterrupt
 
 
 def _report(store: CampaignStore, missions: list[PlannedMission], records: dict, tally: _Tally,

@@ -71,7 +71,7 @@ def test_a_campaign_mission_is_the_same_mission_as_d3arc_run(tmp_path, stub_env,
     assert (out / "missions" / "s0005" / "mission.jsonl").read_bytes() == (alone / "mission.jsonl").read_bytes()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_a_stopped_campaign_goes_on_where_it_stopped(tmp_path, stub_env, sig):
     out = tmp_path / "c"
     args = ["--missions", "4", "--set", "mission.robots=2", "--set", "mission.time_limit_s=30"]
@@ -86,7 +86,7 @@ def test_a_stopped_campaign_goes_on_where_it_stopped(tmp_path, stub_env, sig):
     t0 = time.monotonic()
     proc.send_signal(sig)
     output, _ = proc.communicate(timeout=60)
-    if sig == signal.SIGINT:
+    if sig != signal.SIGKILL:
         assert proc.returncode == 130, output
         assert time.monotonic() - t0 < 30, output
         assert "interrupted" in output

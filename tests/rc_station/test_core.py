@@ -133,6 +133,24 @@ def test_cfa_relay_and_no_commands_to_robots_in_cfa():
     assert len(out.commands) == 1 and of_type(log, "cfa_exit")[0]["robot"] == 1
 
 
+def test_a_relayed_call_is_joined_unless_the_travel_is_too_long():
+    from d3arc.decision import CfaCall, should_join
+
+    rc, _ = core(robots=3)
+    rc.on_report(report(0, 0, 0.0, pos=(100.0, 100.0, 40.0)), 0.0)
+    rc.on_report(report(1, 0, 0.0, pos=(250.0, 100.0, 40.0)), 0.0)     # 150 m from the caller
+    rc.on_report(report(2, 0, 0.0, pos=(500.0, 100.0, 40.0)), 0.0)     # 400 m
+    cfa = Cfa(sender=0, timestep=1, position_m=(100.0, 100.0, 40.0), yaw_deg=90.0, confidence=0.6)
+    relays = rc.on_cfa(cfa, 9.0).relays
+    assert [r for r, _ in relays] == [1, 2]              # both beyond delta_CFA: neither heard the broadcast
+    cfg = rc.config
+    speed = cfg.physical.speed_m_s * cfg.d3arc.cfa_factor
+    call = CfaCall(cfa.sender, cfa.position_m, cfa.yaw_deg, cfa.confidence, cfa.timestep)
+    joins = {r: should_join(r, (250.0 if r == 1 else 500.0, 100.0, 40.0), call, speed, cfg.d3arc.cfa_max_travel_s)
+             for r, _ in relays}
+    assert joins == {1: True, 2: False}                  # 15 s of travel at 10 m/s joins, 40 s does not
+
+
 def test_cfa_is_inert_for_strategies_without_it():
     rc, _ = core("mission.strategy=h-rbs", robots=2)
     rc.on_report(report(0, 0, 0.0, pos=(100.0, 100.0, 40.0)), 0.0)

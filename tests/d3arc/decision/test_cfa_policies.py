@@ -23,14 +23,18 @@ def test_cfa_trigger_is_best_so_far_between_eta_cfa_and_eta_min():
     assert [t.observe(x) for x in (0.3, 0.55, 0.52, 0.6, 0.9, 0.7)] == [False, True, False, True, False, False]
 
 
-def test_cfa_join_within_radius_not_sender_and_better_calls_replace():
-    assert should_join(1, (150, 100, 40), CALL, 100.0)
-    assert not should_join(1, (250, 100, 40), CALL, 100.0)
-    assert not should_join(0, (100, 100, 40), CALL, 100.0)
+def test_cfa_join_within_travel_time_not_sender_and_better_calls_replace():
+    # The CFA speed of the defaults: 5 m/s cruise x fv_CFA 2; 30 s of travel reach 300 m.
+    speed, most = CFG.physical.speed_m_s * CFG.d3arc.cfa_factor, CFG.d3arc.cfa_max_travel_s
+    assert (speed, most) == (10.0, 30.0)
+    assert should_join(1, (150, 100, 40), CALL, speed, most)
+    assert should_join(1, (250, 100, 40), CALL, speed, most)       # beyond delta_CFA: reached by the relay
+    assert not should_join(1, (500, 100, 40), CALL, speed, most)   # 400 m: 40 s of travel, too far
+    assert not should_join(0, (100, 100, 40), CALL, speed, most)
     weaker = CfaCall(2, (120, 100, 40), 0.0, 0.55, 4)
-    assert not should_join(1, (150, 100, 40), weaker, 100.0, current=CALL)
+    assert not should_join(1, (150, 100, 40), weaker, speed, most, current=CALL)
     stronger = CfaCall(2, (120, 100, 40), 0.0, 0.7, 4)
-    assert should_join(1, (150, 100, 40), stronger, 100.0, current=CALL)
+    assert should_join(1, (150, 100, 40), stronger, speed, most, current=CALL)
 
 
 def test_cfa_terms_normalised_and_best_candidate_heads_for_the_report():
