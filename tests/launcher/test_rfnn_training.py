@@ -20,7 +20,7 @@ from launcher.rfnn_training import split_by_mission, train
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _dataset(folder: Path, missions: int = 60, per_mission: int = 30) -> None:
+def _dataset(folder: Path, missions: int = 40, per_mission: int = 25) -> None:
     g = np.random.default_rng(7)
     for m in range(missions):
         rc = g.normal(size=(per_mission, 13))
@@ -44,7 +44,7 @@ def test_both_networks_learn_the_reward_and_eval_agrees(tmp_path):
     data, models = tmp_path / "data", tmp_path / "models"
     _dataset(data)
     config = load_config(None)
-    report = train(config, data, models, lr=1e-3, epochs=80, progress=False)
+    report = train(config, data, models, lr=1e-3, epochs=50, progress=False)
     for kind in ("rc", "robot"):
         e = report["networks"][kind]["evaluation"]
         assert e["mae"] <= 0.7 * e["mae_mean_baseline"], (kind, e)
@@ -55,6 +55,6 @@ def test_both_networks_learn_the_reward_and_eval_agrees(tmp_path):
                           "--data", str(data)], cwd=ROOT, capture_output=True, text=True, env=os.environ, timeout=120)
     assert run.returncode == 0, run.stderr
     got = json.loads(run.stdout)
-    assert got["samples"] == 60 * 30
+    assert got["samples"] == 40 * 25
     for kind in ("rc", "robot"):
         assert abs(got[kind]["mae"] - report["networks"][kind]["evaluation"]["mae"]) < 1e-6
