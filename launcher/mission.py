@@ -19,6 +19,7 @@ from pathlib import Path
 from uav_agent import exits
 
 from d3arc.config import dumps
+from d3arc.decision.rfnn import NETWORKS_DIR
 from d3arc.metrics import save_summary
 from launcher.clock_watch import ClockWatch, stall_report
 from launcher.console import Progress, print_summary, xyz
@@ -37,7 +38,7 @@ class MissionRun:
     (default: a free one); ``verbose``: the roles log at debug level; ``progress``: print the live
     progress lines on ``stdout`` (the summary is printed either way)."""
 
-    def __init__(self, config, out: Path, *, models: str = "models", flavour: str = "px4",
+    def __init__(self, config, out: Path, *, models: str = str(NETWORKS_DIR), flavour: str = "px4",
                  wall_limit_s: float | None = None, spawn: str | None = None, stdout=sys.stdout,
                  stderr=sys.stderr, python: str = sys.executable, env: dict | None = None, prefork: bool = True,
                  zenoh_port: int | None = None, verbose: bool = False, progress: bool = True):

@@ -13,7 +13,7 @@ from pathlib import Path
 from d3arc.cli_options import add_verbosity_options, add_zenoh_port_option, log_level, mission_out_dir
 from d3arc.config import ConfigError, add_scenario_options, load
 from d3arc.decision import needs_networks, rc_policy
-from d3arc.decision.rfnn import NetworkFileError
+from d3arc.decision.rfnn import NETWORKS_DIR, NetworkFileError
 
 # The strategy of the default scenario while no trained networks ship.
 DEFAULT_STRATEGY_NOTE = "ch-rbs"
@@ -25,8 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mission", metavar="NAME", help="mission name (the Zenoh key namespace); overrides mission.name")
     p.add_argument("--out", metavar="DIR",
                    help="where mission.jsonl and summary.json go (default: out/<mission name>-<seed>)")
-    p.add_argument("--models", metavar="DIR", default="models",
-                   help="trained RFNNs and reward normaliser for d3arc/d3ar (default: models)")
+    p.add_argument("--models", metavar="DIR", default=str(NETWORKS_DIR),
+                   help="trained RFNNs and reward normaliser for d3arc/d3ar (default: the shipped ones)")
     p.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
                    help="mission clock: lockstep with flight-sim's time master (simulation) or the wall clock "
                         "(real hardware)")

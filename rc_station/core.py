@@ -32,7 +32,7 @@ from d3arc.decision import (ActionRanges, Bounds, CfaCall, EarlyCompletion, RcCo
                             stream)
 from d3arc.decision.cfa import distance_m
 from d3arc.decision.reward import Normaliser, reward_record
-from d3arc.decision.rfnn import NORMALISER_FILE
+from d3arc.decision.rfnn import NETWORKS_DIR, NORMALISER_FILE
 
 # The RC has no terrain map. A robot's geofence floor is half the take-off altitude below where it
 # reported ready after take-off (i.e. half the take-off altitude above its home), the same floor the
@@ -94,7 +94,7 @@ class Timestep:
 class RcCore:
     """The RC of one mission. ``log(record)`` receives each mission.jsonl record, in order."""
 
-    def __init__(self, config: Config, log: Callable[[dict], None], models_dir: str | Path = "models",
+    def __init__(self, config: Config, log: Callable[[dict], None], models_dir: str | Path = NETWORKS_DIR,
                  policy=None, t_start: float = 0.0):
         self.config = config
         self.d = config.d3arc

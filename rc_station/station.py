@@ -29,6 +29,7 @@ from comms.link import BROADCAST, Delivery
 from comms.messages import Cfa, LinkNotice, MissionControl, OffloadBatch, ReadinessReport, RobotOut
 from comms.session import declare_presence, watch_presence
 from d3arc.config import Config
+from d3arc.decision.rfnn import NETWORKS_DIR
 from d3arc.metrics import summarise, window_fire_share, write_summary
 
 from .core import Outputs, RcCore, remote_scs
@@ -57,7 +58,7 @@ def decode_frames(batch: OffloadBatch) -> tuple[list[np.ndarray], float | None]:
 class RcStation:
     """One mission of the RC. ``clock`` is a comms Clock with a radio and an inbox for node ``rc``."""
 
-    def __init__(self, config: Config, clock, session, out_dir: str | Path | None, models_dir: str | Path = "models",
+    def __init__(self, config: Config, clock, session, out_dir: str | Path | None, models_dir: str | Path = NETWORKS_DIR,
                  detector=None, detector_loader: Callable[[], object] | None = None, policy=None,
                  interrupt_main_on_stop: bool = False):
         self.config, self.clock, self.session = config, clock, session

@@ -37,6 +37,7 @@ from d3arc.config import Config
 from d3arc.decision import (Bounds, CfaCall, CfaTracker, RobotAction, cfa_move, choose_detection, detection_times,
                             draw_resources, limited_detection_robots, mechanisms, reached, robot_policy,
                             robot_state, should_join, stream, window_frames)
+from d3arc.decision.rfnn import NETWORKS_DIR
 from d3arc.decision.rng import link_rate_bps
 from d3arc.decision.timing import sensing_period_s
 from d3arc.metrics import window_fire_share
@@ -102,7 +103,7 @@ class Agent:
     one ``vehicle`` was made with."""
 
     def __init__(self, config: Config, robot: int, vehicle: Vehicle, clock, session, camera: Camera, *,
-                 rc_position_m: tuple[float, float, float] | None = None, models_dir: str = "models",
+                 rc_position_m: tuple[float, float, float] | None = None, models_dir: str = str(NETWORKS_DIR),
                  detectors: OnboardDetectors | None = None, world_origin=None, lockstep: bool = True):
         if clock is not vehicle.raw_clock:
             raise ValueError("the agent and its vehicle must share one mission clock")

@@ -20,7 +20,7 @@ import sys
 
 from d3arc.cli_options import add_verbosity_options, add_zenoh_port_option, log_level
 from d3arc.config import ConfigError, add_scenario_options, load
-from d3arc.decision.rfnn import NetworkFileError
+from d3arc.decision.rfnn import NETWORKS_DIR, NetworkFileError
 
 from . import exits
 from .autopilot import FLAVOURS, AutopilotError, VehicleDown, default_url, open_link
@@ -49,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_zenoh_port_option(p, default="7447; D3ARC_ZENOH_CONNECT overrides")
     p.add_argument("--rc-position", type=_vector, metavar="X,Y,Z",
                    help="the RC's (base station's) world ENU position in metres, for the distance and rate")
-    p.add_argument("--models", default="models", help="folder of trained networks (d3arc/d3ar strategies)")
+    p.add_argument("--models", default=str(NETWORKS_DIR),
+                   help="folder of trained networks (d3arc/d3ar strategies; default: the shipped ones)")
     add_verbosity_options(p)
     return p
 

@@ -182,7 +182,7 @@ def needs_networks(strategy: str) -> bool:
     return strategy in ("d3arc", "d3ar")
 
 
-def rc_policy(strategy: str, config: Config, models_dir: str | Path = "models") -> RcPolicy:
+def rc_policy(strategy: str, config: Config, models_dir: str | Path = rfnn.NETWORKS_DIR) -> RcPolicy:
     """The RC's stage-1 policy; D3ARC/D3AR load ``models_dir/rfnn-rc.pt`` (and, for D3ARC, the reward
     normaliser) and raise :class:`rfnn.MissingNetworkError` / FileNotFoundError naming the missing file."""
     _check(strategy)
@@ -197,7 +197,7 @@ def rc_policy(strategy: str, config: Config, models_dir: str | Path = "models") 
     return ForwardLookingRc(estimator, config.d3arc.reward_mu[3], Normaliser.load(models / rfnn.NORMALISER_FILE))
 
 
-def robot_policy(strategy: str, config: Config, models_dir: str | Path = "models") -> RobotPolicy:
+def robot_policy(strategy: str, config: Config, models_dir: str | Path = rfnn.NETWORKS_DIR) -> RobotPolicy:
     """A robot's stage-2 policy; D3ARC/D3AR load ``models_dir/rfnn-robot.pt``."""
     _check(strategy)
     if strategy == "random":

@@ -18,6 +18,11 @@ import numpy as np
 KINDS = ("robot", "rc")
 FILE_NAMES = {"robot": "rfnn-robot.pt", "rc": "rfnn-rc.pt"}
 NORMALISER_FILE = "reward-normaliser.json"
+# The largest per-mission MAE of each network on the evaluation split: MAE^max of the paper's LFA.
+LOOK_FORWARD_FILE = "look-forward.json"
+# The shipped networks, trained on the committed warm-up dataset (docs/learning.md); the default
+# wherever a strategy loads them, so that d3arc and d3ar run from any working directory.
+NETWORKS_DIR = Path(__file__).resolve().parent / "networks"
 
 
 class NetworkFileError(Exception):

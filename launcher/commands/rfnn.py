@@ -1,8 +1,8 @@
 """``d3arc rfnn train|eval``: the forward-looking networks from the warm-up dataset.
 
-    d3arc rfnn train                          # datasets/rfnn-warmup -> models/ (rfnn-rc.pt, rfnn-robot.pt, ...)
+    d3arc rfnn train                          # datasets/rfnn-warmup -> d3arc/decision/networks/ (rfnn-rc.pt, rfnn-robot.pt, ...)
     d3arc rfnn train --lr 1e-3 --epochs 300   # another learning rate than the paper's 5e-6
-    d3arc rfnn eval --json                    # the networks in models/ on the dataset's evaluation split
+    d3arc rfnn eval --json                    # the shipped networks on the dataset's evaluation split
 """
 
 from __future__ import annotations
@@ -14,10 +14,11 @@ from pathlib import Path
 
 from d3arc.cli_options import add_verbosity_options
 from d3arc.config import add_scenario_options, load
+from d3arc.decision.rfnn import NETWORKS_DIR
 
 from .warmup import DEFAULT_OUT as DEFAULT_DATA
 
-DEFAULT_MODELS = Path("models")
+DEFAULT_MODELS = NETWORKS_DIR
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -70,14 +71,14 @@ def register(sub) -> None:
     tr = rsub.add_parser("train", help="train both networks on the warm-up dataset")
     add_scenario_options(tr)
     tr.add_argument("--data", default=str(DEFAULT_DATA), metavar="DIR", help=f"warm-up dataset (default {DEFAULT_DATA})")
-    tr.add_argument("--out", default=str(DEFAULT_MODELS), metavar="DIR", help="where the networks go (default models)")
+    tr.add_argument("--out", default=str(DEFAULT_MODELS), metavar="DIR", help="where the networks go (default: the shipped folder, d3arc/decision/networks)")
     tr.add_argument("--lr", type=float, default=None, help="Adam learning rate (default: rfnn.learning_rate, 5e-6)")
     tr.add_argument("--epochs", type=int, default=None, help="most epochs (default: rfnn.epochs, 2000)")
     add_verbosity_options(tr, quiet_help="no progress bars")
     tr.set_defaults(func=_train)
     ev = rsub.add_parser("eval", help="the networks' MAE, RMSE and R2 on the evaluation split")
     add_scenario_options(ev)
-    ev.add_argument("--models", default=str(DEFAULT_MODELS), metavar="DIR", help="the networks (default models)")
+    ev.add_argument("--models", default=str(DEFAULT_MODELS), metavar="DIR", help="the networks (default: the shipped ones)")
     ev.add_argument("--data", default=str(DEFAULT_DATA), metavar="DIR", help=f"warm-up dataset (default {DEFAULT_DATA})")
     ev.add_argument("--json", action="store_true", help='one JSON line: {"rc": {...}, "robot": {...}, "samples": N}')
     ev.set_defaults(func=_eval)

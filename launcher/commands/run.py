@@ -23,6 +23,7 @@ from pathlib import Path
 
 from d3arc.cli_options import add_verbosity_options, add_zenoh_port_option, mission_out_dir
 from d3arc.config import add_scenario_options, load
+from d3arc.decision.rfnn import NETWORKS_DIR
 from launcher.mission import MissionRun
 
 
@@ -39,8 +40,9 @@ def register(sub) -> None:
                        description=__doc__.split("\n\n")[0])
     add_scenario_options(p, old=("SCENARIO",))
     p.add_argument("--out", metavar="DIR", help="output folder (default: out/<mission name>-<seed>)")
-    p.add_argument("--models", metavar="DIR", default="models",
-                   help="trained networks for the d3arc/d3ar strategies (default: models)")
+    p.add_argument("--models", metavar="DIR", default=str(NETWORKS_DIR),
+                   help="trained networks for the d3arc/d3ar strategies (default: the shipped ones, "
+                        "d3arc/decision/networks)")
     p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4",
                    help="the autopilot the simulated vehicles imitate and the agents speak to (default px4)")
     p.add_argument("--spawn", metavar="X,Y[;X,Y...]",
