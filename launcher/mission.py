@@ -173,6 +173,9 @@ class MissionRun:
                             self._leave_for(i)
                         except Exception as e:
                             self._say(f"could not release robot {i} from the mission clock: {e}")
+            if fatal is rc and rc.process.poll() == 0 and (self.out / "summary.json").is_file():
+                # The RC finished between the poll above and this check: a finished mission.
+                return 0
             if fatal is not None:
                 self._say(f"{fatal.name} is essential: ending the mission")
                 return 1

@@ -54,6 +54,20 @@ def figures(y: np.ndarray, pred: np.ndarray, baseline: float) -> dict[str, float
             "mae_mean_baseline": float(np.abs(baseline - y).mean()), "samples": int(len(y))}
 
 
+def per_mission_mae(y: np.ndarray, pred: np.ndarray, missions: np.ndarray) -> dict[str, float]:
+    """Each mission's MAE (its robots pooled: the dataset keeps no robot index)."""
+    err = np.abs(pred - y)
+    return {str(m): float(err[missions == m].mean()) for m in sorted(set(missions.tolist()))}
+
+
+def look_forward_reference(maes: dict[str, dict[str, float]]) -> dict:
+    """MAE^max of the paper's LFA for each network: the largest per-mission MAE over the evaluation
+    split's missions, which the RC puts in each mission's record so one mission's LFA can be computed."""
+    return {"mae_max": {kind: max(per.values()) for kind, per in maes.items()},
+            "missions": {kind: len(per) for kind, per in maes.items()},
+            "from": "the largest per-mission MAE on the warm-up dataset's evaluation split (robots pooled)"}
+
+
 @dataclass
 class Trained:
     model: object
@@ -70,6 +84,9 @@ def train_one(config, kind: str, x: dict[str, np.ndarray], y: dict[str, np.ndarr
     import torch
     from tqdm import tqdm
 
+    # One thread: these networks are too small for intra-op parallelism to pay, and on a loaded
+    # two-core machine a second thread makes training several times slower.
+    torch.set_num_threads(1)
     torch.manual_seed(seed)
     model = rfnn.build_for(config, kind)
     rfnn.set_input_scaling(model, x["train"])
@@ -165,7 +182,7 @@ def train(config, data_dir: Path, out_dir: Path, *, lr: float | None = None, epo
     report = {"samples": int(len(data.samples)), "missions": int(len(set(data.missions.tolist()))),
               "split": {k: int(len(v)) for k, v in parts.items()}, "learning_rate": lr, "max_epochs": epochs,
               "split_seed": SPLIT_SEED, "data": str(data_dir), "networks": {}}
-    curves = {}
+    curves, maes = {}, {}
     for kind in ("rc", "robot"):
         x_all = features(data, kind)
         x = {k: x_all[v] for k, v in parts.items()}
@@ -176,12 +193,89 @@ def train(config, data_dir: Path, out_dir: Path, *, lr: float | None = None, epo
         report["networks"][kind] = {"epochs": t.epochs, "best_epoch": t.best_epoch + 1, "wall_s": round(t.wall_s, 1),
                                     "evaluation": figures(y["evaluation"], pred, float(y["train"].mean()))}
         curves[kind] = t.curve
+        maes[kind] = per_mission_mae(y["evaluation"], pred, data.missions[parts["evaluation"]])
     normaliser.save(out_dir / rfnn.NORMALISER_FILE)
+    reference = look_forward_reference(maes)
+    (out_dir / rfnn.LOOK_FORWARD_FILE).write_text(json.dumps(reference, indent=1) + "\n", encoding="utf-8")
+    report["look_forward"] = reference
     (out_dir / "training.json").write_text(json.dumps({**report, "curves": curves}, indent=1) + "\n",
                                            encoding="utf-8")
     plot_curves(curves, out_dir / "training-loss.png",
                 f"{report['samples']} samples, {report['missions']} missions, lr {lr:g}")
     return report
+
+
+def training_subsets(missions: np.ndarray, train_rows: np.ndarray, sizes, seed: int = SPLIT_SEED):
+    """For each size n, the training rows of whole training missions, taken in a seeded order until at
+    least n samples; sizes the training split cannot fill are left out, and all of it always comes last."""
+    ids = np.array(sorted(set(missions[train_rows].tolist())))
+    order = ids[np.random.default_rng(seed + 1).permutation(len(ids))]
+    counts = {m: int(c) for m, c in zip(*np.unique(missions[train_rows], return_counts=True))}
+    cumulative = np.cumsum([counts[m] for m in order])
+    out = {}
+    for n in sorted(set(int(v) for v in sizes)):
+        if n >= len(train_rows):
+            continue
+        chosen = order[:int(np.searchsorted(cumulative, n)) + 1]
+        out[n] = train_rows[np.isin(missions[train_rows], chosen)]
+    out[len(train_rows)] = train_rows
+    return out
+
+
+def learning_curve(config, data_dir: Path, out_dir: Path, sizes=(5000, 10000, 20000), *, lr: float | None = None,
+                   epochs: int | None = None, progress: bool = True, out: TextIO | None = None) -> dict:
+    """Evaluation MAE of both networks trained on growing shares of the training split (the validation and
+    evaluation splits stay those of ``train``), as ``learning-curve.json`` and ``learning-curve.png``."""
+    data = load(data_dir)
+    norm_path = Path(data_dir) / "normaliser.json"
+    normaliser = Normaliser.load(norm_path) if norm_path.exists() else Normaliser.fit(data.samples.terms)
+    y_all = targets(data.samples.terms, normaliser, config.d3arc.reward_mu)
+    parts = split_by_mission(data.missions, config.rfnn.split)
+    lr = config.rfnn.learning_rate if lr is None else lr
+    epochs = config.rfnn.epochs if epochs is None else epochs
+    points = []
+    for n, rows in training_subsets(data.missions, parts["train"], sizes).items():
+        point = {"samples": int(len(rows)), "missions": int(len(set(data.missions[rows].tolist())))}
+        for kind in ("rc", "robot"):
+            x_all = features(data, kind)
+            x = {"train": x_all[rows], "validation": x_all[parts["validation"]]}
+            y = {"train": y_all[rows], "validation": y_all[parts["validation"]]}
+            t = train_one(config, kind, x, y, lr=lr, epochs=epochs, progress=progress, out=out)
+            ev = parts["evaluation"]
+            point[kind] = {**figures(y_all[ev], rfnn.Estimator(t.model)(x_all[ev]), float(y["train"].mean())),
+                           "epochs": t.epochs, "wall_s": round(t.wall_s, 1)}
+        points.append(point)
+        print(f"[rfnn] {point['samples']} training samples: evaluation MAE rc {point['rc']['mae']:.4f} "
+              f"(mean {point['rc']['mae_mean_baseline']:.4f}), robot {point['robot']['mae']:.4f} "
+              f"(mean {point['robot']['mae_mean_baseline']:.4f})", file=out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    result = {"data": str(data_dir), "learning_rate": lr, "max_epochs": epochs, "evaluation_samples":
+              int(len(parts["evaluation"])), "points": points}
+    (out_dir / "learning-curve.json").write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
+    plot_learning_curve(result, out_dir / "learning-curve.png")
+    return result
+
+
+def plot_learning_curve(result: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    n = [p["samples"] for p in result["points"]]
+    for ax, kind in zip(axes, ("rc", "robot")):
+        ax.plot(n, [p[kind]["mae"] for p in result["points"]], "o-", label=f"{kind} RFNN")
+        ax.plot(n, [p[kind]["mae_mean_baseline"] for p in result["points"]], "s--", color="grey",
+                label="predicting the training mean")
+        ax.set_xlabel("training samples")
+        ax.set_ylabel("evaluation MAE of rr")
+        ax.set_title(f"{kind} RFNN, {result['evaluation_samples']} evaluation samples")
+        ax.set_ylim(bottom=0)
+        ax.legend()
+    fig.suptitle(f"learning curve, lr {result['learning_rate']:g}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def evaluate(config, models_dir: Path, data_dir: Path) -> dict:

@@ -1,7 +1,8 @@
-"""``d3arc rfnn train|eval``: the forward-looking networks from the warm-up dataset.
+"""``d3arc rfnn train|curve|eval``: the forward-looking networks from the warm-up dataset.
 
-    d3arc rfnn train                          # datasets/rfnn-warmup -> d3arc/decision/networks/ (rfnn-rc.pt, rfnn-robot.pt, ...)
+    d3arc rfnn train                          # datasets/rfnn-warmup -> d3arc/decision/networks/
     d3arc rfnn train --lr 1e-3 --epochs 300   # another learning rate than the paper's 5e-6
+    d3arc rfnn curve                          # evaluation MAE against 5K, 10K, 20K and all samples
     d3arc rfnn eval --json                    # the shipped networks on the dataset's evaluation split
 """
 
@@ -33,7 +34,8 @@ def _train(args: argparse.Namespace) -> int:
         return 2
     _print(report["networks"], report["samples"], sys.stdout, header=f"{report['samples']} samples from "
            f"{report['missions']} missions, split {report['split']}, lr {report['learning_rate']:g}")
-    print(f"wrote {args.out}/ (rfnn-rc.pt, rfnn-robot.pt, reward-normaliser.json, training.json, training-loss.png)")
+    print(f"wrote {args.out}/ (rfnn-rc.pt, rfnn-robot.pt, reward-normaliser.json, look-forward.json, training.json, "
+          f"training-loss.png)")
     return 0
 
 
@@ -50,6 +52,25 @@ def _eval(args: argparse.Namespace) -> int:
         print(json.dumps(result))
     else:
         _print({k: {"evaluation": result[k]} for k in ("rc", "robot")}, result["samples"], sys.stdout)
+    return 0
+
+
+def _curve(args: argparse.Namespace) -> int:
+    from ..rfnn_training import learning_curve
+
+    config = load(args.scenario, args.overrides)
+    try:
+        sizes = [int(v) for v in args.sizes.split(",") if v.strip()]
+        result = learning_curve(config, Path(args.data), Path(args.out), sizes, lr=args.lr, epochs=args.epochs,
+                                progress=not args.quiet, out=sys.stderr)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"d3arc rfnn curve: {exc}", file=sys.stderr)
+        return 2
+    print(f"{'samples':>8} {'missions':>8} {'rc MAE':>8} {'mean':>8} {'robot MAE':>9} {'mean':>8}")
+    for p in result["points"]:
+        print(f"{p['samples']:>8} {p['missions']:>8} {p['rc']['mae']:>8.4f} {p['rc']['mae_mean_baseline']:>8.4f} "
+              f"{p['robot']['mae']:>9.4f} {p['robot']['mae_mean_baseline']:>8.4f}")
+    print(f"wrote {args.out}/learning-curve.png and learning-curve.json")
     return 0
 
 
@@ -76,6 +97,16 @@ def register(sub) -> None:
     tr.add_argument("--epochs", type=int, default=None, help="most epochs (default: rfnn.epochs, 2000)")
     add_verbosity_options(tr, quiet_help="no progress bars")
     tr.set_defaults(func=_train)
+    cu = rsub.add_parser("curve", help="evaluation MAE against the number of training samples (a PNG)")
+    add_scenario_options(cu)
+    cu.add_argument("--data", default=str(DEFAULT_DATA), metavar="DIR", help=f"warm-up dataset (default {DEFAULT_DATA})")
+    cu.add_argument("--out", default="docs/figures", metavar="DIR", help="where the plot goes (default docs/figures)")
+    cu.add_argument("--sizes", default="5000,10000,20000", metavar="N,N,...",
+                    help="training-sample counts besides all of them (default 5000,10000,20000)")
+    cu.add_argument("--lr", type=float, default=None, help="Adam learning rate (default: rfnn.learning_rate)")
+    cu.add_argument("--epochs", type=int, default=None, help="most epochs (default: rfnn.epochs)")
+    add_verbosity_options(cu, quiet_help="no progress bars")
+    cu.set_defaults(func=_curve)
     ev = rsub.add_parser("eval", help="the networks' MAE, RMSE and R2 on the evaluation split")
     add_scenario_options(ev)
     ev.add_argument("--models", default=str(DEFAULT_MODELS), metavar="DIR", help="the networks (default: the shipped ones)")

@@ -15,7 +15,7 @@ from d3arc.config import load as load_config
 from d3arc.decision import rfnn
 from d3arc.decision.dataset import Provenance, write_shard
 from d3arc.decision.samples import Samples
-from launcher.rfnn_training import split_by_mission, train
+from launcher.rfnn_training import learning_curve, split_by_mission, train, training_subsets
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -51,6 +51,11 @@ def test_both_networks_learn_the_reward_and_eval_agrees(tmp_path):
         assert (models / rfnn.FILE_NAMES[kind]).is_file()
     assert (models / rfnn.NORMALISER_FILE).is_file() and (models / "training-loss.png").stat().st_size > 1000
     assert json.loads((models / "training.json").read_text())["curves"]["rc"]["validation"]
+    reference = json.loads((models / rfnn.LOOK_FORWARD_FILE).read_text())
+    # MAE^max is a per-mission maximum, so at least the pooled evaluation MAE.
+    for kind in ("rc", "robot"):
+        assert reference["mae_max"][kind] >= report["networks"][kind]["evaluation"]["mae"] - 1e-12
+        assert reference["missions"][kind] == report["split"]["evaluation"] // 25
     run = subprocess.run([sys.executable, "-m", "launcher.cli", "rfnn", "eval", "--json", "--models", str(models),
                           "--data", str(data)], cwd=ROOT, capture_output=True, text=True, env=os.environ, timeout=120)
     assert run.returncode == 0, run.stderr
@@ -58,3 +63,23 @@ def test_both_networks_learn_the_reward_and_eval_agrees(tmp_path):
     assert got["samples"] == 40 * 25
     for kind in ("rc", "robot"):
         assert abs(got[kind]["mae"] - report["networks"][kind]["evaluation"]["mae"]) < 1e-6
+
+
+def test_training_subsets_take_whole_missions_and_end_with_all():
+    missions = np.repeat(np.array([f"m{i:02d}" for i in range(20)]), 10)
+    train_rows = np.arange(150)            # the first 15 missions
+    subsets = training_subsets(missions, train_rows, [30, 75, 1000])
+    assert list(subsets) == [30, 75, 150]
+    for n, rows in subsets.items():
+        assert len(rows) >= n and len(rows) % 10 == 0 and set(rows) <= set(train_rows)
+    assert set(subsets[30]) <= set(subsets[75])    # one seeded order: a larger share holds a smaller one
+
+
+def test_learning_curve_writes_its_points_and_plot(tmp_path):
+    data = tmp_path / "data"
+    _dataset(data)
+    result = learning_curve(load_config(None), data, tmp_path / "fig", [200, 400], lr=1e-3, epochs=20, progress=False)
+    assert [p["samples"] for p in result["points"]][-1] == 34 * 25
+    assert [p["samples"] for p in result["points"]][:2] == [200, 400]
+    assert (tmp_path / "fig" / "learning-curve.png").stat().st_size > 1000
+    assert json.loads((tmp_path / "fig" / "learning-curve.json").read_text())["points"][0]["rc"]["mae"] > 0

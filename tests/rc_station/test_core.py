@@ -281,7 +281,11 @@ def test_warm_up_samples_pair_commands_with_the_reports_and_rewards_they_led_to(
     first_cmd = of_type(log, "command")[0]
     assert s.rc[0].tolist() == first_cmd["rc_state"] + first_cmd["action"]
     k2 = of_type(log, "timestep")[1]                   # the timestep robot 0's first outcome opened
-    assert s.terms[0].tolist() == [k2["reward"][t] for t in ("eta", "constr", "time_s", "ap")]
+    # The chain's terms: the confidence its report found, the command's own violation, AP and duration.
+    eta_min = rc.d.eta_min
+    assert s.terms[0].tolist() == [k2["reward"]["eta"], max(0.0, eta_min - k2["reward"]["eta"]) +
+                                   first_cmd["violation"], 10.0 - first_cmd["t"], first_cmd["ap"]]
+    assert s.terms[0][0] == 0.3 and s.terms[1][2] == 12.0 - 0.1
     norm = Normaliser.fit(s.terms)
     assert np.isfinite(mutual_reward(norm.transform(RewardTerms(*s.terms[0])), [1, 2, 1, 2]))
 
