@@ -1,5 +1,6 @@
 """``d3arc warmup`` through the real command: random missions as a campaign, their samples in Parquet
-shards, a stop at K, and a second run with a larger K that goes on without running a mission twice."""
+shards, a stop at K, a second run with a larger K that goes on without running a mission twice, and
+``--compact`` merging the batch once every one of its missions is recorded."""
 
 from __future__ import annotations
 
@@ -12,15 +13,16 @@ from pathlib import Path
 import pytest
 
 from d3arc.decision.dataset import load
+from launcher.campaign.warmup import planned_ids
 
 pytestmark = pytest.mark.e2e
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def warmup(out: Path, samples: int, env: dict) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "launcher.cli", "warmup", "--samples", str(samples), "--out", str(out), "-q",
-           "--set", "mission.time_limit_s=45"]
+def warmup(out: Path, samples: int | None, env: dict) -> subprocess.CompletedProcess:
+    what = ["--compact"] if samples is None else ["--samples", str(samples), "-q", "--set", "mission.time_limit_s=45"]
+    cmd = [sys.executable, "-m", "launcher.cli", "warmup", *what, "--out", str(out)]
     return subprocess.run(cmd, cwd=ROOT, env={**os.environ, **env}, capture_output=True, text=True, timeout=600)
 
 
@@ -46,3 +48,20 @@ def test_warmup_stores_samples_stops_at_k_and_goes_on(tmp_path, stub_env):
     # Every stored shard is a recorded mission's, and the first run's shards are untouched.
     assert set(more.missions.tolist()) <= set(again)
     assert set(shards) <= {p.name for p in (out / "shards").glob("*.parquet")}
+
+    # The rest of batch 0 recorded as failed: the batch is finished, and --compact merges its shards.
+    campaign = out / "campaigns" / "b0000"
+    with open(campaign / "campaign.jsonl", "a", encoding="utf-8") as f:
+        for mission in sorted(set(planned_ids(campaign)) - set(again)):
+            f.write(json.dumps({"id": mission, "status": "failed", "error": "not run (test)"}) + "\n")
+    compacted = warmup(out, None, stub_env)
+    assert compacted.returncode == 0, compacted.stdout + compacted.stderr
+    assert " -> 1 files, " in compacted.stdout
+    assert [p.name for p in (out / "shards").iterdir()] == ["b0000.parquet"]
+    merged = load(out)
+    assert not merged.bad and merged.table.equals(more.table)
+    # A run whose K is already stored counts the batch shard's samples and starts no mission.
+    third = warmup(out, len(merged.samples), stub_env)
+    assert third.returncode == 0, third.stdout + third.stderr
+    assert f"{len(merged.samples)} samples of {len(set(merged.missions.tolist()))} missions stored" in third.stderr
+    assert (campaign / "campaign.jsonl").read_text().count("\n") == len(planned_ids(campaign))
