@@ -249,6 +249,8 @@ class ReadinessReport(Message):
     on the mission clock; ``ready_at_s`` is when the robot became ready.
     ``fire_share_max`` is the largest ground-truth fire share (``Frame.fire_share``) over the window's
     frames, for evaluation only (false positives); None where there was no window (take-off) or no frame.
+    ``estimate`` is the robot RFNN's estimate of the reward of the action it executed, for the look-forward
+    accuracy (evaluation only); None where no network decided (the heuristic strategies, take-off).
     """
     robot: int
     timestep: int
@@ -270,6 +272,7 @@ class ReadinessReport(Message):
     ready_at_s: float
     in_cfa: bool = False
     fire_share_max: float | None = None
+    estimate: float | None = None
 
 
 @message(3)

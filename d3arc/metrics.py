@@ -15,13 +15,29 @@ Definitions (the paper's metrics table, per mission):
 - ``mscs``: the mission's stable confidence score, read as the highest cooperative SCS eta_k it reached.
 - ``movement_time_s`` / ``computation_time_s`` / ``transmission_time_s``: summed over every robot's tasks,
   as the robots reported them (modelled computation and transmission, measured movement).
+- look-forward accuracy (d3arc, d3ar): each decision chain (``d3arc.decision.samples.chains``: a command
+  with its robot's next report of a task, and the chain's own reward terms) gives the RC network's
+  estimate (from the command) and the robot network's (from the report), compared with the chain's
+  normalised reward without AP, the networks' training target.
+  Per robot ``lfa_rc_mae`` / ``lfa_robot_mae`` over its ``lfa_pairs``, and ``lfa`` = the mean over its
+  networks of max(0, 1 - MAE / MAE^max) * 100; ``mlfa`` = the mean ``lfa`` of the robots with a pair.
+  MAE^max (``lfa_mae_max``) is the training step's reference in the ``mission_start`` record (see
+  docs/design.md, "Look-forward accuracy"); without it the MAEs stand alone and ``lfa_unavailable`` says
+  why there is no LFA.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Iterable
+
+from d3arc.decision.reward import Normaliser, RewardTerms, mutual_reward
+from d3arc.decision.samples import chains
+
+# The two forward-looking networks, as look-forward.json and the summary name them.
+LFA_NETWORKS = ("rc", "robot")
 
 
 def window_fire_share(frames) -> float | None:
@@ -37,6 +53,71 @@ def fire_in_view(fire_share_max: float | None) -> bool | None:
 def read_log(path: str | Path) -> list[dict]:
     with open(path, encoding="utf-8") as f:
         return [json.loads(line) for line in f if line.strip()]
+
+
+def load_mae_max(path: str | Path) -> dict[str, float] | None:
+    """MAE^max of each network from the training step's ``look-forward.json`` (``{"mae_max": {"rc": ..,
+    "robot": ..}, ...}``): None when there is no such file, ValueError when it has no usable values."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        mae_max = json.loads(path.read_text(encoding="utf-8"))["mae_max"]
+        reference = {kind: float(mae_max[kind]) for kind in LFA_NETWORKS}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path} has no mae_max of both networks ({type(exc).__name__}: {exc})") from None
+    if not all(math.isfinite(v) and v > 0 for v in reference.values()):
+        raise ValueError(f"{path}: mae_max must be positive and finite, got {reference}")
+    return reference
+
+
+def look_forward_pairs(records: list[dict]) -> tuple[list[tuple[int, dict[str, float | None], float]], int]:
+    """(robot, {network: estimate or None}, observed rr without AP) of each decision chain, and how many
+    chains were left out because the mission's rewards were not normalised.
+
+    The chains and their reward terms are the warm-up samples' (``d3arc.decision.samples.chains``), and
+    the observed reward is the networks' training target made of them, so the error is measured on
+    what the networks were trained to estimate."""
+    start = next((r for r in records if r["type"] == "mission_start"), {})
+    stats, mu = start.get("reward_normaliser"), start.get("reward_mu")
+    found = chains(records)
+    if not stats or not mu:
+        return [], len(found)
+    normaliser = Normaliser(**stats)
+    pairs = [(c.report["robot"], {"rc": c.command.get("estimate"), "robot": c.report.get("estimate")},
+              mutual_reward(RewardTerms(*c.terms), mu, normaliser, use_ap=False)) for c in found]
+    return pairs, 0
+
+
+def _mean(values: list[float]) -> float | None:
+    return sum(values) / len(values) if values else None
+
+
+def look_forward_accuracy(records: list[dict], n_robots: int, mae_max: dict[str, float] | None) -> dict:
+    """Per robot its pairs, each network's MAE and its LFA (percent); the MLFA; why there is none."""
+    pairs, unnormalised = look_forward_pairs(records)
+    robots = {}
+    for r in range(n_robots):
+        mine = [(est, observed) for robot, est, observed in pairs
+                if robot == r and any(v is not None for v in est.values())]
+        mae = {kind: _mean([abs(est[kind] - observed) for est, observed in mine if est[kind] is not None])
+               for kind in LFA_NETWORKS}
+        scores = [max(0.0, 1.0 - mae[kind] / mae_max[kind]) * 100.0 for kind in LFA_NETWORKS
+                  if mae_max is not None and mae[kind] is not None]
+        robots[r] = {"lfa_pairs": len(mine), "lfa_rc_mae": mae["rc"], "lfa_robot_mae": mae["robot"],
+                     "lfa": _mean(scores)}
+    mlfa = _mean([v["lfa"] for v in robots.values() if v["lfa"] is not None])
+    unavailable = None
+    if mlfa is None:
+        if not any(r.get("estimate") is not None for r in records if r["type"] in ("command", "report")):
+            unavailable = "no network estimates in this mission (its strategy runs no forward-looking networks)"
+        elif mae_max is None:
+            unavailable = "no MAE^max reference (look-forward.json) beside the networks"
+        elif unnormalised and not pairs:
+            unavailable = "rewards not normalised (no reward-normaliser.json beside the networks)"
+        else:
+            unavailable = "no command paired with a report and its timestep's reward"
+    return {"robots": robots, "mlfa": mlfa, "unavailable": unavailable}
 
 
 def summarise(records: Iterable[dict]) -> dict:
@@ -77,6 +158,7 @@ def summarise(records: Iterable[dict]) -> dict:
             seen = in_view(last[-1])
             false_positive = None if seen is None else not seen
 
+    lfa = look_forward_accuracy(records, n_robots, start.get("lfa_mae_max"))
     per_robot = {}
     for r in range(n_robots):
         mine = [x for x in reports if x["robot"] == r and x["task_k"] > 0]
@@ -95,6 +177,7 @@ def summarise(records: Iterable[dict]) -> dict:
             "cfa_steps": sum(1 for x in mine if x.get("in_cfa")),
             **({k: v for k, v in end["robots"].get(str(r), {}).items() if k in ("lost", "lost_because", "cfa_sent", "hovers",
                                                                                "commands")} if end else {}),
+            **lfa["robots"][r],
         }
     return {
         "mission": start.get("mission"),
@@ -112,6 +195,9 @@ def summarise(records: Iterable[dict]) -> dict:
         "time_limit_reached": bool(end and end["reason"] == "time_limit"),
         "timesteps": len(timesteps),
         "cfa_calls": sum(1 for r in records if r["type"] == "cfa"),
+        "mlfa": lfa["mlfa"],
+        "lfa_mae_max": start.get("lfa_mae_max"),
+        "lfa_unavailable": lfa["unavailable"],
         "robots": per_robot,
     }
 

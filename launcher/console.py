@@ -118,6 +118,8 @@ def print_summary(summary: dict, wall_s: float, out=sys.stdout) -> None:
     print(f"  movement {f(summary.get('movement_time_s'), ' s')}, computation "
           f"{f(summary.get('computation_time_s'), ' s')}, transmission {f(summary.get('transmission_time_s'), ' s')}; "
           f"{summary.get('timesteps')} timesteps, {summary.get('cfa_calls')} CFA calls", file=out)
+    if summary.get("mlfa") is not None:
+        print(f"  MLFA {f(summary['mlfa'], ' %')} (look-forward accuracy, mean over robots)", file=out)
     for r, d in sorted((summary.get("robots") or {}).items(), key=lambda kv: int(kv[0])):
         lost = f"lost: {d['lost_because']}" if d.get("lost_because") else "lost"
         flags = [w for w, on in (("limited", d.get("limited_detection")), (lost, d.get("lost"))) if on]

@@ -17,6 +17,7 @@ RC's own result, so the RC's term of the paper's max is in it), and rr_k:
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,11 +29,15 @@ from comms.messages import Cfa, DetectionResult, MotionCommand, ReadinessReport
 from d3arc.config import Config
 from d3arc.decision import (ActionRanges, Bounds, CfaCall, EarlyCompletion, RcContext, RcState, RegionHistory,
                             RewardTerms, constraint_penalty, cooperative_confidence, hover_candidate,
-                            limited_detection_robots, mechanisms, rc_policy, sample_candidates,
-                            stream)
+                            limited_detection_robots, mechanisms, needs_networks, rc_policy,
+                            sample_candidates, stream)
 from d3arc.decision.cfa import distance_m
+from d3arc.decision.policies import decide_motion
 from d3arc.decision.reward import Normaliser, reward_record
-from d3arc.decision.rfnn import NETWORKS_DIR, NORMALISER_FILE
+from d3arc.decision.rfnn import LOOK_FORWARD_FILE, NETWORKS_DIR, NORMALISER_FILE
+from d3arc.metrics import load_mae_max
+
+logger = logging.getLogger("rc_station")
 
 # The RC has no terrain map. A robot's geofence floor is half the take-off altitude below where it
 # reported ready after take-off (i.e. half the take-off altitude above its home), the same floor the
@@ -102,6 +107,7 @@ class RcCore:
         self.mech = mechanisms(self.strategy)
         self.policy = policy if policy is not None else rc_policy(self.strategy, config, models_dir)
         self.normaliser = self._normaliser(Path(models_dir))
+        self.lfa_mae_max = self._lfa_reference(Path(models_dir)) if needs_networks(self.strategy) else None
         self.log = log
         self.seed = config.mission.seed
         self.limited = limited_detection_robots(config)
@@ -121,11 +127,24 @@ class RcCore:
         self.log({"type": "mission_start", "t": float(t_start), "mission": config.mission.name,
                   "strategy": self.strategy, "seed": self.seed, "robots": config.mission.robots,
                   "limited": list(self.limited), "time_limit_s": config.mission.time_limit_s,
-                  "eta_min": self.d.eta_min, "mechanisms": dataclasses.asdict(self.mech)})
+                  "eta_min": self.d.eta_min, "mechanisms": dataclasses.asdict(self.mech),
+                  "lfa_mae_max": self.lfa_mae_max, "reward_mu": [float(m) for m in self.d.reward_mu],
+                  # The statistics the rewards are normalised with, so the summary can score a chain's
+                  # own reward (d3arc.decision.samples.chains) from the log alone.
+                  "reward_normaliser": dataclasses.asdict(self.normaliser) if self.normaliser else None})
 
     def _normaliser(self, models_dir: Path) -> Normaliser | None:
         path = models_dir / NORMALISER_FILE
         return Normaliser.load(path) if path.is_file() else None
+
+    def _lfa_reference(self, models_dir: Path) -> dict[str, float] | None:
+        # The LFA's MAE^max goes into the log so that the summary is a function of the records alone; a
+        # missing or unreadable reference only leaves the LFA out (it is an evaluation aid).
+        try:
+            return load_mae_max(models_dir / LOOK_FORWARD_FILE)
+        except ValueError as exc:
+            logger.warning("no look-forward accuracy for this mission: %s", exc)
+            return None
 
     # ------------------------------------------------------------------------------------ inputs
     def on_report(self, rep: ReadinessReport, t: float) -> Outputs:
@@ -169,7 +188,7 @@ class RcCore:
                   "prev_scs": rep.prev_scs, "prev_elapsed_s": rep.prev_elapsed_s,
                   "motion_s": rep.motion_s, "sensing_s": rep.sensing_s, "computation_s": rep.computation_s,
                   "transmission_s": rep.transmission_s, "ready_at_s": rep.ready_at_s, "in_cfa": tr.in_cfa,
-                  "fire_share_max": rep.fire_share_max})
+                  "fire_share_max": rep.fire_share_max, "estimate": rep.estimate})
         return out.extend(self._decide(tr, ts, scs, completed_task, t))
 
     def on_remote_detection(self, robot: int, timestep: int, confidences: Sequence[float], scs: float,
@@ -291,15 +310,16 @@ class RcCore:
                         ts.duration_prev_s)
         if hover:
             cands = hover_candidate(tr.position, tr.yaw_deg, tr.tilt_deg, tr.bounds)
-            index = 0
         else:
             ranges = self.base_ranges.scaled(scale)
             cands = sample_candidates(stream(self.seed, "candidates", tr.robot, ts.k), self.d.candidates,
                                       tr.position, tr.yaw_deg, tr.tilt_deg, ranges, tr.bounds)
         ap_all = self.history.penalties(cands.targets, self.d.eta_min, self.d.rho)
-        if not hover:
-            ctx = RcContext(stream(self.seed, "rc_choice", tr.robot, ts.k), ap_all if self.mech.coverage else None)
-            index = self.policy.choose(state, cands, ctx)
+        # A hover's one candidate goes through the policy too: every policy picks it, and a network policy
+        # gives its estimate of it for the look-forward accuracy.
+        ctx = RcContext(stream(self.seed, "rc_choice", tr.robot, ts.k), ap_all if self.mech.coverage else None)
+        choice = decide_motion(self.policy, state, cands, ctx)
+        index = choice.index
         action = cands.actions[index]
         target = cands.targets[index]
         heading = float(cands.headings_deg[index])
@@ -315,7 +335,7 @@ class RcCore:
         self.log({"type": "command", "t": t, "k": ts.k, "robot": tr.robot, "kind": "hover" if hover else "move",
                   "rc_state": state.vector().tolist(), "action": [float(a) for a in action],
                   "target": [float(v) for v in target], "heading_deg": heading, "ap": ap, "violation": violation,
-                  "early": branch, "scale": list(scale)})
+                  "early": branch, "scale": list(scale), "estimate": choice.estimate})
         tr.last_command = cmd
         out.commands.append(cmd)
         return out

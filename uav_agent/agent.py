@@ -34,9 +34,10 @@ from comms.messages import (Cfa, DetectionResult, LinkNotice, MissionControl, Mo
                             ReadinessReport, RobotOut, decode)
 from comms.session import declare_presence, present, watch_presence
 from d3arc.config import Config
-from d3arc.decision import (Bounds, CfaCall, CfaTracker, RobotAction, cfa_move, choose_detection, detection_times,
+from d3arc.decision import (ROBOT_ACTIONS, Bounds, CfaCall, CfaTracker, RobotAction, cfa_move, detection_times,
                             draw_resources, limited_detection_robots, mechanisms, reached, robot_policy,
                             robot_state, should_join, stream, window_frames)
+from d3arc.decision.policies import detection_choice
 from d3arc.decision.rfnn import NETWORKS_DIR
 from d3arc.decision.rng import link_rate_bps
 from d3arc.decision.timing import sensing_period_s
@@ -329,7 +330,9 @@ class Agent:
                         "last SCS and task time instead", task.timestep)
             self._warned_no_rc_prev = True
         state = robot_state(cfg, res, yaw, tilt, distance, rate, eta_prev, timestep_prev_s)
-        action = choose_detection(self.policy, state, stream(cfg.mission.seed, "robot_choice", self.robot, task.timestep))
+        choice = detection_choice(self.policy, state,
+                                  stream(cfg.mission.seed, "robot_choice", self.robot, task.timestep))
+        action = ROBOT_ACTIONS[choice.index]
 
         # Sense for s (s / fv_CFA in a CFA): the window is what the camera saw over that period.
         n = window_frames(cfg, task.in_cfa)
@@ -372,11 +375,14 @@ class Agent:
             log.info("reached the region of robot %d's call: leaving the CFA", self.cfa_call.sender)
             self.cfa_call = None
         elapsed = self.clock.now() - t_start
+        # The estimate of the action executed, which is the chosen one unless a failed offload fell back
+        # on board (the one pass scored all three).
+        estimate = choice.estimate_of(ROBOT_ACTIONS.index(action))
         report = self._ready_report(task.timestep, decision=decision, scs=scs, sample=move.final, res=res,
                                     distance=distance, rate=rate, motion_s=move.motion_s, sensing_s=s,
                                     computation_s=computation_s, transmission_s=transmission_s,
                                     in_cfa=self.cfa_call is not None, prev=(eta_prev, timestep_prev_s),
-                                    fire_share_max=window_fire_share(frames))
+                                    fire_share_max=window_fire_share(frames), estimate=estimate)
         self._report(report)
         p = self.progress
         p.last_task, p.scs_prev, p.elapsed_prev_s = task.timestep, scs, elapsed
@@ -474,7 +480,7 @@ class Agent:
     def _ready_report(self, timestep: int, *, decision: str, scs: float, sample=None, res=None, distance=None,
                       rate=0.0, motion_s=0.0, sensing_s=0.0, computation_s=0.0, transmission_s=0.0,
                       in_cfa=False, prev: tuple[float, float] | None = None,
-                      fire_share_max: float | None = None) -> ReadinessReport:
+                      fire_share_max: float | None = None, estimate: float | None = None) -> ReadinessReport:
         s = sample or self.vehicle.sample()
         here = self.frame.to_world(*s.position)
         res = res or draw_resources(self.config, self.robot, timestep)
@@ -492,7 +498,7 @@ class Agent:
             prev_elapsed_s=float(prev_elapsed_s), decision=decision, scs=float(scs),
             motion_s=float(motion_s), sensing_s=float(sensing_s), computation_s=float(computation_s),
             transmission_s=float(transmission_s), ready_at_s=self.clock.now(), in_cfa=bool(in_cfa),
-            fire_share_max=fire_share_max)
+            fire_share_max=fire_share_max, estimate=estimate)
 
     def _report(self, report: ReadinessReport) -> None:
         self.clock.send(RC, "state", report, timestep=report.timestep)

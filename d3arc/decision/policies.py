@@ -6,7 +6,10 @@ candidate:
     RC side     RcPolicy.choose(state: RcState, candidates: CandidateSet, ctx: RcContext) -> int
     robot side  RobotPolicy.choose(state: RobotState, candidates: Sequence[RobotAction], ctx: RobotContext) -> int
 
-The README of this package has the template for a new one. Policies hold no mission state: everything
+A policy that scores the candidates with a network also has ``decide(state, candidates, ctx) -> Choice``:
+the same pick from the same one batched pass, with the network's estimate of every candidate beside it.
+Callers use ``decide_motion`` / ``detection_choice``, which give ``Choice(index)`` (no estimates) for the
+others. The README of this package has the template for a new one. Policies hold no mission state: everything
 that changes over a mission (region history, early completion, CFA) lives in the caller, which passes
 what a policy may look at through the context, so the same policy object serves every robot.
 """
@@ -39,6 +42,23 @@ class RcContext:
 @dataclass(frozen=True)
 class RobotContext:
     rng: np.random.Generator
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A policy's pick; ``estimates`` is its network's rr estimate of each candidate (None: no network
+    scored them), before any term added outside the network (D3ARC's mu4 * AP)."""
+
+    index: int
+    estimates: np.ndarray | None = None
+
+    def estimate_of(self, index: int) -> float | None:
+        return None if self.estimates is None else float(self.estimates[index])
+
+    @property
+    def estimate(self) -> float | None:
+        """The estimate of the chosen candidate."""
+        return self.estimate_of(self.index)
 
 
 class RcPolicy(Protocol):
@@ -105,12 +125,16 @@ class ForwardLookingRc:
     def __init__(self, estimator, mu4: float = 0.0, normaliser: Normaliser | None = None):
         self.estimate, self.mu4, self.normaliser = estimator, mu4, normaliser
 
-    def choose(self, state: RcState, candidates: CandidateSet, ctx: RcContext) -> int:
-        score = self.estimate(rc_features(state, candidates.actions))
+    def decide(self, state: RcState, candidates: CandidateSet, ctx: RcContext) -> Choice:
+        estimates = self.estimate(rc_features(state, candidates.actions))
+        score = estimates
         if ctx.ap is not None and self.mu4 > 0:
             ap = self.normaliser.scale("ap", ctx.ap) if self.normaliser is not None else ctx.ap
-            score = score - self.mu4 * np.asarray(ap)
-        return argmax_random_tie(score, ctx.rng)
+            score = estimates - self.mu4 * np.asarray(ap)
+        return Choice(argmax_random_tie(score, ctx.rng), estimates)
+
+    def choose(self, state: RcState, candidates: CandidateSet, ctx: RcContext) -> int:
+        return self.decide(state, candidates, ctx).index
 
 
 # -------------------------------------------------------------------------------------------- robot side
@@ -161,9 +185,13 @@ class ForwardLookingRobot:
     def __init__(self, estimator):
         self.estimate = estimator
 
-    def choose(self, state: RobotState, candidates: Sequence[RobotAction], ctx: RobotContext) -> int:
+    def decide(self, state: RobotState, candidates: Sequence[RobotAction], ctx: RobotContext) -> Choice:
         actions = np.stack([a.vector() for a in candidates])
-        return argmax_random_tie(self.estimate(robot_features(state, actions)), ctx.rng)
+        estimates = self.estimate(robot_features(state, actions))
+        return Choice(argmax_random_tie(estimates, ctx.rng), estimates)
+
+    def choose(self, state: RobotState, candidates: Sequence[RobotAction], ctx: RobotContext) -> int:
+        return self.decide(state, candidates, ctx).index
 
 
 # ------------------------------------------------------------------------------------------------ factory
@@ -210,6 +238,22 @@ def robot_policy(strategy: str, config: Config, models_dir: str | Path = rfnn.NE
                                                         strategy, config)))
 
 
+def _decide(policy, state, candidates, ctx) -> Choice:
+    decide = getattr(policy, "decide", None)
+    return decide(state, candidates, ctx) if decide is not None else Choice(policy.choose(state, candidates, ctx))
+
+
+def decide_motion(policy: RcPolicy, state: RcState, candidates: CandidateSet, ctx: RcContext) -> Choice:
+    """Stage 1 with the estimates behind the pick: the network's where the policy has one, else None."""
+    return _decide(policy, state, candidates, ctx)
+
+
+def detection_choice(policy: RobotPolicy, state: RobotState, rng: np.random.Generator) -> Choice:
+    """Stage 2 over all robot actions (an index into ``ROBOT_ACTIONS``), with the network's estimates
+    of all three where the policy has one."""
+    return _decide(policy, state, ROBOT_ACTIONS, RobotContext(rng))
+
+
 def choose_detection(policy: RobotPolicy, state: RobotState, rng: np.random.Generator) -> RobotAction:
     """Stage 2 in one call: the chosen one of all robot actions (offload, full, quantized)."""
-    return ROBOT_ACTIONS[policy.choose(state, ROBOT_ACTIONS, RobotContext(rng))]
+    return ROBOT_ACTIONS[detection_choice(policy, state, rng).index]

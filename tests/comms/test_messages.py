@@ -63,6 +63,17 @@ def test_readiness_report_carries_the_windows_ground_truth():
     assert m.decode(dataclasses.replace(rep, fire_share_max=None).encode()).fire_share_max is None  # take-off
 
 
+def test_readiness_report_carries_the_robot_networks_estimate_or_none():
+    rep = SAMPLES[1]
+    assert rep.estimate is None and m.decode(rep.encode()).estimate is None       # heuristic, take-off
+    with_estimate = dataclasses.replace(rep, estimate=-1.375)
+    back = m.decode(with_estimate.encode())
+    assert back == with_estimate and back.estimate == -1.375 and back.fire_share_max == 0.012
+    # The field goes last, so every earlier field keeps its place on the wire.
+    assert with_estimate._wire_fields()[:-1] == rep._wire_fields()[:-1] and rep._wire_fields()[-1] is None
+    assert m.decode(dataclasses.replace(rep, estimate=0).encode()).estimate == 0.0  # an int is a float
+
+
 def test_encoding_is_compact():
     batch = m.OffloadBatch(robot=0, timestep=0, frames=(FRAME,) * 33)
     overhead = len(batch.encode()) - 33 * len(FRAME.jpeg)
