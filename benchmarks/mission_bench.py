@@ -93,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     from d3arc.config import load
     from detectors.detector import weights_path
 
-    overrides = [f"mission.robots={args.robots}", f"mission.time_limit_s={args.time_limit:g}",
+    # ch-rbs unless --set says otherwise: the strategy every figure in benchmarks/README.md was taken with.
+    overrides = ["mission.strategy=ch-rbs", f"mission.robots={args.robots}", f"mission.time_limit_s={args.time_limit:g}",
                  f"mission.seed={args.seed}", *args.overrides]
     config = load(None, overrides)
     tmp = tempfile.TemporaryDirectory(prefix="mission-bench-")

@@ -39,8 +39,13 @@ def stub_env(tmp_path_factory) -> dict[str, str]:
 
 
 def d3arc_run(out: Path, overrides: list[str], env: dict[str, str], *extra: str, wall_limit_s: float = 150.0,
-              timeout_s: float = 200.0) -> subprocess.CompletedProcess:
-    """``d3arc run`` as a user types it; on a timeout it is sent SIGTERM, which stops every role."""
+              timeout_s: float = 200.0, default_strategy: bool = False) -> subprocess.CompletedProcess:
+    """``d3arc run`` as a user types it; on a timeout it is sent SIGTERM, which stops every role.
+
+    These tests check the processes and wires with the heuristic ``ch-rbs`` (its offload rule is what
+    CFA_SCENARIO steers), unless they name a strategy or ask for the default one (``d3arc``)."""
+    if not default_strategy and not any(o.startswith("mission.strategy=") for o in overrides):
+        overrides = ["mission.strategy=ch-rbs", *overrides]
     cmd = [sys.executable, "-m", "launcher.cli", "run", "--out", str(out), "--wall-limit", str(wall_limit_s), *extra]
     for o in overrides:
         cmd += ["--set", o]

@@ -1,5 +1,6 @@
 """The RC's mission logic, message by message, without a bus."""
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -22,10 +23,15 @@ def report(robot, task, t, scs=0.0, pos=(200.0, 200.0, 40.0), in_cfa=False, deci
                            fire_share_max=fire_share)
 
 
+# No shipped networks or normaliser: these tests check the heuristic RC on raw rewards.
+NO_MODELS = Path(__file__).resolve().parent / "no-models-here"
+
+
 def core(*overrides, robots=2):
-    cfg = load(overrides=[f"mission.robots={robots}", "mission.limited_detection_share=0.0", *overrides])
+    cfg = load(overrides=["mission.strategy=ch-rbs", f"mission.robots={robots}", "mission.limited_detection_share=0.0",
+                          *overrides])
     log = MissionLog(None)
-    return RcCore(cfg, log), log
+    return RcCore(cfg, log, NO_MODELS), log
 
 
 def of_type(log, kind):
