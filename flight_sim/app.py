@@ -9,10 +9,14 @@ import math
 import signal
 import sys
 import time
+from pathlib import Path
 
 from d3arc.cli_options import log_level, mission_out_dir
 
 from .sim import Ports, Simulation
+from .world.world import CLEARING_RADIUS_M
+
+STANDALONE_TLOG_DIR = "flight_sim_logs"   # under the working directory, as PX4 SITL keeps its logs beside it
 
 log = logging.getLogger("flight_sim")
 
@@ -30,6 +34,36 @@ def _spawn(text: str | None):
             raise ValueError(f"spawn point {part!r} is not finite")
         pts.append((x, y))
     return pts
+
+
+def empty_world(config):
+    """PX4 SITL's empty world: level ground at the world floor, no trees, no fire, the base station (and
+    so the spawn points) in the middle of the scenario's box."""
+    from .world import World
+
+    w = config.world
+    return World.flat((w.size_x_m, w.size_y_m, w.size_z_m), base_station=(w.size_x_m / 2, w.size_y_m / 2))
+
+
+def describe_world(sim: Simulation, kind: str) -> list[str]:
+    """The start-up lines that say what the vehicles fly in and where they are on the globe."""
+    world = sim.world
+    lines = []
+    if kind == "empty":
+        lines.append("world: empty (level ground, no trees, no fire)")
+    else:
+        f = world.forest
+        lines.append(f"world: mountain forest, {len(f)} conifers {f.height.min():.1f}-{f.height.max():.1f} m tall; "
+                     f"a {CLEARING_RADIUS_M:.0f} m tree-free clearing round each base station at "
+                     + ", ".join(f"({b[0]:.0f}, {b[1]:.0f})" for b in world.base_station_sites)
+                     + " (world ENU m); the mission's base station is the one at "
+                     + f"({world.base_station[0]:.0f}, {world.base_station[1]:.0f}), "
+                     + "where vehicles spawn without --spawn")
+    if sim.standalone:
+        lat, lon, alt = sim.geo.to_geodetic(*sim.vehicles[0].origin)
+        lines.append(f"vehicle 0 at PX4's default home {lat:.6f}, {lon:.6f}, {alt:.0f} m AMSL; no geofence but one "
+                     "a client uploads (or GF_MAX_*); beyond the modelled land the ground goes on level, treeless")
+    return lines
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,10 +87,20 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:
         print(f"flight-sim: --spawn: {e}", file=sys.stderr)
         return 2
+    world_kind = getattr(args, "world", "forest")
+    if args.lockstep and world_kind != "forest":
+        print("flight-sim: --world empty is for flying alone; a mission (--lockstep) flies its scenario's world",
+              file=sys.stderr)
+        return 2
     ports = Ports(args.base_port, args.listen_port, args.gcs_port, args.gcs_bind_port)
-    tlog_dir = None if args.no_tlog else (args.tlog_dir or str(mission_out_dir(config)))
+    tlog_dir = None
+    if not args.no_tlog:
+        default = mission_out_dir(config) if args.lockstep else Path(STANDALONE_TLOG_DIR)
+        tlog_dir = str(Path(args.tlog_dir or default).resolve())
     try:
-        sim = Simulation(config, args.vehicles, args.flavour, ports=ports, spawn=spawn, tlog_dir=tlog_dir)
+        world = empty_world(config) if world_kind == "empty" else None
+        sim = Simulation(config, args.vehicles, args.flavour, world=world, ports=ports, spawn=spawn,
+                         tlog_dir=tlog_dir, standalone=not args.lockstep)
     except OSError as e:
         print(f"flight-sim: cannot open the MAVLink ports: {e}", file=sys.stderr)
         return 1
@@ -74,8 +118,10 @@ def run(args: argparse.Namespace) -> int:
         x, y, z = v.position()
         log.info("vehicle %d (sysid %d, %s): udp listen 127.0.0.1:%d -> 127.0.0.1:%d, spawn ENU (%.1f, %.1f, %.1f)",
                  v.index, v.sysid, args.flavour, ports.listen + v.index, ports.base + v.index, x, y, z)
-    log.info("GCS port %s, speed %s, tlogs %s", ports.gcs or "off", "max" if args.fast else f"{args.speed:g}x",
-             tlog_dir or "off")
+    log.info("GCS port %s, speed %s", ports.gcs or "off", "max" if args.fast else f"{args.speed:g}x")
+    log.info("telemetry logs: %s", f"{tlog_dir}/vehicle<sysid>.tlog" if tlog_dir else "off (--no-tlog)")
+    for line in describe_world(sim, world_kind):
+        log.info("%s", line)
     try:
         if args.lockstep:
             return _run_lockstep(sim, config, stop, args)

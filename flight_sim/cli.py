@@ -39,10 +39,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen-port", type=int, metavar="P", default=14580, help="vehicle i listens on this + i")
     p.add_argument("--gcs-port", type=int, metavar="P", default=14550, help="GCS port every vehicle sends to (0: none)")
     p.add_argument("--gcs-bind-port", type=int, metavar="P", default=18570, help="vehicle i's GCS link binds this + i")
+    p.add_argument("--world", choices=("forest", "empty"), default="forest",
+                   help="forest: the scenario's mountain forest (default); empty: flat ground, no trees, no "
+                        "fire (PX4 SITL's empty world); not with --lockstep")
     p.add_argument("--spawn", default=None, metavar="X,Y[;X,Y...]",
                    help="spawn points in world ENU metres (default: near the base station)")
     p.add_argument("--tlog-dir", default=None, metavar="DIR",
-                   help="where vehicle<sysid>.tlog files go (default: out/<mission name>-<seed>)")
+                   help="where vehicle<sysid>.tlog files go: with --lockstep the mission's folder (default: "
+                        "out/<mission name>-<seed>), else flight_sim_logs/ in the working directory")
     p.add_argument("--no-tlog", action="store_true", help="write no telemetry logs")
     p.add_argument("--lockstep", action="store_true",
                    help="host the mission: Zenoh router, radio shaping, the lockstep time master, camera frames")

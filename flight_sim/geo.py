@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from d3arc.geo import WORLD_ORIGIN
+from d3arc.geo import WORLD_ORIGIN, GeoFrame
 
 
 class JsbsimGrid:
@@ -38,3 +38,20 @@ class JsbsimGrid:
 
     def to_geodetic_rad(self, x: float, y: float, z: float) -> tuple[float, float, float]:
         return self.lat0 + y / self.m_per_rad_lat, self.lon0 + x / self.m_per_rad_lon, self.alt0_m + z
+
+
+class AnchoredGeoFrame(GeoFrame):
+    """PX4's ``map_projection`` about ``geodetic`` (lat deg, lon deg, AMSL m) placed at the world ENU point
+    ``at`` instead of at the world origin: a standalone flight-sim puts vehicle 0's spawn at PX4 SITL's
+    default home, where PX4's own SITL starts and where QGroundControl and MAVSDK examples expect it."""
+
+    def __init__(self, at: tuple[float, float, float], geodetic: tuple[float, float, float] = WORLD_ORIGIN):
+        super().__init__(geodetic[0], geodetic[1], geodetic[2] - at[2])
+        self.at = (float(at[0]), float(at[1]))
+
+    def to_geodetic(self, x: float, y: float, z: float) -> tuple[float, float, float]:
+        return super().to_geodetic(x - self.at[0], y - self.at[1], z)
+
+    def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+        e, n, u = super().to_local(lat_deg, lon_deg, alt_m)
+        return e + self.at[0], n + self.at[1], u

@@ -26,11 +26,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from d3arc.geo import GeoFrame
 
 from .autopilot import flavour as F
 from .autopilot.endpoint import MavlinkEndpoint
 from .autopilot.links import Tlog, UdpLink
 from .autopilot.vehicle import Vehicle, VehicleConfig
+from .geo import AnchoredGeoFrame
 from .physics.model import GRAVITY
 from .sensors.lidar import down_world, scan_world
 
@@ -86,7 +88,7 @@ def spawn_points(world, n: int, spacing: float = 4.0) -> list[tuple[float, float
 class Simulation:
     def __init__(self, config, n_vehicles: int = 1, flavour: str = "px4", world=None, ports: Ports | None = None,
                  spawn: list[tuple[float, float]] | None = None, tlog_dir: str | Path | None = None,
-                 network: bool = True, dt: float = DT, wall_clock=time.monotonic):
+                 network: bool = True, dt: float = DT, wall_clock=time.monotonic, standalone: bool = False):
         if world is None:
             from .world import World
             world = World.from_config(config)
@@ -116,10 +118,15 @@ class Simulation:
         if tlog_dir is not None:
             Path(tlog_dir).mkdir(parents=True, exist_ok=True)
         salt = int(self.epoch_unix * 1000) & 0xFFFFF
+        # Standalone (no mission), as PX4 SITL: vehicle 0 at PX4's default home, no fence but what a
+        # client uploads or sets. A mission keeps the world's frame (origin at that home) and its box.
+        self.standalone = standalone
+        self.geo = AnchoredGeoFrame(pts[0]) if standalone and pts else GeoFrame()
         try:
             for i, p in enumerate(pts):
                 vc = VehicleConfig(index=i, sysid=i + 1, spawn=p, yaw_deg=0.0)
-                v = Vehicle(vc, config, world, self.flavour, dt, lidar=self.lidar, wall_clock=wall_clock)
+                v = Vehicle(vc, config, world, self.flavour, dt, lidar=self.lidar, wall_clock=wall_clock,
+                            geo=self.geo, box_fence=not standalone)
                 self.vehicles.append(v)
                 links = []
                 if network:

@@ -47,6 +47,8 @@ class Commander:
         self.landed_since = math.nan
         self.failsafe_hold_since = math.nan
         self.gps_ok = False
+        self._gps_failed = False    # an injected GPS failure (failures.py)
+        self._had_fix = False
         self._setpoint_walls: collections.deque[float] = collections.deque(maxlen=8)
         self._setpoint_sim = -math.inf
 
@@ -148,9 +150,11 @@ class Commander:
     # -- per tick --------------------------------------------------------------------------------
     def update(self, dt: float, t: float) -> None:
         v = self.v
-        if not self.gps_ok and t >= GPS_WARMUP_S:
+        if not self.gps_ok and t >= GPS_WARMUP_S and not self._gps_failed:
             self.gps_ok = True
-            v.on_gps_fix(t)
+            if not self._had_fix:
+                self._had_fix = True
+                v.on_gps_fix(t)
         if self.crashed:
             return
         self._land_detector(t)
@@ -253,6 +257,18 @@ class Commander:
         v.statustext(CRITICAL, "Geofence violation: holding")
         self.set_mode(F.HOLD, t, internal=True)
         self.failsafe = "geofence"
+
+    def gps_failed(self, failed: bool, t: float) -> None:
+        """The GPS went off (or came back): no position estimate; in the air PX4 lands where it is
+        (its failsafe without a global position)."""
+        self._gps_failed = failed
+        if not failed:
+            return
+        self.gps_ok = False
+        if self.armed and not self.landed and self.mode != F.LAND:
+            self.v.statustext(CRITICAL, "Failsafe activated: no global position, landing")
+            self.set_mode(F.LAND, t, internal=True)
+            self.failsafe = "position"
 
     def terminate(self, t: float) -> None:
         """Flight termination: motors off for good; the vehicle falls and the crash detector takes over."""

@@ -18,7 +18,8 @@ from . import flavour as F
 from . import frames
 from . import mission as M
 from . import navigator as N
-from .commander import ACCEPTED, DENIED, ERROR, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED, WARNING
+from .commander import (ACCEPTED, CRITICAL, DENIED, ERROR, FAILED, INFO, TEMPORARILY_REJECTED, UNSUPPORTED,
+                        WARNING)
 from .gimbal_protocol import is_our_gimbal
 from .streams import MAX_STREAM_HZ, ON_REQUEST_ONLY
 
@@ -66,11 +67,40 @@ class Commands:
             mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: self._gimbal_configure,
             mavlink.MAV_CMD_DO_MOUNT_CONTROL: self._mount_control,
             mavlink.MAV_CMD_DO_MOUNT_CONFIGURE: self._mount_configure,
+            mavlink.MAV_CMD_INJECT_FAILURE: self._inject_failure,
+            mavlink.MAV_CMD_PREFLIGHT_CALIBRATION: self._calibration,
+            mavlink.MAV_CMD_DO_START_MAG_CAL: self._calibration,
+            mavlink.MAV_CMD_PREFLIGHT_UAVCAN: self._calibration,
         }
 
     def handlers(self) -> dict:
         return {"COMMAND_LONG": self._on_command_long, "COMMAND_INT": self._on_command_int,
-                "SET_MODE": self._on_set_mode}
+                "SET_MODE": self._on_set_mode, "SERIAL_CONTROL": self._on_serial_control}
+
+    # -- what a simulated airframe has not got ---------------------------------------------------------
+    def _calibration(self, m, p, frame):
+        """Its sensors are exact: nothing to calibrate. Said at once, so a ground station does not wait
+        out the calibration's time-out."""
+        self.v.statustext(WARNING, "Calibration not supported: simulated sensors need none")
+        return UNSUPPORTED
+
+    def _on_serial_control(self, m) -> None:
+        """The MAVLink shell (MAVProxy's and QGroundControl's console): there is no NuttX shell here, so
+        answer on the same device with one line that says so, rather than leave the console waiting."""
+        if m.device != mavlink.SERIAL_CONTROL_DEV_SHELL or not m.flags & mavlink.SERIAL_CONTROL_FLAG_RESPOND:
+            return
+        line = b"nsh: not available: flight_sim has no shell (MAV_RESULT_UNSUPPORTED)\n"
+        self.mav.serial_control_send(device=mavlink.SERIAL_CONTROL_DEV_SHELL, flags=mavlink.SERIAL_CONTROL_FLAG_REPLY,
+                                     timeout=0, baudrate=0, count=len(line), data=list(line.ljust(70, b"\0")))
+
+    def _inject_failure(self, m, p, frame):
+        """MAV_CMD_INJECT_FAILURE: param1 the FAILURE_UNIT, param2 the FAILURE_TYPE, param3 the instance."""
+        if not _finite(p[0], p[1], p[2]):
+            return DENIED
+        result = self.v.failures.inject(int(p[0]), int(p[1]), int(p[2]))
+        self._ack(m, mavlink.MAV_CMD_INJECT_FAILURE, result)
+        self.v.failures.settle()      # a MAVLink signal loss starts after its ack
+        return None
 
     # -- the wire --------------------------------------------------------------------------------
     def _ack(self, m, command: int, result: int) -> None:
@@ -152,12 +182,20 @@ class Commands:
             return ACCEPTED
         if not c.gps_ok:
             return TEMPORARILY_REJECTED
+        # PX4 reads param7 as an AMSL altitude and never takes off lower than MIS_TAKEOFF_ALT above home,
+        # saying so (navigator's takeoff.cpp): info without an altitude, critical for one below it
+        # (MAVProxy's `takeoff 30` sends 30 m AMSL). The climb stays inside the fence.
+        minimum = v.params.get("MIS_TAKEOFF_ALT", 2.5)
+        severity = INFO
         if _finite(p[6]):
-            # PX4 reads param7 as an AMSL altitude; keep the takeoff above 1 m and inside the box.
             rel = p[6] - (v.geo.alt0_m + v.home[2])
-            if rel > 1.0:
+            severity = None if rel >= minimum - 0.1 else CRITICAL
+            if rel >= minimum:
                 v.takeoff_override_m = min(rel, v.fence_hi[2] - v.home[2] - 1.0)
-        return c.set_mode(F.TAKEOFF, t)
+        res = c.set_mode(F.TAKEOFF, t)
+        if res == ACCEPTED and severity is not None:
+            v.statustext(severity, f"Using minimum takeoff altitude: {minimum:.2f} m")
+        return res
 
     def _land(self, m, p, frame):
         return self.v.commander.set_mode(F.LAND, self.v.t)
@@ -214,15 +252,15 @@ class Commands:
             v.navigator.reposition(x, y, z, yaw, p[0] if _finite(p[0]) else NAN)
         else:
             # ArduPilot Copter: outside GUIDED only with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (param2),
-            # the destination first, then the switch to GUIDED (FAILED if that is refused); the
-            # destination carries no heading (param4 unused).
+            # the switch to GUIDED (FAILED if that is refused; entering GUIDED starts from the stopping
+            # point), then the destination, which carries no heading (param4 unused).
             change_mode = _finite(p[1]) and int(p[1]) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
             if c.mode != F.GUIDED and not change_mode:
                 return DENIED
             x, y, z = v.fence_clamp(x, y, z)
-            v.navigator.set_offboard(Setpoint(n=y, e=x, d=-z, yaw=NAN))
             if c.mode != F.GUIDED and c.set_mode(F.GUIDED, v.t) != ACCEPTED:
                 return FAILED
+            v.navigator.set_offboard(Setpoint(n=y, e=x, d=-z, yaw=NAN))
         return ACCEPTED
 
     def _orbit(self, m, p, frame):     # PX4's; ArduPilot Copter has no such command

@@ -20,6 +20,7 @@ import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from . import flavour as F
 from .commander import WARNING
 from .commands import Commands
 from .gimbal_protocol import GimbalProtocol
@@ -72,6 +73,9 @@ class MavlinkEndpoint:
             p.robust_parsing = True
             self.parsers.append(p)
         self.uid = ((0xD3A2C << 20) ^ (uid_salt & 0xFFFFF)) << 8 | (self.sysid & 0xFF)
+        # AUTOPILOT_VERSION's 18-byte hardware uid: the 64-bit uid (per vehicle and run) and the sysid.
+        self.uid2 = self.uid.to_bytes(8, "big") + b"D3ARC-SIM" + bytes([self.sysid & 0xFF])
+        self.git_hash = F.firmware_git_hash()
         base = PX4_RATES if vehicle.flavour.name == "px4" else ARDUPILOT_RATES
         self.default_rates = dict(base)
         # One stream table per link, as PX4 keeps one per MAVLink instance: SET_MESSAGE_INTERVAL and
@@ -115,6 +119,8 @@ class MavlinkEndpoint:
     def _write(self, buf: bytes) -> None:
         # The keepalive thread may send a heartbeat while the step loop sends: keep each packet's
         # tlog stamp and bytes together, and its place in the queue.
+        if self.v.failures.mavlink_off:
+            return      # an injected MAVLink signal loss (failures.py): silent on every link
         with self._wlock:
             targets = getattr(self._sending, "targets", None)
             links = self.links if targets is None else [self.links[i] for i in targets]

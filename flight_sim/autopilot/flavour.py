@@ -5,7 +5,9 @@ Internal modes are strings; a flavour maps them to HEARTBEAT (base_mode, custom_
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -16,6 +18,35 @@ from . import params as P
 HOLD, TAKEOFF, LAND, RTL, OFFBOARD, MISSION, GUIDED = "HOLD", "TAKEOFF", "LAND", "RTL", "OFFBOARD", "MISSION", "GUIDED"
 ORBIT = "ORBIT"     # PX4's orbit (MAV_CMD_DO_ORBIT): main mode POSCTL, sub mode ORBIT
 MANUAL_LIKE = ("MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "STABILIZE", "ALT_HOLD", "POSHOLD", "BRAKE")
+
+class CAP:
+    """pymavlink's MAV_PROTOCOL_CAPABILITY bits by their short names (AUTOPILOT_VERSION.capabilities)."""
+
+
+for _name in dir(mavlink):
+    if _name.startswith("MAV_PROTOCOL_CAPABILITY_"):
+        setattr(CAP, _name[len("MAV_PROTOCOL_CAPABILITY_"):], getattr(mavlink, _name))
+
+
+@functools.lru_cache(maxsize=1)
+def firmware_git_hash() -> bytes:
+    """AUTOPILOT_VERSION.flight_custom_version: the first 8 bytes of the simulator's git commit, in the
+    order PX4 sends its own (its 64-bit binary hash, little-endian); zeros outside a git checkout."""
+    root = Path(__file__).resolve().parents[2] / ".git"
+    try:
+        head = (root / "HEAD").read_text().strip()
+        if head.startswith("ref: "):
+            ref = head[5:]
+            path = root / ref
+            if path.exists():
+                head = path.read_text().strip()
+            else:
+                packed = (root / "packed-refs").read_text().splitlines()
+                head = next(line.split()[0] for line in packed if line.endswith(" " + ref))
+        return bytes.fromhex(head[:16])[::-1]
+    except (OSError, ValueError, StopIteration):
+        return bytes(8)
+
 
 # MAV_MODE_FLAG: HEARTBEAT's base_mode bits
 CUSTOM_MODE_ENABLED = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -79,10 +110,11 @@ PX4 = Flavour(
            ORBIT: _px4(3, 1)},
     auto_modes=frozenset({HOLD, TAKEOFF, MISSION, RTL, LAND, ORBIT}),
     param_defs=P.px4_params, encode_param=P.encode_px4, decode_param=P.decode_px4,
-    # MISSION_FLOAT 1, PARAM_FLOAT 2, MISSION_INT 4, COMMAND_INT 8, PARAM_ENCODE_BYTEWISE 16,
-    # SET_POSITION_TARGET_LOCAL_NED 128, SET_POSITION_TARGET_GLOBAL_INT 256, MISSION_FENCE 2048,
-    # MISSION_RALLY 4096, MAVLINK2 8192
-    capabilities=1 | 2 | 4 | 8 | 16 | 128 | 256 | 1024 | 2048 | 4096 | 8192 | 65536,
+    # pymavlink's MAV_PROTOCOL_CAPABILITY bits, as PX4 sets them less FTP (MAVFTP is NAKed here).
+    capabilities=(CAP.MISSION_FLOAT | CAP.PARAM_FLOAT | CAP.MISSION_INT | CAP.COMMAND_INT | CAP.PARAM_ENCODE_BYTEWISE
+                  | CAP.SET_ATTITUDE_TARGET | CAP.SET_POSITION_TARGET_LOCAL_NED | CAP.SET_POSITION_TARGET_GLOBAL_INT
+                  | CAP.FLIGHT_TERMINATION | CAP.MAVLINK2 | CAP.MISSION_FENCE | CAP.MISSION_RALLY
+                  | CAP.COMPONENT_IMPLEMENTS_GIMBAL_MANAGER),
     flight_sw_version=(1 << 24) | (14 << 16) | (0 << 8) | 255,   # v1.14.0 release
     reports_every_item_reached=True,
 )
@@ -93,9 +125,10 @@ ARDUPILOT = Flavour(
            "BRAKE": 17},
     auto_modes=frozenset({MISSION, RTL, LAND}),
     param_defs=P.ardupilot_params, encode_param=P.encode_cast, decode_param=P.decode_cast,
-    # MISSION_FLOAT, PARAM_FLOAT, MISSION_INT, COMMAND_INT, PARAM_ENCODE_C_CAST 32, SET_POSITION_TARGET_*,
-    # MISSION_FENCE, MISSION_RALLY, MAVLINK2
-    capabilities=1 | 2 | 4 | 8 | 32 | 128 | 256 | 2048 | 4096 | 8192,
+    # As ArduCopter sets them, less FTP and TERRAIN (neither is served here).
+    capabilities=(CAP.MISSION_FLOAT | CAP.PARAM_FLOAT | CAP.MISSION_INT | CAP.COMMAND_INT | CAP.PARAM_ENCODE_C_CAST
+                  | CAP.SET_POSITION_TARGET_LOCAL_NED | CAP.SET_POSITION_TARGET_GLOBAL_INT | CAP.SET_ATTITUDE_TARGET
+                  | CAP.FLIGHT_TERMINATION | CAP.MAVLINK2 | CAP.MISSION_FENCE | CAP.MISSION_RALLY),
     flight_sw_version=(4 << 24) | (5 << 16) | (7 << 8) | 255,
 )
 

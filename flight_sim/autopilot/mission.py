@@ -93,3 +93,46 @@ def validate_item(d: dict) -> int:
         if not (-90e7 <= d["x"] <= 90e7 and -180e7 <= d["y"] <= 180e7):
             return INVALID
     return ACCEPTED
+
+
+# An uploaded fence's items (MAV_CMD_NAV_FENCE_*): polygons as runs of vertices (param1 = their count),
+# circles with their radius in param1.
+POLY_IN = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+POLY_OUT = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+CIRCLE_IN, CIRCLE_OUT = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+
+
+def fence_shapes(items: list[dict], geo) -> tuple[list, list]:
+    """(inclusions, exclusions) of a fence list in world ENU metres: ("circle", (x, y), r) or
+    ("polygon", [(x, y), ...]). Polygons with fewer than 3 vertices and items of other kinds are skipped."""
+    inc, exc = [], []
+    i = 0
+    while i < len(items):
+        it = items[i]
+        cmd = it["command"]
+        x, y, _ = geo.to_local(it["x"] / 1e7, it["y"] / 1e7, 0.0)
+        if cmd in (CIRCLE_IN, CIRCLE_OUT):
+            if math.isfinite(it["param1"]) and it["param1"] > 0:
+                (inc if cmd == CIRCLE_IN else exc).append(("circle", (x, y), float(it["param1"])))
+            i += 1
+        elif cmd in (POLY_IN, POLY_OUT):
+            n = int(it["param1"]) if math.isfinite(it["param1"]) else 0
+            run = items[i:i + max(n, 1)]
+            if n >= 3 and len(run) == n and all(r["command"] == cmd for r in run):
+                pts = [geo.to_local(r["x"] / 1e7, r["y"] / 1e7, 0.0)[:2] for r in run]
+                (inc if cmd == POLY_IN else exc).append(("polygon", pts))
+            i += max(n, 1)
+        else:
+            i += 1
+    return inc, exc
+
+
+def shape_contains(shape, x: float, y: float) -> bool:
+    if shape[0] == "circle":
+        (cx, cy), r = shape[1], shape[2]
+        return math.hypot(x - cx, y - cy) <= r
+    pts, inside = shape[1], False
+    for (x1, y1), (x2, y2) in zip(pts, pts[1:] + pts[:1]):
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside

@@ -127,7 +127,9 @@ class Navigator:
             self._orbit_heading = s.yaw
         elif mode in (F.OFFBOARD, F.GUIDED):
             o = self.offboard
-            if not (o.n == o.n or o.vn == o.vn or o.d == o.d or o.vd == o.vd or o.is_attitude):
+            # ArduCopter's GUIDED starts from the stopping point: a target of an earlier flight is gone.
+            unset = not (o.n == o.n or o.vn == o.vn or o.d == o.d or o.vd == o.vd or o.is_attitude)
+            if mode == F.GUIDED or unset:
                 self.hold_here()
                 self.offboard = self.sp.copy()
         else:   # HOLD and the manual-like modes

@@ -175,6 +175,8 @@ class Offboard:
         v = self.v
         if m.target != self.ep.sysid or v.flavour.name != "px4" or int(v.params.get("COM_RC_IN_MODE", 3)) in (0, 4):
             return
+        if v.failures.rc_off:
+            return      # an injected RC signal loss: the sticks never arrive
         axes = []
         for value, centre in ((m.x, 0), (m.y, 0), (m.z, 500), (m.r, 0)):
             if value == INT16_MAX:

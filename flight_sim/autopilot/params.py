@@ -90,7 +90,7 @@ def px4_params(cfg) -> list[ParamDef]:
         ParamDef("BAT_LOW_THR", REAL32, 0.15, 0.12, 0.5),
         ParamDef("BAT_CRIT_THR", REAL32, 0.07, 0.05, 0.5),
         ParamDef("BAT_EMERGEN_THR", REAL32, 0.05, 0.03, 0.5),
-        # Geofence (the world box is always a fence; these add PX4's own limits)
+        # Geofence (a mission's world box, an uploaded fence; these add PX4's own limits)
         ParamDef("GF_ACTION", INT32, 2, 0, 5),
         ParamDef("GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0),
         ParamDef("GF_MAX_VER_DIST", REAL32, 0.0, 0.0, 10000.0),
@@ -108,6 +108,7 @@ def px4_params(cfg) -> list[ParamDef]:
         ParamDef("MAV_COMP_ID", INT32, 1, 1, 250),
         ParamDef("MAV_TYPE", INT32, 2, 0, 30),
         ParamDef("SYS_AUTOSTART", INT32, 4001, 0, 9999999),
+        ParamDef("SYS_FAILURE_EN", INT32, 0, 0, 1),      # failure injection (failures.py)
         ParamDef("SYS_AUTOCONFIG", INT32, 0, 0, 2),
         ParamDef("SYS_HITL", INT32, 0, -1, 2),
         ParamDef("CAL_ACC0_ID", INT32, 1310988, -math.inf, math.inf),

@@ -199,8 +199,8 @@ class Telemetry:
         self.mav.autopilot_version_send(
             capabilities=v.flavour.capabilities, flight_sw_version=v.flavour.flight_sw_version,
             middleware_sw_version=0, os_sw_version=0, board_version=0,
-            flight_custom_version=list(b"d3arcsim"), middleware_custom_version=[0] * 8,
-            os_custom_version=[0] * 8, vendor_id=0x26AC, product_id=0x0011, uid=self.ep.uid, uid2=[0] * 18)
+            flight_custom_version=list(self.ep.git_hash), middleware_custom_version=[0] * 8,
+            os_custom_version=[0] * 8, vendor_id=0x26AC, product_id=0x0011, uid=self.ep.uid, uid2=list(self.ep.uid2))
 
     # -- position and attitude -------------------------------------------------------------------
     def send_gps_raw(self) -> None:

@@ -20,15 +20,16 @@ from ..physics.model import GRAVITY
 from ..sensors.lidar import SCAN_BINS, sector_minima
 from . import flavour as F
 from .commander import INFO, Commander
+from .failures import Failures
 from .gimbal import Gimbal
-from .mission import MISSION, POSITION_COMMANDS, MissionStore
+from .mission import FENCE, MISSION, POSITION_COMMANDS, MissionStore, fence_shapes, shape_contains
 from .navigator import Navigator
 from .params import ParamStore
 
 SLOW_EVERY = 4            # 200 Hz physics -> 50 Hz navigator/commander/telemetry
 CRASH_SPEED = 3.0         # m/s: touching terrain faster than this breaks the airframe
 CRASH_TILT = math.radians(70.0)
-BODY_RADIUS = 0.35        # m: a LiDAR range below this is a collision with a tree or a slope
+BODY_RADIUS = 0.35        # m: rotor tips from the centre; a tree or slope this near is a collision
 
 
 @dataclass
@@ -41,7 +42,7 @@ class VehicleConfig:
 
 class Vehicle:
     def __init__(self, vc: VehicleConfig, config, world, flavour: F.Flavour = F.PX4, dt: float = 1.0 / 200.0,
-                 lidar=None, wall_clock=None):
+                 lidar=None, wall_clock=None, geo: GeoFrame | None = None, box_fence: bool = True):
         import time
         self.vc = vc
         self.index, self.sysid = vc.index, vc.sysid
@@ -49,7 +50,7 @@ class Vehicle:
         self.world = world
         self.flavour = flavour
         self.dt = dt
-        self.geo = GeoFrame()
+        self.geo = geo or GeoFrame()
         self.params = ParamStore(flavour.param_defs(config))
         sys_key = "MAV_SYS_ID" if flavour.name == "px4" else "SYSID_THISMAV"
         self.params.values[sys_key] = vc.sysid
@@ -62,7 +63,9 @@ class Vehicle:
         self.battery = Battery(self.qp)
         self.gimbal = Gimbal()
         self.mission = MissionStore()
+        self._fence_cache: tuple = (None, ([], []))    # (the fence list parsed, its shapes)
         self.commander = Commander(self, wall_clock or time.monotonic)
+        self.failures = Failures(self)
         self.navigator = Navigator(self)
         self.lidar = lidar
         n_lidar = lidar.count if lidar is not None else config.sensing.lidar_count
@@ -72,10 +75,11 @@ class Vehicle:
         # The downward distance sensor (None without one): terrain or tree top below, up to lidar_max.
         self.range_down = self.lidar_max if config.sensing.rangefinder_down else None
         self._lidar_key = None
-        self._lidar_fresh = False
+        # The world box as a fence (a mission's, which the scenario sets), or none (a standalone
+        # flight-sim, as PX4 SITL: the vehicle may fly beyond the modelled land).
         b = world.bounds
-        self.fence_lo = tuple(float(v) for v in b.lo)
-        self.fence_hi = tuple(float(v) for v in b.hi)
+        self.fence_lo = tuple(float(v) for v in b.lo) if box_fence else (-math.inf,) * 3
+        self.fence_hi = tuple(float(v) for v in b.hi) if box_fence else (math.inf,) * 3
         s = self.body.state
         self.origin = (s.x, s.y, vc.spawn[2])           # local NED origin: the spawn point on the ground
         self.home = (s.x, s.y, vc.spawn[2])
@@ -113,7 +117,24 @@ class Vehicle:
         if not (lo[0] + margin <= x <= hi[0] - margin and lo[1] + margin <= y <= hi[1] - margin
                 and z <= hi[2] - margin):
             return False
-        return self._px4_fence_ok(x, y, z)
+        return self._uploaded_fence_ok(x, y) and self._px4_fence_ok(x, y, z)
+
+    def _uploaded_fence_ok(self, x: float, y: float) -> bool:
+        """The fence a client uploaded (MAV_MISSION_TYPE_FENCE), as PX4's Geofence checks it: inside
+        one inclusion polygon or circle when there is any, outside every exclusion. Off with GF_ACTION 0
+        (ArduPilot: FENCE_ENABLE 0)."""
+        items = self.mission.items(FENCE)
+        if not items:
+            return True
+        on = self.params.get("GF_ACTION", 2) if self.flavour.name == "px4" else self.params.get("FENCE_ENABLE", 1)
+        if not on:
+            return True
+        if self._fence_cache[0] is not items:
+            self._fence_cache = (items, fence_shapes(items, self.geo))
+        inclusions, exclusions = self._fence_cache[1]
+        if any(shape_contains(sh, x, y) for sh in exclusions):
+            return False
+        return not inclusions or any(shape_contains(sh, x, y) for sh in inclusions)
 
     def _px4_fence_ok(self, x, y, z) -> bool:
         if self.flavour.name != "px4":
@@ -179,6 +200,9 @@ class Vehicle:
             return False
         if c.mode in F.MANUAL_LIKE or (c.mode == F.HOLD and c.landed):
             return False
+        if (self.flavour.name == "ardupilot" and c.mode == F.GUIDED and c.landed
+                and self.navigator.phase != "guided_takeoff"):
+            return False   # ArduCopter's GUIDED idles on the ground (land_complete) until a NAV_TAKEOFF
         sp = self.navigator.sp
         s = self.body.state
         if sp.is_attitude:
@@ -310,7 +334,7 @@ class Vehicle:
             if not c.landed:
                 self.has_flown = True
             cmd = self.controller.update(dt, s, self.navigator.sp, flying)
-            self.body.step(cmd)
+            self.body.step(self.failures.apply_motors(cmd))
         else:
             self.body.step(self.controller.off)
         self.t += dt
@@ -335,10 +359,12 @@ class Vehicle:
             elif b.height_above_ground < -0.25:
                 # The CG sank into terrain that rose under it faster than the gear can take: a slope hit.
                 self.commander.crash(self.t, "terrain collision")
-        if self._lidar_fresh and not self.commander.landed:
-            self._lidar_fresh = False
-            if min(self.lidar_ranges, default=math.inf) < BODY_RADIUS:
-                self.commander.crash(self.t, "collision with an obstacle")
+        # The airframe against the world's geometry, in the air, at the autopilot's rate (0.1 m at 5 m/s).
+        # Never a sensor reading: a LiDAR's downward beams see the ground under a landing vehicle.
+        if self._frame % SLOW_EVERY == 0 and not self.commander.landed:
+            hit = self.world.body_contact(s.x, s.y, s.z, BODY_RADIUS, self.qp.gear_height_m)
+            if hit:
+                self.commander.crash(self.t, "collision with a tree" if hit == "tree" else "terrain collision")
 
     def lidar_pose(self):
         """(origin ENU, body yaw in degrees) of this vehicle's LiDAR scan now, or None without a LiDAR
@@ -364,7 +390,6 @@ class Vehicle:
         self.lidar_ranges = [float(v) for v in sector_minima(self.lidar_scan, len(self.lidar_ranges))]
         if down is not None and self.range_down is not None:
             self.range_down = float(down) if math.isfinite(down) else self.lidar_max
-        self._lidar_fresh = True
 
     # -- setpoints from the link -----------------------------------------------------------------
     def local_to_world(self, n: float, e: float, d: float):

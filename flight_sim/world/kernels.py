@@ -291,6 +291,36 @@ def down_range(terrain_arrays, forest_arrays, ox, oy, oz, max_range, crown_max, 
     return min(max(oz - max(ground, top), 0.0), max_range)
 
 
+@numba.njit(cache=True, nogil=True)
+def body_contact(terrain_arrays, forest_arrays, x, y, z, radius, below, crown_max, trees_buf):
+    """Whether a vehicle's body meets the world: a disc of ``radius`` around (x, y) that spans ``below``
+    m under the height ``z`` up to ``z``. 1: terrain above ``z`` under its rim (a slope or a cliff it
+    flies into; what lies under the feet is the gear's), 2: a tree's trunk or crown within the disc
+    anywhere over that span, 0: clear (``World.body_contact`` for one vehicle)."""
+    heights, x0, y0, spacing = terrain_arrays[0], terrain_arrays[3], terrain_arrays[4], terrain_arrays[5]
+    for q in range(8):
+        a = q * (math.pi / 4.0)
+        if _height(heights, x0, y0, spacing, x + radius * math.cos(a), y + radius * math.sin(a)) > z:
+            return 1
+    tx, ty, tz, height, crown_base, crown_radius, trunk_radius = forest_arrays[7:]
+    n = _near_trees(forest_arrays, x, y, crown_max + radius, trees_buf)
+    z_lo = z - below
+    for i in range(n):
+        k = trees_buf[i]
+        z0, H, cb = tz[k], height[k], crown_base[k]
+        # The widest cross-section over [z_lo, z]: the trunk's where the span meets it, the cone's
+        # at the lowest height of the span inside the crown (the cone narrows upwards).
+        widest = 0.0
+        if z_lo <= z0 + cb + 0.5 and z >= z0 - 1.0:
+            widest = trunk_radius[k]
+        if z_lo <= z0 + H and z >= z0 + cb:
+            zz = max(z_lo, z0 + cb)
+            widest = max(widest, crown_radius[k] * (z0 + H - zz) / max(H - cb, 1e-6))
+        if widest > 0.0 and math.hypot(tx[k] - x, ty[k] - y) < widest + radius:
+            return 2
+    return 0
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel: ``scripts/bootstrap.sh`` calls it once at install, so
     that the first mission does not spend its start-up on it."""
@@ -304,6 +334,7 @@ def compile_all() -> None:
     lidar_scan(terrain, forest, 0.0, 0.0, 1.0, np.repeat(ray, 36, axis=0), np.ones(1), np.zeros(36), 0.1, one, 40.0,
                49.0, 0.03, 0.002, 4, 200.0, buf, np.full(36, np.inf))
     down_range(terrain, forest, 0.0, 0.0, 1.0, 40.0, 1.0, buf)
+    body_contact(terrain, forest, 0.0, 0.0, 1.0, 0.35, 0.12, 1.0, buf)
     tree = np.ones(1)
     sector_scan(0.0, 0.0, 1.0, np.zeros(36), 0.1, 40.0, np.zeros(1), np.zeros(1, np.int64), tree, tree, one, tree,
                 one, tree, tree, np.full(36, np.inf))

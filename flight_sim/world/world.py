@@ -20,6 +20,7 @@ from .sites import place_base_stations, place_fire_sites
 from .terrain import MARCH_STEPS_MAX, Terrain
 
 SCENERY_MARGIN = 260.0  # m of land generated around the world box, only ever seen by cameras
+CLEARING_RADIUS_M = 14.0   # no trees this near a base-station site
 # Smallest terrain ray-march steps for ranges and lines of sight (0.2 % of the distance, at least 3 cm).
 RAY_STEPS = {"rel_step": 0.002, "abs_step": 0.03}
 
@@ -85,6 +86,7 @@ class World:
         self.base_station = self.base_station_sites[self.base_station_site].copy()
         self.fire = fire
         self.seed = seed
+        self._contact_buf = None   # body_contact's candidate trees, allocated once
 
     # -- construction --------------------------------------------------------------------------------
     @classmethod
@@ -182,6 +184,18 @@ class World:
             out[k] = down_range(terrain, forest, float(p[0]), float(p[1]), float(p[2]), float(max_range),
                                 self.forest.crown_max, trees)
         return out
+
+    def body_contact(self, x: float, y: float, z: float, radius: float, below: float) -> str:
+        """What a vehicle's body at (x, y, z) meets, from the geometry alone: "terrain" when the ground
+        under the rim of its disc (``radius``) rises above ``z``, "tree" when a trunk or crown comes
+        within the disc anywhere from ``below`` m under ``z`` up to ``z``, "" when clear."""
+        from .kernels import body_contact
+
+        if self._contact_buf is None:
+            self._contact_buf = np.empty(len(self.forest), np.int64)
+        hit = body_contact(self.terrain.kernel_arrays(), self.forest.kernel_arrays(), float(x), float(y), float(z),
+                           float(radius), float(below), self.forest.crown_max, self._contact_buf)
+        return ("", "terrain", "tree")[hit]
 
     def ray_distance(self, origin_xyz, direction_xyz, max_range: float) -> float:
         """Distance from ``origin_xyz`` along ``direction_xyz`` (any length) to the nearest terrain or
@@ -289,7 +303,7 @@ def _static_world(seed: int, size_x: float, size_y: float, n_fire: int, n_bs: in
     terrain = Terrain.generate(seed, size_x, size_y, SCENERY_MARGIN)
     bs = place_base_stations(terrain, seed, size_x, size_y, n_bs)
     sites = place_fire_sites(terrain, seed, size_x, size_y, bs, n_fire, fire_mid_height=0.25 * fire_height)
-    clearings = [(b[0], b[1], 14.0) for b in bs]
+    clearings = [(b[0], b[1], CLEARING_RADIUS_M) for b in bs]
     forest = generate_forest(terrain, seed, (-SCENERY_MARGIN, -SCENERY_MARGIN),
                              (size_x + SCENERY_MARGIN, size_y + SCENERY_MARGIN), clearings=clearings)
     return terrain, forest, bs, sites

@@ -25,6 +25,12 @@ class FlatWorld:
     def terrain_height(self, x: float, y: float) -> float:
         return self.height + (self.cliff_height if x >= self.cliff_x else 0.0)
 
+    def body_contact(self, x: float, y: float, z: float, radius: float, below: float) -> str:
+        """``World.body_contact``: no trees here, so only terrain rising above ``z`` under the disc's rim."""
+        rim = [self.terrain_height(x + radius * math.cos(a), y + radius * math.sin(a))
+               for a in np.arange(8) * (math.pi / 4.0)]
+        return "terrain" if max(rim) > z else ""
+
     def spawn_points(self, n: int):
         return [(self.base_station[0] + 4.0 * i, self.base_station[1], self.height) for i in range(n)]
 

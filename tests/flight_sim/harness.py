@@ -48,6 +48,18 @@ def running_sim(world, base_port: int, n: int = 1, speed: float = 4.0, flavour: 
         raise errors[0]
 
 
+@contextlib.contextmanager
+def connected_sim(world, port: int, **kw):
+    """``running_sim`` with a pymavlink ``Client`` on its first vehicle's port, once a HEARTBEAT is in."""
+    with running_sim(world, port, **kw) as sim:
+        c = Client(port)
+        try:
+            c.wait("HEARTBEAT", 5)
+            yield sim, c
+        finally:
+            c.close()
+
+
 class Client:
     """pymavlink GCS on udpin:127.0.0.1:<port> (where the vehicle sends)."""
 

@@ -9,7 +9,7 @@ import math
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ..conftest import FlatWorld
-from ..harness import Client, running_sim, streaming, wait_until
+from ..harness import Client, connected_sim, running_sim, streaming, wait_until
 
 PORT = 26140
 
@@ -140,3 +140,35 @@ def test_ardupilot_guided_waypoint_and_reposition_fly_there():
             wait_until(lambda: math.dist(v.position(), (hx, hy, hz + 7.0)) < 0.7, 30, "reposition")
         finally:
             c.close()
+
+
+def test_ardupilot_second_flight_idles_until_takeoff():
+    """Two flights in a row: armed again in GUIDED, ArduCopter idles on the ground until NAV_TAKEOFF and
+    flies to that take-off's altitude, not to the first flight's last target (issue 20)."""
+    with connected_sim(FlatWorld(0.0), PORT, n=1, speed=5.0, flavour="ardupilot") as (sim, c):
+        v = sim.vehicles[0]
+        wait_until(lambda: v.commander.gps_ok, 5, "gps")
+        _guided_takeoff(c, v, 6.0)
+        n0, e0, _ = v.world_to_local(*v.home)
+        c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 3576, n0 + 8, e0, -12.0,
+                                                 0, 0, 0, 0, 0, 0, 0, 0)
+        wait_until(lambda: v.position()[2] - v.home[2] > 11.5, 20, "first flight's target")
+        c.drain()
+        c.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mavlink.COPTER_MODE_LAND)
+        wait_until(lambda: not v.commander.armed, 60, "land and disarm")
+        landed_at = v.position()
+        # second flight: GUIDED, arm, and nothing moves until the take-off
+        c.drain()
+        c.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mavlink.COPTER_MODE_GUIDED)
+        wait_until(lambda: v.commander.mode == "GUIDED", 5, "GUIDED")
+        assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+        t0 = sim.t
+        wait_until(lambda: sim.t > t0 + 3.0, 10, "3 s armed on the ground")
+        assert v.commander.armed and v.commander.landed
+        assert v.position()[2] - landed_at[2] < 0.05
+        assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 4.0) == mavlink.MAV_RESULT_ACCEPTED
+        wait_until(lambda: v.position()[2] - v.home[2] > 3.5, 20, "second take-off")
+        t1 = sim.t
+        wait_until(lambda: sim.t > t1 + 3.0, 10, "hovering")
+        x, y, z = v.position()
+        assert abs(z - v.home[2] - 4.0) < 0.5 and math.dist((x, y), landed_at[:2]) < 0.7

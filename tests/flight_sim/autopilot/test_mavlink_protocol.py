@@ -11,20 +11,15 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ..conftest import FlatWorld
 from ..harness import (PX4_AUTO, PX4_AUTO_LOITER, PX4_AUTO_MISSION, PX4_OFFBOARD, PX4_POSCTL, PX4_POSCTL_ORBIT,
-                       Client, running_sim, streaming, wait_until)
+                       Client, connected_sim, running_sim, streaming, wait_until)
 
 PORT = 25540
 
 
 @pytest.fixture
 def px4(tmp_path):
-    with running_sim(FlatWorld(0.0), PORT, n=2, speed=5.0, tlog_dir=tmp_path) as sim:
-        c = Client(PORT)
-        try:
-            c.wait("HEARTBEAT", 5)
-            yield sim, c
-        finally:
-            c.close()
+    with connected_sim(FlatWorld(0.0), PORT, n=2, speed=5.0, tlog_dir=tmp_path) as sim_and_client:
+        yield sim_and_client
 
 
 def _airborne(sim, c, alt=5.0):
@@ -59,10 +54,20 @@ def test_heartbeat_identity_and_unique_uid(px4):
     av1 = c.wait("AUTOPILOT_VERSION", 3)
     caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+            | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION)
     assert av1.capabilities & caps == caps
+    # nothing it does not serve: MAVFTP is NAKed, and no reserved bits
+    absent = (mavlink.MAV_PROTOCOL_CAPABILITY_FTP | mavlink.MAV_PROTOCOL_CAPABILITY_RESERVED2
+              | mavlink.MAV_PROTOCOL_CAPABILITY_RESERVED3 | mavlink.MAV_PROTOCOL_CAPABILITY_COMPASS_CALIBRATION)
+    assert not av1.capabilities & absent
     uids = {ep.uid for ep in sim.endpoints}
     assert len(uids) == 2 and av1.uid in uids
+    # the 18-byte hardware uid: non-zero and one per vehicle; the firmware's git hash filled
+    uid2s = {bytes(ep.uid2) for ep in sim.endpoints}
+    assert len(uid2s) == 2 and bytes(av1.uid2) in uid2s and all(any(u) for u in uid2s)
+    assert len(av1.flight_custom_version) == 8 and any(av1.flight_custom_version)
 
 
 def test_full_parameter_list_and_bytewise_ints(px4):

@@ -91,9 +91,12 @@ def test_mavproxy_connect_params_arm_takeoff(tmp_path):
                 mp.stdin.flush()
                 time.sleep(0.5)
             until("COMPONENT_ARM_DISARM: ACCEPTED", 15)
-            mp.stdin.write(b"takeoff 5\n")
+            # MAVProxy sends the altitude as param7, which PX4 reads as AMSL: 30 m is below home, so PX4
+            # climbs to MIS_TAKEOFF_ALT and says so
+            mp.stdin.write(b"takeoff 30\n")
             mp.stdin.flush()
             until("NAV_TAKEOFF: ACCEPTED", 15)
+            until("Using minimum takeoff altitude: 5.00 m", 15)
             watch.wait("GLOBAL_POSITION_INT", 30, lambda m: m.relative_alt > 4500)
         finally:
             watch.close()
