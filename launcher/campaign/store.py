@@ -21,10 +21,18 @@ from pathlib import Path
 
 from .plan import CampaignRequest, PlannedMission
 
-# The summary.json fields that go into campaign.jsonl and summary.csv (scalars; per-robot detail
-# stays in the mission's own summary.json).
+# The summary.json fields that go into campaign.jsonl and summary.csv (scalars). ``mlfa`` (the mission's
+# look-forward accuracy) is absent or null where the strategy has no networks.
 METRICS = ("success", "false_positive", "end_reason", "mission_duration_s", "tufd_s", "mscs", "timesteps",
-           "cfa_calls", "computation_time_s", "transmission_time_s", "movement_time_s")
+           "cfa_calls", "computation_time_s", "transmission_time_s", "movement_time_s", "mlfa")
+
+
+def robot_metrics(summary: dict) -> dict[str, dict]:
+    """The record's ``robots``: every number, flag and null of summary.json's ``robots.<i>`` (its times,
+    counts, limited-detection flag, look-forward figures), so that the evaluation report needs no
+    mission folder; strings (``lost_because``) stay in the folder."""
+    return {rid: {k: v for k, v in fields.items() if v is None or isinstance(v, (bool, int, float))}
+            for rid, fields in (summary.get("robots") or {}).items()}
 
 
 class CampaignError(RuntimeError):

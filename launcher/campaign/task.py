@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from .store import METRICS
+from .store import METRICS, robot_metrics
 
 # Lines of the mission's console (d3arc run's stdout and stderr) kept in a failed mission's record:
 # d3arc run ends by naming the role that failed, with the tail of that role's log.
@@ -53,15 +53,17 @@ def _worker_name() -> str:
 
 def run_mission(mission_id: str, folder: str, scenario_toml: str, *, flavour: str = "px4",
                 wall_limit_s: float = 900.0, keep_tlogs: bool = False, verbose: bool = False,
-                python: str | None = None) -> dict:
-    """Run one mission into ``folder`` and return its record (``status`` ``ok`` or ``failed``)."""
+                python: str | None = None, models: str | None = None) -> dict:
+    """Run one mission into ``folder`` and return its record (``status`` ``ok`` or ``failed``);
+    ``models`` is d3arc run's ``--models`` (None: its default, the shipped networks)."""
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     scenario = out / "scenario.toml"
     scenario.write_text(scenario_toml, encoding="utf-8")
     console = out / "run.log"
     argv = [python or sys.executable, "-m", "launcher.cli", "run", "--scenario", str(scenario), "--out", str(out),
-            "--flavour", flavour, "--wall-limit", f"{wall_limit_s:g}", *(["-v"] if verbose else [])]
+            "--flavour", flavour, "--wall-limit", f"{wall_limit_s:g}", *(["-v"] if verbose else []),
+            *(["--models", models] if models else [])]
     record = {"id": mission_id, "host": socket.gethostname(), "worker": _worker_name()}
     running = out / RUNNING
     t0 = time.monotonic()
@@ -91,6 +93,7 @@ def run_mission(mission_id: str, folder: str, scenario_toml: str, *, flavour: st
             return {**record, "status": "failed", "error": f"unreadable summary.json: {exc}",
                     "log_tail": _tail(console)}
         return {**record, "status": "ok", "metrics": {k: summary.get(k) for k in METRICS},
+                "robots": robot_metrics(summary),
                 "lost_robots": sorted(int(r) for r, v in summary.get("robots", {}).items() if v.get("lost"))}
     reason = (f"d3arc run was killed by signal {signal.Signals(-status).name}" if status < 0
               else f"d3arc run exited with status {status}")
