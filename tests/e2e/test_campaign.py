@@ -67,7 +67,8 @@ def test_a_campaign_mission_is_the_same_mission_as_d3arc_run(tmp_path, stub_env,
     run = run_campaign(out, stub_env, "--missions", "1", "--first-seed", "5", *SMALL)
     assert run.returncode == 0, run.stdout + run.stderr
     alone = tmp_path / "alone"
-    e2e.d3arc_run(alone, ["mission.robots=2", "mission.time_limit_s=60", "mission.seed=5"], stub_env)
+    e2e.d3arc_run(alone, ["mission.robots=2", "mission.time_limit_s=60", "mission.seed=5"], stub_env,
+                  default_strategy=True)
     assert (out / "missions" / "s0005" / "mission.jsonl").read_bytes() == (alone / "mission.jsonl").read_bytes()
 
 
