@@ -5,13 +5,14 @@ mu3 * P_T, from the raw terms through the dataset's reward normaliser. The area-
 left out of the target because D3ARC subtracts mu4 * AP of each candidate outside the network
 (docs/design.md#rewards-and-their-normalisation), and D3AR has none.
 
-The split is by mission (85/10/5 of the missions, ``rfnn.split``), from a seeded shuffle of the
-mission ids, so that no mission has samples on both sides and ``d3arc rfnn eval`` finds the same
-evaluation split the networks were tested on.
+The split is by mission (85/10/5 of the missions, ``rfnn.split``, each mission's side drawn from a
+hash of its id), so that no mission has samples on both sides, a mission keeps its side as the
+dataset grows, and ``d3arc rfnn eval`` finds the same evaluation split the networks were tested on.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
@@ -36,14 +37,16 @@ def targets(terms: np.ndarray, normaliser: Normaliser, mu) -> np.ndarray:
 
 
 def split_by_mission(missions: np.ndarray, shares, seed: int = SPLIT_SEED) -> dict[str, np.ndarray]:
-    """Row indices of each split; whole missions go to one side."""
-    ids = np.array(sorted(set(missions.tolist())))
-    order = np.random.default_rng(seed).permutation(len(ids))
-    n_train = int(round(shares[0] * len(ids)))
-    n_val = int(round(shares[1] * len(ids)))
-    part = {"train": ids[order[:n_train]], "validation": ids[order[n_train:n_train + n_val]],
-            "evaluation": ids[order[n_train + n_val:]]}
-    return {k: np.flatnonzero(np.isin(missions, v)) for k, v in part.items()}
+    """Row indices of each split; whole missions go to one side, each by a hash of its id, so that a
+    mission keeps its side as the dataset grows (the evaluation split of a larger dataset holds the
+    smaller one's) and ``d3arc rfnn eval`` finds the split the networks were tested on."""
+    ids = sorted(set(missions.tolist()))
+    edges = np.cumsum(shares)[:2]
+    side = {}
+    for m in ids:
+        u = int.from_bytes(hashlib.sha256(f"{seed}:{m}".encode()).digest()[:8], "big") / 2.0 ** 64
+        side[m] = NAMES[int(np.searchsorted(edges, u, side="right"))]
+    return {name: np.flatnonzero(np.isin(missions, [m for m in ids if side[m] == name])) for name in NAMES}
 
 
 def figures(y: np.ndarray, pred: np.ndarray, baseline: float) -> dict[str, float]:
@@ -267,6 +270,8 @@ def plot_learning_curve(result: dict, path: Path) -> None:
         ax.plot(n, [p[kind]["mae"] for p in result["points"]], "o-", label=f"{kind} RFNN")
         ax.plot(n, [p[kind]["mae_mean_baseline"] for p in result["points"]], "s--", color="grey",
                 label="predicting the training mean")
+        ax.plot(n, [0.7 * p[kind]["mae_mean_baseline"] for p in result["points"]], ":", color="grey",
+                label="0.7 x the mean's MAE")
         ax.set_xlabel("training samples")
         ax.set_ylabel("evaluation MAE of rr")
         ax.set_title(f"{kind} RFNN, {result['evaluation_samples']} evaluation samples")

@@ -168,7 +168,8 @@ class RfnnConfig:
     warmup_samples: int = param(115_000, "Warm-up samples collected for training", lo=1)
     batch_size: int = param(128, "Training batch size", lo=1)
     optimizer: str = param("adam", "Training optimizer", choices=("adam",))
-    learning_rate: float = param(5e-6, "Adam learning rate", lo=0.0, hi=1.0)
+    learning_rate: float = param(3e-4, "Adam learning rate (the paper's 5e-6 does not converge within "
+                                 "2000 epochs on this stack's data: docs/learning.md)", lo=0.0, hi=1.0)
     epochs: int = param(2000, "Maximum training epochs", lo=1)
     split: list[float] = param([0.85, 0.10, 0.05], "Train / validation / evaluation shares of the samples",
                                lo=0.0, hi=1.0, length=3)

@@ -45,7 +45,7 @@ FIRST_SEED = 1_000_000
 ROBOT_COUNTS = ("1", "2", "3", "4")
 PER_SETUP = 25            # seeds per robot count in one batch: 100 missions
 MAX_BATCHES = 10_000
-IGNORE = "campaigns/*/missions/\n"
+IGNORE = "campaigns/*/missions/\nshards/.*.tmp\n"
 
 
 def code_version() -> str:

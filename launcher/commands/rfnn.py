@@ -1,7 +1,7 @@
 """``d3arc rfnn train|curve|eval``: the forward-looking networks from the warm-up dataset.
 
     d3arc rfnn train                          # datasets/rfnn-warmup -> d3arc/decision/networks/
-    d3arc rfnn train --lr 1e-3 --epochs 300   # another learning rate than the paper's 5e-6
+    d3arc rfnn train --lr 5e-6                # the paper's learning rate instead of 3e-4
     d3arc rfnn curve                          # evaluation MAE against 5K, 10K, 20K and all samples
     d3arc rfnn eval --json                    # the shipped networks on the dataset's evaluation split
 """
@@ -93,7 +93,7 @@ def register(sub) -> None:
     add_scenario_options(tr)
     tr.add_argument("--data", default=str(DEFAULT_DATA), metavar="DIR", help=f"warm-up dataset (default {DEFAULT_DATA})")
     tr.add_argument("--out", default=str(DEFAULT_MODELS), metavar="DIR", help="where the networks go (default: the shipped folder, d3arc/decision/networks)")
-    tr.add_argument("--lr", type=float, default=None, help="Adam learning rate (default: rfnn.learning_rate, 5e-6)")
+    tr.add_argument("--lr", type=float, default=None, help="Adam learning rate (default: rfnn.learning_rate, 3e-4; the paper's is 5e-6)")
     tr.add_argument("--epochs", type=int, default=None, help="most epochs (default: rfnn.epochs, 2000)")
     add_verbosity_options(tr, quiet_help="no progress bars")
     tr.set_defaults(func=_train)

@@ -33,11 +33,16 @@ def _dataset(folder: Path, missions: int = 40, per_mission: int = 25) -> None:
 
 
 def test_the_split_keeps_each_mission_on_one_side():
-    missions = np.repeat(np.array([f"m{i}" for i in range(40)]), 5)
+    missions = np.repeat(np.array([f"m{i}" for i in range(200)]), 5)
     parts = split_by_mission(missions, (0.85, 0.10, 0.05))
     sides = [set(missions[v].tolist()) for v in parts.values()]
-    assert sum(len(s) for s in sides) == 40 and not (sides[0] & sides[1] or sides[0] & sides[2] or sides[1] & sides[2])
-    assert [len(s) for s in sides] == [34, 4, 2]
+    assert sum(len(s) for s in sides) == 200 and not (sides[0] & sides[1] or sides[0] & sides[2] or sides[1] & sides[2])
+    assert all(sides) and len(sides[0]) > 150 and len(sides[2]) < 25
+    # A mission keeps its side when the dataset grows.
+    more = np.concatenate([missions, np.repeat(np.array([f"n{i}" for i in range(40)]), 5)])
+    grown = split_by_mission(more, (0.85, 0.10, 0.05))
+    for name, rows in parts.items():
+        assert set(missions[rows].tolist()) <= set(more[grown[name]].tolist())
 
 
 def test_both_networks_learn_the_reward_and_eval_agrees(tmp_path):
