@@ -42,10 +42,14 @@ def split_by_mission(missions: np.ndarray, shares, seed: int = SPLIT_SEED) -> di
     smaller one's) and ``d3arc rfnn eval`` finds the split the networks were tested on."""
     ids = sorted(set(missions.tolist()))
     edges = np.cumsum(shares)[:2]
-    side = {}
-    for m in ids:
-        u = int.from_bytes(hashlib.sha256(f"{seed}:{m}".encode()).digest()[:8], "big") / 2.0 ** 64
-        side[m] = NAMES[int(np.searchsorted(edges, u, side="right"))]
+    u = {m: int.from_bytes(hashlib.sha256(f"{seed}:{m}".encode()).digest()[:8], "big") / 2.0 ** 64 for m in ids}
+    side = {m: NAMES[int(np.searchsorted(edges, v, side="right"))] for m, v in u.items()}
+    # A small dataset may draw no mission for a small split: it then takes the train missions whose
+    # draws lie nearest its share (at most one each), which a grown dataset no longer needs.
+    for name, edge in (("evaluation", 1.0), ("validation", edges[1])):
+        train = [m for m in ids if side[m] == "train"]
+        if name not in side.values() and len(train) > 1:
+            side[max(train, key=lambda m: u[m] - edge if u[m] <= edge else -1.0)] = name
     return {name: np.flatnonzero(np.isin(missions, [m for m in ids if side[m] == name])) for name in NAMES}
 
 

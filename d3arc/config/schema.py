@@ -44,7 +44,7 @@ class MissionConfig:
     fire_enabled: bool = param(True, "False gives a world with no fire (false-positive tests)")
     base_station_site: int = param(-1, "Base-station (and RC) site index 0..1; -1 draws one from the seed",
                                    lo=-1, hi=1)
-    strategy: str = param("d3arc", "Decision strategy", choices=STRATEGIES)
+    strategy: str = param("ch-rbs", "Decision strategy", choices=STRATEGIES)
     seed: int = param(1, "Seed of every random draw in the mission (world, resources, candidates)", lo=0)
     altitude_m: float = param(20.0, "Take-off altitude above the spawn point before the mission starts",
                               unit="m", lo=2.0, hi=160.0)

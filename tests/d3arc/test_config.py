@@ -20,7 +20,8 @@ def test_defaults_are_the_papers_values():
     assert (c.network.path_loss_exponent, c.network.noise_density_dbm_hz) == (3.8, -158)
     assert c.d3arc.reward_mu == [1, 2, 1, 2] and c.d3arc.candidates == 1000 and c.d3arc.eta_min == 0.75
     assert c.d3arc.decrease_factors == [0.03, 0.10, 0.10]
-    assert c.rfnn.rc_layers == [128, 64, 64, 32] and c.rfnn.learning_rate == 5e-6
+    # Not the paper's: its 5e-6 does not converge in 2000 epochs here (docs/learning.md).
+    assert c.rfnn.rc_layers == [128, 64, 64, 32] and c.rfnn.learning_rate == 3e-4
     assert (c.cv.full_gflops, c.cv.quantized_gflops) == (20.23, 5.05)
     assert c.physical.mass_kg == 1.816 and c.world.fire_height_m == 46
 

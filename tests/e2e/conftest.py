@@ -43,7 +43,7 @@ def d3arc_run(out: Path, overrides: list[str], env: dict[str, str], *extra: str,
     """``d3arc run`` as a user types it; on a timeout it is sent SIGTERM, which stops every role.
 
     These tests check the processes and wires with the heuristic ``ch-rbs`` (its offload rule is what
-    CFA_SCENARIO steers), unless they name a strategy or ask for the default one (``d3arc``)."""
+    CFA_SCENARIO steers), unless they name a strategy or ask for the scenario's default."""
     if not default_strategy and not any(o.startswith("mission.strategy=") for o in overrides):
         overrides = ["mission.strategy=ch-rbs", *overrides]
     cmd = [sys.executable, "-m", "launcher.cli", "run", "--out", str(out), "--wall-limit", str(wall_limit_s), *extra]

@@ -64,11 +64,12 @@ def test_a_campaign_of_four_missions_on_two_local_workers(tmp_path, stub_env):
 
 def test_a_campaign_mission_is_the_same_mission_as_d3arc_run(tmp_path, stub_env, e2e):
     out = tmp_path / "c"
-    run = run_campaign(out, stub_env, "--missions", "1", "--first-seed", "5", *SMALL)
+    # d3arc with the shipped networks: the one e2e path that runs them (the stub CNN, the real RFNNs).
+    run = run_campaign(out, stub_env, "--missions", "1", "--first-seed", "5", *SMALL, "--set", "mission.strategy=d3arc")
     assert run.returncode == 0, run.stdout + run.stderr
     alone = tmp_path / "alone"
-    e2e.d3arc_run(alone, ["mission.robots=2", "mission.time_limit_s=60", "mission.seed=5"], stub_env,
-                  default_strategy=True)
+    e2e.d3arc_run(alone, ["mission.robots=2", "mission.time_limit_s=60", "mission.seed=5", "mission.strategy=d3arc"],
+                  stub_env)
     assert (out / "missions" / "s0005" / "mission.jsonl").read_bytes() == (alone / "mission.jsonl").read_bytes()
 
 

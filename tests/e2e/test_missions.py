@@ -214,8 +214,8 @@ SPAWN_FACING_FIRE_0 = "275.1,203.0;279.9,199.1"
 def test_default_mission_with_the_shipped_cnns_sees_the_fire(tmp_path, e2e):
     """The real path of the CNNs: the committed Full and Quantized weights (no stub), fire site 0, the
     robots taking off 16-18 m from it and facing it. The CNNs' confidences are what decide the mission.
-    ch-rbs, whose first moves keep the fire in view; the default d3arc, with the shipped networks,
-    runs end to end in tests/e2e/test_campaign.py."""
+    ch-rbs, whose first moves keep the fire in view; d3arc with the shipped networks runs end to end
+    in tests/e2e/test_campaign.py."""
     overrides = ["mission.fire_site=0", "mission.base_station_site=0", f"mission.time_limit_s={e2e.MISSION_S:g}"]
     result = e2e.d3arc_run(tmp_path, overrides, {}, "--spawn", SPAWN_FACING_FIRE_0)
     _ok(result)

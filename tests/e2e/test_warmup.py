@@ -36,7 +36,7 @@ def test_warmup_stores_samples_stops_at_k_and_goes_on(tmp_path, stub_env):
     # Seed by seed across the robot counts: the first missions are one of each.
     assert shards[0].startswith("robots-1_")
     assert set(data.table.column("strategy").to_pylist()) == {"random"}
-    assert (out / "normaliser.json").is_file() and (out / ".gitignore").read_text() == "campaigns/*/missions/\n"
+    assert (out / "normaliser.json").is_file() and (out / ".gitignore").read_text() == "campaigns/*/missions/\nshards/.*.tmp\n"
     recorded = [json.loads(x)["id"] for x in (out / "campaigns" / "b0000" / "campaign.jsonl").read_text().splitlines()]
 
     second = warmup(out, len(data.samples) + 15, stub_env)
