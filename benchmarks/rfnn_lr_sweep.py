@@ -33,16 +33,10 @@ def main(argv: list[str] | None = None) -> int:
 
     from d3arc.config import load as load_config
     from d3arc.decision import rfnn
-    from d3arc.decision.dataset import load
-    from d3arc.decision.reward import Normaliser
-    from launcher.rfnn_training import features, figures, split_by_mission, targets, train_one
+    from launcher.rfnn_training import features, figures, prepare, train_one
 
     config = load_config(None, ())
-    data = load(Path(args.data))
-    norm_path = Path(args.data) / "normaliser.json"
-    normaliser = Normaliser.load(norm_path) if norm_path.exists() else Normaliser.fit(data.samples.terms)
-    y_all = targets(data.samples.terms, normaliser, config.d3arc.reward_mu)
-    parts = split_by_mission(data.missions, config.rfnn.split)
+    data, _, y_all, parts = prepare(config, Path(args.data), sys.stderr)
     print(describe())
     print(f"{len(y_all)} samples, split {({k: len(v) for k, v in parts.items()})}, at most {config.rfnn.epochs} epochs")
     print(f"{'rate':>7} {'network':<7} {'epochs':>6} {'converged':>9} {'best val MSE':>12} {'eval MAE/mean':>13} "

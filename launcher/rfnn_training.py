@@ -23,7 +23,7 @@ from typing import TextIO
 import numpy as np
 
 from d3arc.decision import rfnn
-from d3arc.decision.dataset import Loaded, load
+from d3arc.decision.dataset import DATASET_NORMALISER, Loaded, load
 from d3arc.decision.reward import TERMS, Normaliser
 
 SPLIT_SEED = 20_240_613
@@ -138,6 +138,26 @@ def train_one(config, kind: str, x: dict[str, np.ndarray], y: dict[str, np.ndarr
     return Trained(model, curve, len(curve["train"]), best_epoch, time.monotonic() - t0)
 
 
+def prepare(config, data_dir: Path, out: TextIO | None = None):
+    """The dataset, its reward normaliser (the one stored beside it, else fitted), every row's target
+    and the split: what training, the learning curve and the learning-rate sweep all start from.
+    Unreadable shards are named on ``out``; too few samples or an empty split is a ValueError."""
+    data = load(data_dir)
+    for path, why in data.bad:
+        print(f"[rfnn] {path}: unreadable, left out ({why})", file=out)
+    if len(data.samples) < 10:
+        raise ValueError(f"{data_dir} holds {len(data.samples)} samples; run d3arc warmup first")
+    norm_path = Path(data_dir) / DATASET_NORMALISER
+    normaliser = Normaliser.load(norm_path) if norm_path.exists() else Normaliser.fit(data.samples.terms)
+    y_all = targets(data.samples.terms, normaliser, config.d3arc.reward_mu)
+    parts = split_by_mission(data.missions, config.rfnn.split)
+    empty = [k for k, v in parts.items() if len(v) == 0]
+    if empty:
+        raise ValueError(f"{data_dir}: {report_missions(data)} missions leave no mission for the {', '.join(empty)} "
+                         f"split ({config.rfnn.split}); collect more with d3arc warmup")
+    return data, normaliser, y_all, parts
+
+
 def report_missions(data: Loaded) -> int:
     return len(set(data.missions.tolist()))
 
@@ -170,19 +190,7 @@ def train(config, data_dir: Path, out_dir: Path, *, lr: float | None = None, epo
           progress: bool = True, out: TextIO | None = None) -> dict:
     """Both networks trained on ``data_dir``'s samples, saved with the normaliser into ``out_dir``
     (the files the d3arc and d3ar strategies load), with ``training.json`` and ``training-loss.png``."""
-    data = load(data_dir)
-    for path, why in data.bad:
-        print(f"[rfnn] {path}: unreadable, left out ({why})", file=out)
-    if len(data.samples) < 10:
-        raise ValueError(f"{data_dir} holds {len(data.samples)} samples; run d3arc warmup first")
-    norm_path = Path(data_dir) / "normaliser.json"
-    normaliser = Normaliser.load(norm_path) if norm_path.exists() else Normaliser.fit(data.samples.terms)
-    y_all = targets(data.samples.terms, normaliser, config.d3arc.reward_mu)
-    parts = split_by_mission(data.missions, config.rfnn.split)
-    empty = [k for k, v in parts.items() if len(v) == 0]
-    if empty:
-        raise ValueError(f"{data_dir}: {report_missions(data)} missions leave no mission for the {', '.join(empty)} "
-                         f"split ({config.rfnn.split}); collect more with d3arc warmup")
+    data, normaliser, y_all, parts = prepare(config, data_dir, out)
     lr = config.rfnn.learning_rate if lr is None else lr
     epochs = config.rfnn.epochs if epochs is None else epochs
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -233,11 +241,7 @@ def learning_curve(config, data_dir: Path, out_dir: Path, sizes=(5000, 10000, 20
                    epochs: int | None = None, progress: bool = True, out: TextIO | None = None) -> dict:
     """Evaluation MAE of both networks trained on growing shares of the training split (the validation and
     evaluation splits stay those of ``train``), as ``learning-curve.json`` and ``learning-curve.png``."""
-    data = load(data_dir)
-    norm_path = Path(data_dir) / "normaliser.json"
-    normaliser = Normaliser.load(norm_path) if norm_path.exists() else Normaliser.fit(data.samples.terms)
-    y_all = targets(data.samples.terms, normaliser, config.d3arc.reward_mu)
-    parts = split_by_mission(data.missions, config.rfnn.split)
+    data, _, y_all, parts = prepare(config, data_dir, out)
     lr = config.rfnn.learning_rate if lr is None else lr
     epochs = config.rfnn.epochs if epochs is None else epochs
     points = []

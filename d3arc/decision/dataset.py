@@ -44,6 +44,9 @@ _UNITS = {"x_m": "m", "y_m": "m", "z_m": "m", "dx_m": "m", "dy_m": "m", "dz_m": 
           "bandwidth_hz": "Hz", "rate_bps": "bit/s", "cpu_freq_ratio": "1", "eta_prev": "1", "eta": "1",
           "constr": "1", "time_s": "s", "ap": "1", "offload": "flag", "full": "flag", "quantized": "flag"}
 
+# The reward normaliser fitted on a dataset, in the dataset's folder.
+DATASET_NORMALISER = "normaliser.json"
+
 RC_COLUMNS = (*(f"rc_{f}" for f in RC_STATE_FIELDS), *(f"rc_action_{f}" for f in RC_ACTION_FIELDS))
 ROBOT_COLUMNS = (*(f"robot_{f}" for f in ROBOT_STATE_FIELDS),
                  *(f"robot_action_{f}" for f in ("offload", *ONBOARD_MODELS)))

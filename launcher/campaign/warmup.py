@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import TextIO
 
 from d3arc.config import ConfigError
-from d3arc.decision.dataset import Compaction, Provenance, compact, inventory, load, write_shard
+from d3arc.decision.dataset import DATASET_NORMALISER, Compaction, Provenance, compact, inventory, load, write_shard
 from d3arc.decision.reward import Normaliser
 from d3arc.decision.samples import from_records
 from d3arc.metrics import read_log
@@ -213,7 +213,7 @@ class Warmup:
             print(f"[warmup] {path}: unreadable, left out ({why})", file=self.stderr)
         if len(data.samples) == 0:
             return
-        Normaliser.fit(data.samples.terms).save(self.out / "normaliser.json")
+        Normaliser.fit(data.samples.terms).save(self.out / DATASET_NORMALISER)
         missions = len(set(data.missions.tolist()))
         print(f"[warmup] {len(data.samples)} samples from {missions} missions; reward normaliser -> "
-              f"{self.out / 'normaliser.json'}", file=self.stderr)
+              f"{self.out / DATASET_NORMALISER}", file=self.stderr)
