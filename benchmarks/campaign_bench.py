@@ -1,5 +1,6 @@
-"""Missions per hour: the same missions one ``d3arc run`` after another, and as a campaign on 1 and 2
-local Dask workers, in one run (so the three figures share the machine's hour).
+"""Missions per hour: the same missions one ``d3arc run`` after another, as a campaign of fresh processes
+per mission (``--no-persistent-stacks``, 1 worker), and as a campaign on persistent stacks with 1 and
+2 local Dask workers, in one run (so the four figures share the machine's hour).
 
     .venv/bin/python benchmarks/campaign_bench.py                       # 6 missions, 3 robots, 180 s
     .venv/bin/python benchmarks/campaign_bench.py --missions 2 --robots 2 --time-limit 60
@@ -65,14 +66,16 @@ def main(argv: list[str] | None = None) -> int:
         walls["d3arc run, one after another"] = sum(
             _timed([*py, "run", "-q", "--out", str(tmp / "runs" / f"s{seed}"), *sets, "--set", f"mission.seed={seed}"],
                    env) for seed in range(args.missions))
-        for workers in (1, 2):
-            walls[f"campaign, {workers} worker{'s' * (workers > 1)}"] = _timed(
-                [*py, "campaign", "-q", "--missions", str(args.missions), *sets, "--workers", str(workers),
-                 "--out", str(tmp / f"campaign-w{workers}")], env)
+        for workers, persistent in ((1, False), (1, True), (2, True)):
+            way = (f"campaign, {workers} worker{'s' * (workers > 1)}, "
+                   + ("persistent stacks" if persistent else "a d3arc run each"))
+            walls[way] = _timed([*py, "campaign", "-q", "--missions", str(args.missions), *sets, "--workers",
+                                 str(workers), "--out", str(tmp / f"campaign-w{workers}-{persistent}"),
+                                 *([] if persistent else ["--no-persistent-stacks"])], env)
     base = walls["d3arc run, one after another"]
-    print(f"{'way':<32} {'wall s':>8} {'missions/h':>11} {'ratio':>6}")
+    print(f"{'way':<48} {'wall s':>8} {'missions/h':>11} {'ratio':>6}")
     for way, wall in walls.items():
-        print(f"{way:<32} {wall:>8.1f} {args.missions / wall * 3600:>11.1f} {base / wall:>6.2f}")
+        print(f"{way:<48} {wall:>8.1f} {args.missions / wall * 3600:>11.1f} {base / wall:>6.2f}")
     if args.json:
         print(json.dumps({"machine": describe(), "missions": args.missions, "robots": args.robots,
                           "time_limit_s": args.time_limit,

@@ -36,13 +36,16 @@ STOP_GRACE_S = 15.0
 class MissionRun:
     """One mission as processes. ``run()`` returns the exit status. ``zenoh_port``: the router's port
     (default: a free one); ``verbose``: the roles log at debug level; ``progress``: print the live
-    progress lines on ``stdout`` (the summary is printed either way)."""
+    progress lines on ``stdout`` (the summary is printed either way); ``launcher``: a role launcher
+    that outlives the mission (a persistent stack's, ``launcher.stack``) to fork the roles from,
+    flight-sim too when it preloaded flight-sim's modules."""
 
     def __init__(self, config, out: Path, *, models: str = str(NETWORKS_DIR), flavour: str = "px4",
                  wall_limit_s: float | None = None, spawn: str | None = None, stdout=sys.stdout,
                  stderr=sys.stderr, python: str = sys.executable, env: dict | None = None, prefork: bool = True,
-                 zenoh_port: int | None = None, verbose: bool = False, progress: bool = True):
+                 zenoh_port: int | None = None, verbose: bool = False, progress: bool = True, launcher=None):
         self.config, self.out = config, out
+        self.launcher = launcher
         self.spawn = spawn
         self.zenoh_port, self.verbose, self.show_progress = zenoh_port, verbose, progress
         self.roles: list[Role] = []
@@ -99,6 +102,8 @@ class MissionRun:
                               rc_position=bs, spawn=self.spawn, verbose=self.verbose, python=self.python)
         self.roles = roles
         sim, rc, agents = roles[0], roles[1], roles[2:]
+        if self.launcher is not None and "flight_sim.app" in self.launcher.preload:
+            sim.preloaded = True
         env = role_environment(self.env)
         progress = Progress(cfg.mission.robots, self.stdout if self.show_progress else None)
         follower = JsonlFollower(out / "mission.jsonl")
@@ -108,7 +113,7 @@ class MissionRun:
         self._say(f"mission {cfg.mission.name!r}, {cfg.mission.robots} robots, strategy {cfg.mission.strategy}, "
                   f"seed {cfg.mission.seed} -> {out}/ (Zenoh port {self.ports['zenoh']}, MAVLink udp "
                   f"{self.ports['base']}+i / {self.ports['listen']}+i, base station {xyz(bs)})")
-        with Supervisor(out / "logs", out=self.stderr, env=env,
+        with Supervisor(out / "logs", out=self.stderr, env=env, launcher=self.launcher,
                         preload_python=self.python if self.prefork else None) as sup:
             self.supervisor = sup
             try:

@@ -40,11 +40,11 @@ READY_WALL_S = 60.0
 
 
 # ------------------------------------------------------------------------------------------ the launcher
-def _serve() -> int:
+def _serve(preload: tuple[str, ...] = PRELOAD) -> int:
     # Set once here, before any fork or change to the environment: it claims the room its children
     # need for their own titles.
     setproctitle.setproctitle(f"{sys.executable} -m launcher.prefork (role launcher)")
-    for module in PRELOAD:
+    for module in preload:
         __import__(module)
     # The roles' Ctrl-C comes from d3arc run (they are in their own sessions); the launcher ends
     # when its stdin closes.
@@ -175,11 +175,15 @@ class ForkedProcess:
 
 
 class Launcher:
-    """The launcher process, started at once (its imports run while the caller does other work)."""
+    """The launcher process, started at once (its imports run while the caller does other work).
+    ``preload``: the modules it imports before forking (default ``PRELOAD``)."""
 
-    def __init__(self, python: str = sys.executable, env: dict[str, str] | None = None):
+    def __init__(self, python: str = sys.executable, env: dict[str, str] | None = None,
+                 preload: tuple[str, ...] | None = None):
         self.python = python
-        self._proc = subprocess.Popen([python, "-m", "launcher.prefork"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        self.preload = tuple(preload or PRELOAD)
+        argv = [python, "-m", "launcher.prefork", *(["--preload", ",".join(preload)] if preload else [])]
+        self._proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       env=env, start_new_session=True, cwd=Path(__file__).resolve().parents[1])
         self._lock = threading.Condition()
         self._ready = False
@@ -224,6 +228,12 @@ class Launcher:
                 raise RuntimeError("the role launcher could not start " + " ".join(argv)
                                    + (f": {self._errors[-1]}" if len(self._errors) > errors else ""))
             return ForkedProcess(self, self._pids[-1])
+
+    @property
+    def alive(self) -> bool:
+        """Whether the launcher is still there to fork roles."""
+        with self._lock:
+            return not self._gone and self._proc.poll() is None
 
     @property
     def pid(self) -> int:
@@ -271,4 +281,6 @@ class Launcher:
 
 if __name__ == "__main__":
     from d3arc.process_exit import exit_process
+    if sys.argv[1:2] == ["--preload"]:
+        exit_process(_serve(tuple(m for m in sys.argv[2].split(",") if m)))
     exit_process(_serve())

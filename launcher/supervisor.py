@@ -64,17 +64,24 @@ def exit_text(returncode: int) -> str:
         return f"killed by signal {-returncode}"
 
 
+def supervised_environment(env: dict[str, str] | None) -> dict[str, str]:
+    """The environment every role (and the launcher that forks them) gets: the caller's with ``env``."""
+    return {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}
+
+
 class Supervisor:
     """Start roles, watch them, stop them all. Use as a context manager so nothing outlives it."""
 
     def __init__(self, log_dir: Path, *, out: TextIO = sys.stderr, env: dict[str, str] | None = None,
-                 preload_python: str | None = None):
+                 preload_python: str | None = None, launcher: "Launcher | None" = None):
         self.log_dir = log_dir
         self.out = out
-        self.env = {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}
+        self.env = supervised_environment(env)
         self.roles: list[Role] = []
-        self.launcher: Launcher | None = None
-        if preload_python:
+        # A launcher of the caller's (a persistent stack's, launcher/stack.py) outlives this mission.
+        self.launcher: Launcher | None = launcher
+        self._own_launcher = launcher is None
+        if launcher is None and preload_python:
             from launcher import prefork
             # Started now so that its imports run while the caller starts the other roles.
             self.launcher = prefork.Launcher(preload_python, self.env)
@@ -88,7 +95,8 @@ class Supervisor:
                 role.process = self.launcher.spawn(role.argv[2:], self.env, role.log_path)
             except RuntimeError as e:
                 print(f"[d3arc] {e}; starting {role.name} and the rest as fresh interpreters", file=self.out)
-                self.launcher.close()
+                if self._own_launcher:
+                    self.launcher.close()
                 self.launcher = None
         if role.process is None:
             with open(role.log_path, "wb") as log:
@@ -136,7 +144,7 @@ class Supervisor:
     def close(self) -> None:
         """Stop every role, then the launcher (which reports its roles' exits until they are gone)."""
         self.stop_all()
-        if self.launcher is not None:
+        if self.launcher is not None and self._own_launcher:
             self.launcher.close()
 
     def __exit__(self, *exc) -> None:

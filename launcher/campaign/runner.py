@@ -49,6 +49,8 @@ class Options:
     verbose: bool = False
     # The trained networks every mission loads (d3arc run --models); None: d3arc run's default.
     models: str | None = None
+    # Each worker runs its missions on a persistent stack (launcher.stack); False: a d3arc run each.
+    persistent: bool = True
 
 
 def _alive(pid: int) -> bool:
@@ -214,7 +216,7 @@ def run(request: CampaignRequest, out_dir: Path, options: Options, *, stdout: Te
             folder = store.clear(m)
             fut = client.submit(task.run_mission, m.id, str(folder), scenarios[m.id], flavour=request.flavour,
                                 wall_limit_s=options.wall_limit_s, keep_tlogs=options.keep_tlogs,
-                                verbose=options.verbose, models=options.models,
+                                verbose=options.verbose, models=options.models, persistent=options.persistent,
                                 key=f"mission-{request.token()}-{m.id}-{time.time_ns()}",
                                 resources={"CPU": options.cpus_per_mission}, pure=False, priority=-rank)
             futures[fut] = m

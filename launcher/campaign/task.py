@@ -1,6 +1,8 @@
-"""One campaign mission, on whichever Dask worker runs it: ``d3arc run`` as a process, exactly as a
-person would start it, with the scenario resolved by the runner (so a worker on another machine needs
-the project installed, not the runner's files). Nothing here raises: every way a mission can end
+"""One campaign mission, on whichever Dask worker runs it: on the worker's persistent stack
+(``launcher.stack``: the mission as ``d3arc run`` runs it, its roles forked from a launcher that
+imported everything once per worker), or as a ``d3arc run`` process of its own, exactly as a person
+would start it. The scenario is resolved by the runner (so a worker on another machine needs the
+project installed, not the runner's files). Nothing here raises: every way a mission can end
 becomes a record, and the runner decides what to keep."""
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -51,35 +54,91 @@ def _worker_name() -> str:
         return ""
 
 
-def run_mission(mission_id: str, folder: str, scenario_toml: str, *, flavour: str = "px4",
-                wall_limit_s: float = 900.0, keep_tlogs: bool = False, verbose: bool = False,
-                python: str | None = None, models: str | None = None) -> dict:
-    """Run one mission into ``folder`` and return its record (``status`` ``ok`` or ``failed``);
-    ``models`` is d3arc run's ``--models`` (None: its default, the shipped networks)."""
-    out = Path(folder)
-    out.mkdir(parents=True, exist_ok=True)
-    scenario = out / "scenario.toml"
-    scenario.write_text(scenario_toml, encoding="utf-8")
-    console = out / "run.log"
-    argv = [python or sys.executable, "-m", "launcher.cli", "run", "--scenario", str(scenario), "--out", str(out),
-            "--flavour", flavour, "--wall-limit", f"{wall_limit_s:g}", *(["-v"] if verbose else []),
-            *(["--models", models] if models else [])]
-    record = {"id": mission_id, "host": socket.gethostname(), "worker": _worker_name()}
+# This worker process's stack (one per Dask worker process: it runs one mission at a time).
+_stack = None
+_stack_lock = threading.Lock()
+
+
+def _worker_stack(python: str):
+    """The worker's persistent stack, started on its first mission (or again after one died)."""
+    global _stack
+    from launcher.stack import Stack
+
+    if _stack is None or not _stack.alive or _stack.python != python:
+        if _stack is not None:
+            _stack.close()
+        _stack = Stack(python, env={**os.environ, "PYTHONUNBUFFERED": "1"}, die_with=_die_with_parent)
+    return _stack
+
+
+def _on_stack(record: dict, out: Path, scenario: Path, *, python: str, flavour: str, wall_limit_s: float,
+              models: str | None, verbose: bool) -> tuple[int | None, dict]:
+    """Run the mission on the worker's stack: (d3arc run's exit status or None if the stack died, the
+    record's stack fields)."""
+    from launcher.stack import StackGone
+
+    global _stack
+    with _stack_lock:
+        try:
+            stack = _worker_stack(python)
+        except StackGone as exc:
+            return None, {"error": str(exc)}
+        (out / RUNNING).write_text(json.dumps({"host": record["host"], "pid": stack.pid}), encoding="utf-8")
+        try:
+            reply = stack.run(out / "scenario.toml", out, flavour=flavour, wall_limit_s=wall_limit_s, models=models,
+                              verbose=verbose)
+        except StackGone as exc:
+            stack.close()
+            _stack = None
+            return None, {"error": f"the worker's mission stack died: {exc}"}
+        finally:
+            (out / RUNNING).unlink(missing_ok=True)
+        return int(reply["status"]), {"stack": {"pid": stack.pid, "mission": int(reply.get("mission", 0))}}
+
+
+def _alone(record: dict, out: Path, argv: list[str]) -> tuple[int | None, dict]:
+    """Run the mission as a ``d3arc run`` process of its own: (its exit status, error fields)."""
     running = out / RUNNING
-    t0 = time.monotonic()
     try:
-        with open(console, "wb") as log:
+        with open(out / "run.log", "wb") as log:
             # Its own session: the terminal's Ctrl-C goes to the runner, which stops the missions.
             proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                                     preexec_fn=_die_with_parent, start_new_session=True,
                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
             running.write_text(json.dumps({"host": record["host"], "pid": proc.pid}), encoding="utf-8")
-            status = proc.wait()
+            return proc.wait(), {}
     except OSError as exc:
-        return {**record, "status": "failed", "error": f"could not start d3arc run: {exc}", "wall_s": 0.0}
+        return None, {"error": f"could not start d3arc run: {exc}"}
     finally:
         running.unlink(missing_ok=True)
+
+
+def run_mission(mission_id: str, folder: str, scenario_toml: str, *, flavour: str = "px4",
+                wall_limit_s: float = 900.0, keep_tlogs: bool = False, verbose: bool = False,
+                python: str | None = None, models: str | None = None, persistent: bool = True) -> dict:
+    """Run one mission into ``folder`` and return its record (``status`` ``ok`` or ``failed``);
+    ``models`` is d3arc run's ``--models`` (None: its default, the shipped networks); ``persistent``:
+    on the worker's persistent stack (else a ``d3arc run`` process of its own)."""
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = out / "scenario.toml"
+    scenario.write_text(scenario_toml, encoding="utf-8")
+    console = out / "run.log"
+    python = python or sys.executable
+    record = {"id": mission_id, "host": socket.gethostname(), "worker": _worker_name()}
+    t0 = time.monotonic()
+    if persistent:
+        status, extra = _on_stack(record, out, scenario, python=python, flavour=flavour, wall_limit_s=wall_limit_s,
+                                  models=models, verbose=verbose)
+    else:
+        argv = [python, "-m", "launcher.cli", "run", "--scenario", str(scenario), "--out", str(out),
+                "--flavour", flavour, "--wall-limit", f"{wall_limit_s:g}", *(["-v"] if verbose else []),
+                *(["--models", models] if models else [])]
+        status, extra = _alone(record, out, argv)
+    record.update(extra)
     record["wall_s"] = time.monotonic() - t0
+    if status is None:
+        return {**record, "status": "failed", "log_tail": _tail(console)}
     if status == INTERRUPTED:
         return {**record, "status": "interrupted"}
     if not keep_tlogs:

@@ -49,7 +49,7 @@ def _campaign(args: argparse.Namespace) -> int:
                       cpus_per_mission=config.campaign.cpus_per_mission,
                       wall_limit_s=args.wall_limit or config.campaign.mission_wall_limit_s,
                       retry_failed=args.retry_failed, keep_tlogs=args.tlogs, progress=not args.quiet,
-                      verbose=args.verbose)
+                      verbose=args.verbose, persistent=args.persistent)
     try:
         return run(request, out, options)
     except CampaignError as exc:
@@ -78,6 +78,9 @@ def register(sub) -> None:
     p.add_argument("--tlogs", action="store_true", help="keep the vehicles' tlogs in each mission's folder")
     p.add_argument("--wall-limit", type=float, default=None, metavar="S",
                    help="give a mission up after S wall seconds (default: campaign.mission_wall_limit_s)")
+    p.add_argument("--no-persistent-stacks", dest="persistent", action="store_false",
+                   help="start every mission as a d3arc run of its own instead of on the worker's persistent "
+                        "stack (launcher/stack.py: roles forked from one launcher that imported everything once)")
     add_verbosity_options(p, quiet_help="no progress bar: only failures and the final table",
                           verbose_help="the missions' roles log at debug level")
     p.set_defaults(func=_campaign)

@@ -62,11 +62,15 @@ def test_a_campaign_of_four_missions_on_two_local_workers(tmp_path, stub_env):
     assert len(lines(out)) == 4
 
 
-def test_a_campaign_mission_is_the_same_mission_as_d3arc_run(tmp_path, stub_env, e2e):
+def test_a_mission_on_a_persistent_stack_is_the_same_mission_as_d3arc_run(tmp_path, stub_env, e2e):
     out = tmp_path / "c"
     # d3arc with the shipped networks: the one e2e path that runs them (the stub CNN, the real RFNNs).
-    run = run_campaign(out, stub_env, "--missions", "1", "--first-seed", "5", *SMALL, "--set", "mission.strategy=d3arc")
+    run = run_campaign(out, stub_env, "--missions", "2", "--first-seed", "4", *SMALL, "--set", "mission.strategy=d3arc")
     assert run.returncode == 0, run.stdout + run.stderr
+    recs = {r["id"]: r for r in lines(out)}
+    # Seed 5 ran second on the worker's stack, after seed 4: the same stack process, its second mission.
+    assert recs["s0005"]["stack"]["pid"] == recs["s0004"]["stack"]["pid"]
+    assert recs["s0005"]["stack"]["mission"] == 2, recs
     alone = tmp_path / "alone"
     e2e.d3arc_run(alone, ["mission.robots=2", "mission.time_limit_s=60", "mission.seed=5", "mission.strategy=d3arc"],
                   stub_env)
