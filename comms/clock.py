@@ -240,7 +240,7 @@ class LockstepClock(Clock):
         self._pub_lock = threading.Lock()
         self._req_pub = _publisher(session, keys.clock_request(participant))
         # Grants that end our requests, and the clock's progress and stop (shown to everyone).
-        self._grant_subs = [session.declare_subscriber(key, guarded(self._on_grant, TimeGrant))
+        self._grant_subs = [session.declare_subscriber(key, guarded(self._on_grant, TimeGrant, key))
                             for key in (keys.clock_grant(participant), keys.clock())]
         self.inbox = Inbox(session, keys, participant, on_arrival=self._arrived, on_time=self._delivery_time)
         self.radio = Radio(session, keys, participant, self.now)

@@ -45,8 +45,7 @@ import zenoh
 
 from d3arc.channel import ChannelModel
 from .keys import RC, Keys, check_node, uav_index
-from .messages import (DROPPED, LinkNotice, Message, RadioEnvelope, TransferRecord, decode, drop,
-                       guarded)
+from .messages import LinkNotice, Message, RadioEnvelope, TransferRecord, decode, drop, guarded
 
 log = logging.getLogger("comms.link")
 
@@ -133,8 +132,9 @@ class Radio:
 Handler = Callable[[Delivery], None]
 
 
-def dispatch(delivery: Delivery, handlers: list[tuple[Any, Handler]], node: str) -> bool:
-    """Run the handlers that accept ``delivery``; whether any did (a handled delivery is not queued)."""
+def dispatch(delivery: Delivery, handlers: list[tuple[Any, Handler]], node: str, where: str = "") -> bool:
+    """Run the handlers that accept ``delivery``; whether any did (a handled delivery is not queued).
+    A handler that raises drops the message (counted under ``where``, the key it came on)."""
     handled = False
     for what, h in handlers:
         if what is None or (isinstance(what, type) and isinstance(delivery.msg, what)) or \
@@ -142,9 +142,9 @@ def dispatch(delivery: Delivery, handlers: list[tuple[Any, Handler]], node: str)
             handled = True
             try:
                 h(delivery)
-            except Exception:
-                DROPPED["handler-error"] += 1
-                log.exception("%s: handler for %s raised", node, type(delivery.msg).__name__)
+            except Exception as e:
+                drop("handler-error", f"{node}: handler for {type(delivery.msg).__name__} raised "
+                                      f"{type(e).__name__}: {e}", where, exc_info=True)
     return handled
 
 
@@ -166,7 +166,8 @@ class Inbox:
         self._queue: collections.deque[Delivery] = collections.deque(maxlen=maxlen)
         self._lock = threading.Lock()
         self._on_arrival, self._on_time = on_arrival, on_time
-        self._subs = [session.declare_subscriber(keys.radio_rx(node), guarded(self._envelope, RadioEnvelope))]
+        self._where = keys.radio_rx(node)
+        self._subs = [session.declare_subscriber(self._where, guarded(self._envelope, RadioEnvelope))]
         if direct:
             self._subs.append(session.declare_subscriber(keys.radio_rx(ALL), guarded(self._envelope, RadioEnvelope)))
 
@@ -177,21 +178,26 @@ class Inbox:
             self._handlers.append((what, handler))
 
     def _envelope(self, env: RadioEnvelope) -> None:
+        if env.src == self.node and env.dest in (BROADCAST, ALL):
+            return  # our own broadcast echoed by the direct-mode rx key
+        if env.dest not in (self.node, BROADCAST) or not _is_node(env.src):
+            # Neither the shaper nor a direct-mode radio ever puts one here: not counted as received,
+            # since the master never counted it as delivered.
+            drop("wrong-address", f"{env.src[:40]!r} -> {env.dest[:40]!r} on {self.node}'s key", self._where)
+            return
         delivery = None
         try:
-            if env.src == self.node and env.dest in (BROADCAST, ALL):
-                return  # our own broadcast echoed by the direct-mode rx key
             if self._on_time is not None:
                 self._on_time(env.delivered_at_s)
-            msg = decode(env.payload, f"{env.topic} from {env.src}")
+            msg = decode(env.payload, self._where)
             if msg is not None:
                 delivery = Delivery(env.src, env.topic, msg, env.seq, env.sent_at_s, env.delivered_at_s)
                 with self._lock:
                     handlers = list(self._handlers)
-                if not dispatch(delivery, handlers, self.node):
+                if not dispatch(delivery, handlers, self.node, self._where):
                     with self._lock:
                         if len(self._queue) == self._queue.maxlen:
-                            drop("inbox-full", f"{self.node} dropped its oldest unread delivery")
+                            drop("inbox-full", f"{self.node} dropped its oldest unread delivery", self._where)
                         self._queue.append(delivery)
         finally:
             # A bad payload still counts as received: the master counted it as delivered, and a node
@@ -241,6 +247,10 @@ class LinkShaper:
     ``attach_local(node, handler)`` makes a node of the master's own process (flight-sim's ``sim``):
     its deliveries are handed to ``handler`` on the master's thread before the grant that carries them.
 
+    ``nodes`` (optional) are the mission's nodes: an envelope from a robot outside them is dropped
+    (``unknown-robot``), and one whose ``src`` is not the node of its ``radio/tx`` key always is
+    (``wrong-sender``), both before they are counted.
+
     ``hold_arrivals`` / ``release_arrivals`` (the master's early release, comms/clock.py): while the
     world steps, a released participant may already send; its envelopes are counted on arrival but
     shaped only once the step is over and every node is where the present time has it.
@@ -250,7 +260,7 @@ class LinkShaper:
                  positions: Callable[[float], Mapping[str, Position]],
                  cfa_radius_m: float | None = None,
                  on_transfer: Callable[[TransferRecord], None] | None = None,
-                 publish_log: bool = True, keep_records: int = 100_000):
+                 publish_log: bool = True, keep_records: int = 100_000, nodes: Iterable[str] | None = None):
         self.session, self.keys, self.model = session, keys, model
         self.positions = positions
         self.cfa_radius_m = model.net.cfa_radius_m if cfa_radius_m is None else float(cfa_radius_m)
@@ -269,7 +279,10 @@ class LinkShaper:
         self._rx_pubs: dict[str, zenoh.Publisher] = {}
         self._local: dict[str, list[tuple[Any, Handler]]] = {}
         self._log_pub = _publisher(session, keys.radio_log()) if publish_log else None
-        self._sub = session.declare_subscriber(keys.radio_tx_all(), guarded(self._on_tx, RadioEnvelope))
+        self._tx_where = keys.radio_tx_all()
+        # An envelope from a robot outside ``nodes`` is refused before it is counted (None: no check).
+        self._nodes = None if nodes is None else {check_node(n) for n in nodes}
+        self._sub = session.declare_subscriber(self._tx_where, self._on_tx_sample)
 
     # -- faults ----------------------------------------------------------------------------------
     def set_outage(self, node: str, out: bool = True) -> None:
@@ -324,10 +337,11 @@ class LinkShaper:
 
     # -- inside -------------------------------------------------------------------------------------
     def _hand_local(self, dest: str, env: RadioEnvelope) -> None:
-        msg = decode(env.payload, f"{env.topic} from {env.src}")
+        where = self.keys.radio_rx(dest)
+        msg = decode(env.payload, where)
         if msg is not None:
             dispatch(Delivery(env.src, env.topic, msg, env.seq, env.sent_at_s, env.delivered_at_s),
-                     self._local[dest], dest)
+                     self._local[dest], dest, where)
 
     def _publish_rx(self, dest: str, env: RadioEnvelope) -> None:
         pub = self._rx_pubs.get(dest)
@@ -342,7 +356,19 @@ class LinkShaper:
             return None
         return math.dist(pa, pb)
 
-    def _on_tx(self, env: RadioEnvelope) -> None:
+    def _on_tx_sample(self, sample) -> None:
+        key = str(sample.key_expr)
+        guarded(lambda env: self._on_tx(env, key), RadioEnvelope, self._tx_where)(sample)
+
+    def _on_tx(self, env: RadioEnvelope, key: str | None = None) -> None:
+        # Checked before it is counted: a counted envelope makes the master wait for its sender's next.
+        if not _is_node(env.src) or (key is not None and key != self.keys.radio_tx(env.src)):
+            drop("wrong-sender", f"an envelope from {env.src[:40]!r} on {key[:120]}", self._tx_where)
+            return
+        robot = uav_index(env.src)
+        if robot is not None and self._nodes is not None and env.src not in self._nodes | self._local.keys():
+            drop("unknown-robot", f"{env.src} is no robot of this mission", self._tx_where)
+            return
         with self._lock:
             self.received_from[env.src] += 1
             if env.seq != self.received_from[env.src]:
@@ -441,6 +467,14 @@ class LinkShaper:
         for p in [*self._rx_pubs.values(), self._log_pub]:
             if p is not None:
                 p.undeclare()
+
+
+def _is_node(node: str) -> bool:
+    try:
+        check_node(node)
+    except ValueError:
+        return False
+    return True
 
 
 def fixed_positions(positions: Mapping[str, Iterable[float]]) -> Callable[[float], dict[str, Position]]:

@@ -3,24 +3,32 @@
 Wire form of every message: ``[b"D3", type_code, version, [field values in declaration order]]``.
 Positional fields keep a 33-frame batch's overhead to a few bytes per frame; the version says when the
 order or meaning of the fields changes (bump it, and keep decoding old versions only if it matters).
+Fleets of mixed builds: a field is added by appending it with a default, without a version bump; a
+reader ignores values past the fields it knows (a newer sender) and gives trailing fields it did not get
+their defaults (an older sender), in nested records too.
 
 Units and frames (flight_sim's conventions): positions ENU metres in the world frame; yaw is the NED
 heading in degrees (0 = north, clockwise); gimbal tilt is degrees below the horizon (0..90);
 times are seconds on the mission clock (the simulation clock in SITL).
 
-``decode`` never raises on bad input: a malformed, unknown or wrong-version payload is dropped with
-one log line and counted in ``DROPPED`` (by reason). ``guarded`` wraps a Zenoh callback so that
-neither decoding nor the handler can raise into Zenoh's threads.
+``decode`` never raises on bad input: a malformed, unknown, wrong-version or NaN-carrying payload is
+dropped and counted. Every role rejects what it will not take through ``drop`` (``DROPS``): counted by
+kind (the key it came on and what was wrong), logged once per kind and then at most one line per
+``DROP_LOG_EVERY_S`` wall seconds per kind, saying how many were dropped since, so that a flood of
+hostile messages costs a handful of log lines. ``DROPPED`` keeps the counts by reason alone.
+``guarded`` wraps a Zenoh callback so that neither decoding nor the handler can raise into Zenoh's threads.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
+import time
 import types
 import typing
 from collections import Counter
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from typing import Any, Callable, ClassVar
 
 import msgpack
@@ -34,8 +42,70 @@ Vec3 = tuple[float, float, float]
 
 _lock = threading.Lock()
 DROPPED: Counter = Counter()
-"""Messages dropped since start, by reason (``malformed``, ``unknown-type``, ``wrong-version``,
-``handler-error``). Read it for health reports; tests reset it with ``DROPPED.clear()``."""
+"""Messages dropped since start, by reason (``malformed``, ``unknown-type``, ``wrong-version``, ``nan``,
+``unexpected-type``, ``wrong-mission``, ``handler-error``, ...). Tests reset it with ``DROPPED.clear()``;
+``DROPS`` has the same drops by kind."""
+
+DROP_LOG_EVERY_S = 10.0   # wall seconds between two log lines of one kind of dropped message
+MAX_DROP_KINDS = 200      # kinds kept apart; a flood on ever new keys shares one "(other keys)" kind
+MAX_DETAIL_CHARS = 200    # a hostile message's text in a log line
+
+
+class Drops:
+    """Dropped messages by kind, ``"<where>: <reason>"`` (``where``: the key, or key pattern, they came
+    on), with log lines rate-limited per kind on the wall clock (``now``): the first of a kind is logged
+    with what was wrong, later ones at most once per ``every_s`` with how many were dropped since.
+    ``totals_line()`` says the rest at the end, so every drop is in some line or count."""
+
+    def __init__(self, every_s: float = DROP_LOG_EVERY_S, now: Callable[[], float] = time.monotonic,
+                 logger: logging.Logger = log):
+        self.every_s, self.now, self.log = every_s, now, logger
+        self.counts: Counter = Counter()
+        self._lock = threading.Lock()
+        self._last_line: dict[str, float] = {}
+        self._unlogged: Counter = Counter()
+
+    def reject(self, where: str, reason: str, detail: str = "", exc_info: bool = False) -> None:
+        with self._lock:
+            kind = f"{where}: {reason}" if where else reason
+            if kind not in self.counts and len(self.counts) >= MAX_DROP_KINDS:
+                kind = f"(other keys): {reason}"
+            self.counts[kind] += 1
+            total, t = self.counts[kind], self.now()
+            last = self._last_line.get(kind)
+            if last is not None and t - last < self.every_s:
+                self._unlogged[kind] += 1
+                return
+            self._last_line[kind] = t
+            since = self._unlogged.pop(kind, 0) + 1
+        detail = detail[:MAX_DETAIL_CHARS]
+        if last is None:
+            self.log.warning("dropped message on %s: %s: %s (later ones of this kind: a line at most every %g s)",
+                             where or "?", reason, detail, self.every_s, exc_info=exc_info)
+        else:
+            self.log.warning("dropped %d messages on %s: %s in the last %.0f s (%d in all); the latest: %s",
+                             since, where or "?", reason, t - last, total, detail)
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(sorted(self.counts.items()))
+
+    def totals_line(self) -> str:
+        """One line for a process's end: every kind dropped and how many, or that none was."""
+        counts = self.snapshot()
+        if not counts:
+            return "no message dropped"
+        return f"{sum(counts.values())} messages dropped: " + ", ".join(f"{k} x{n}" for k, n in counts.items())
+
+    def clear(self) -> None:
+        with self._lock:
+            self.counts.clear()
+            self._last_line.clear()
+            self._unlogged.clear()
+
+
+DROPS = Drops()
+"""This process's dropped messages by kind (summary.json's ``dropped_messages`` for the RC)."""
 
 REGISTRY: dict[int, type["Message"]] = {}
 
@@ -120,18 +190,31 @@ class Record:
         return [_to_wire(getattr(self, name)) for name, _ in self._field_hints()]
 
     @classmethod
+    def _required_fields(cls) -> int:
+        # Dataclass fields with a default all come after those without, so this many lead the list.
+        return sum(1 for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING)
+
+    @classmethod
     def _from_wire(cls, values: Any, where: str = ""):
+        """Build from a positional list. Mixed fleets: values past the fields this build knows are a
+        newer sender's appended fields and are ignored; trailing fields an older sender did not have
+        take their defaults. Fewer values than the fields without a default is malformed."""
         where = where or cls.__name__
         hints = cls._field_hints()
-        if not isinstance(values, (list, tuple)) or len(values) != len(hints):
-            n = len(values) if isinstance(values, (list, tuple)) else type(values).__name__
-            raise DecodeError("malformed", f"{where}: expected {len(hints)} fields, got {n}")
+        if not isinstance(values, (list, tuple)):
+            raise DecodeError("malformed", f"{where}: expected a field list, got {type(values).__name__}")
+        if len(values) < cls._required_fields():
+            raise DecodeError("malformed", f"{where}: expected at least {cls._required_fields()} of "
+                                           f"{len(hints)} fields, got {len(values)}")
         return cls(**{name: _check(tp, v, f"{where}.{name}") for (name, tp), v in zip(hints, values)})
 
 
 class Message(Record):
     TYPE: ClassVar[int]
     VERSION: ClassVar[int] = 1
+    # Fields a NaN in which no sender ever means (a message carrying one is dropped as ``nan``): times
+    # the lockstep orders by, where a NaN would compare false with everything.
+    NOT_NAN: ClassVar[tuple[str, ...]] = ()
 
     def encode(self) -> bytes:
         return msgpack.packb([MAGIC, self.TYPE, self.VERSION, self._wire_fields()], use_bin_type=True)
@@ -163,19 +246,29 @@ def decode_strict(payload: bytes) -> Message:
         raise DecodeError("unknown-type", f"type code {code!r}")
     if version != cls.VERSION:
         raise DecodeError("wrong-version", f"{cls.__name__} v{version!r}, this build speaks v{cls.VERSION}")
-    return cls._from_wire(values)
+    msg = cls._from_wire(values)
+    _check_not_nan(msg)
+    return msg
 
 
-def drop(reason: str, detail: str, origin: str = "") -> None:
+def drop(reason: str, detail: str, origin: str = "", exc_info: bool = False) -> None:
+    """Count and (rate-limited) log one rejected message; ``origin`` is the key it came on. Every role
+    rejects through here: ``reason`` names what was wrong (``wrong-mission``, ``unknown-robot``, ...)."""
     with _lock:
         DROPPED[reason] += 1
-        n = DROPPED[reason]
-    log.warning("dropped message%s: %s: %s (%d %s so far)", f" on {origin}" if origin else "", reason, detail,
-                n, reason)
+    DROPS.reject(origin, reason, detail, exc_info)
+
+
+def _check_not_nan(msg: "Message") -> None:
+    for name in msg.NOT_NAN:
+        v = getattr(msg, name)
+        if any(isinstance(x, float) and math.isnan(x) for x in (v if isinstance(v, tuple) else (v,))):
+            raise DecodeError("nan", f"{type(msg).__name__}.{name} is NaN")
 
 
 def decode(payload: bytes, origin: str = "", expect: type | tuple[type, ...] | None = None) -> Message | None:
-    """The message in ``payload``, or None (logged and counted) if it is bad or not of type ``expect``."""
+    """The message in ``payload``, or None (counted, logged rate-limited) if it is bad or not of type
+    ``expect``. ``origin``: the key it came on, which with the reason is the kind it is counted under."""
     try:
         msg = decode_strict(bytes(payload))
     except DecodeError as e:
@@ -190,20 +283,28 @@ def decode(payload: bytes, origin: str = "", expect: type | tuple[type, ...] | N
     return msg
 
 
-def guarded(handler: Callable[[Message], None], expect: type | tuple[type, ...] | None = None
-            ) -> Callable[[Any], None]:
-    """A Zenoh subscriber callback: decode the sample, call ``handler``, let nothing escape."""
+def guarded(handler: Callable[[Message], None], expect: type | tuple[type, ...] | None = None,
+            where: str | None = None) -> Callable[[Any], None]:
+    """A Zenoh subscriber callback: decode the sample, call ``handler``, let nothing escape.
+    ``where`` names the kind of a drop (default: the sample's key); give the pattern a wildcard
+    subscriber was declared on, so that a sender cannot make a new kind per key."""
     def callback(sample) -> None:
         key = str(sample.key_expr)
         try:
-            msg = decode(sample.payload.to_bytes(), key, expect)
+            msg = decode(sample.payload.to_bytes(), where or key, expect)
             if msg is not None:
                 handler(msg)
-        except Exception:
-            with _lock:
-                DROPPED["handler-error"] += 1
-            log.exception("handler for %s raised; message dropped", key)
+        except Exception as e:
+            drop("handler-error", f"on {key}: {type(e).__name__}: {e}", where or key, exc_info=True)
     return callback
+
+
+def of_mission(msg: "MissionControl", mission: str, origin: str) -> bool:
+    """Whether ``msg`` is for ``mission``; one for another mission is dropped (``wrong-mission``)."""
+    if msg.mission == mission:
+        return True
+    drop("wrong-mission", f"{msg.command!r} for mission {msg.mission!r}, this is {mission!r}", origin)
+    return False
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -278,6 +379,7 @@ class ReadinessReport(Message):
 @message(3)
 class Cfa(Message):
     """Call-for-aid broadcast: the sender's position and body rotation at its best confidence."""
+    NOT_NAN = ("position_m", "confidence", "sent_at_s")
     sender: int
     timestep: int
     position_m: Vec3
@@ -327,6 +429,7 @@ class DetectionResult(Message):
 @message(6)
 class MissionControl(Message):
     """Mission lifecycle: ``command`` is one of MISSION_COMMANDS."""
+    NOT_NAN = ("at_s",)
     command: str
     mission: str
     reason: str = ""
@@ -364,6 +467,7 @@ class TimeRequest(Message):
     ``wake_on_message``". ``epoch`` is the last grant seen, ``sent``/``received`` count the radio
     envelopes it sent and has processed, ``notes`` carry what it sent on other channels (e.g.
     ``{"mavlink_seq": 42}``) so that the master's owner applies it first. ``leave`` withdraws."""
+    NOT_NAN = ("until_s",)
     participant: str
     epoch: int
     until_s: float
@@ -378,6 +482,7 @@ class TimeRequest(Message):
 class TimeGrant(Message):
     """Time master -> everyone: the mission clock is now ``t_s``. ``delivered`` counts, per node, the
     radio envelopes handed over so far, so a participant knows what it must have seen first."""
+    NOT_NAN = ("t_s",)
     epoch: int
     t_s: float
     delivered: dict[str, int]
@@ -390,6 +495,7 @@ class RadioEnvelope(Message):
 
     ``dest`` is a node id or ``*`` (CFA broadcast); ``seq`` numbers a sender's envelopes from 1;
     ``charged_bytes`` (0 = ``len(payload)``) is what the channel model charges."""
+    NOT_NAN = ("sent_at_s", "delivered_at_s")
     src: str
     dest: str
     seq: int

@@ -8,7 +8,9 @@ endpoint: without gossip, peers do not relay for each other.
 
 Several hosts: point clients at the router's address with ``D3ARC_ZENOH_CONNECT`` (comma separated
 endpoints, e.g. ``tcp/10.0.0.1:7447``) and give the router ``D3ARC_ZENOH_LISTEN``; TLS, authentication
-and access control come from a json5 file named by ``D3ARC_ZENOH_CONFIG`` (see README.md).
+and access control come from a json5 file named by ``D3ARC_ZENOH_CONFIG`` (see README.md), or in code
+from ``TlsFiles`` (mutual TLS on ``tls/`` endpoints) and ``fleet_access_control`` (which node may put and
+subscribe where, by the common name of its certificate).
 """
 
 from __future__ import annotations
@@ -29,6 +31,10 @@ log = logging.getLogger("comms.session")
 
 def loopback_endpoint(port: int = DEFAULT_PORT) -> str:
     return f"tcp/{LOOPBACK}:{port}"
+
+
+def tls_endpoint(port: int = DEFAULT_PORT, host: str = LOOPBACK) -> str:
+    return f"tls/{host}:{port}"
 
 
 def _env_endpoints(name: str) -> list[str] | None:
@@ -64,6 +70,96 @@ class SessionSpec:
         for path, value in self.extra.items():
             conf.insert_json5(path, json.dumps(value))
         return conf
+
+
+@dataclass(frozen=True)
+class TlsFiles:
+    """One node's PEM files for mutual TLS: the fleet's root CA (``ca``), the node's certificate
+    (``cert``, signed by it; its subject common name is who the node is to the router's access control,
+    ``node_common_name``) and private key (``key``). A router's certificate must name the address
+    clients connect to (a subject alternative name, e.g. IP 127.0.0.1): clients verify it."""
+
+    ca: str
+    cert: str
+    key: str
+
+    def router_settings(self) -> dict:
+        # enable_mtls: a client that shows no certificate signed by ``ca`` is refused at the handshake.
+        return {"transport/link/tls/root_ca_certificate": self.ca, "transport/link/tls/listen_certificate": self.cert,
+                "transport/link/tls/listen_private_key": self.key, "transport/link/tls/enable_mtls": True}
+
+    def client_settings(self) -> dict:
+        return {"transport/link/tls/root_ca_certificate": self.ca, "transport/link/tls/connect_certificate": self.cert,
+                "transport/link/tls/connect_private_key": self.key, "transport/link/tls/enable_mtls": True}
+
+
+def node_common_name(node: str) -> str:
+    """The certificate common name of a node id: ``uav/1`` -> ``uav1.d3arc``, ``rc`` -> ``rc.d3arc``."""
+    return node.replace("/", "") + ".d3arc"
+
+
+OBSERVER = "observer"   # the subject of ``d3arc run``'s own client (the clock watch, an operator's stop)
+
+
+def fleet_access_control(keys, robots: int, nodes_with_certs: tuple[str, ...] | None = None) -> dict:
+    """The router's ``access_control`` settings for a mission (``keys``: its ``comms.keys.Keys``): everything
+    is denied but what each certified node needs. A robot puts only on its own ``radio/tx`` and
+    ``clock/req`` keys and hears only its own ``radio/rx``, its grants, the clock, the control key and
+    presence, and asks only its own camera; the RC also puts on the control key (the mission's end);
+    the observer may stop the mission and leave the clock for a dead agent. The router's own session
+    (flight-sim: the shaper, the time master, the cameras) is not a remote and is not filtered."""
+    from .keys import RC, uav_node   # keys imports nothing of this module; kept local all the same
+
+    nodes = nodes_with_certs or (RC, *(uav_node(i) for i in range(robots)), OBSERVER)
+    rules, subjects, policies = [], [], []
+
+    def rule(rid, flow, messages, key_exprs):
+        rules.append({"id": rid, "permission": "allow", "flows": [flow], "messages": messages,
+                      "key_exprs": key_exprs})
+        return rid
+
+    for node in nodes:
+        if node == OBSERVER:
+            puts, hears, camera = [keys.control(), keys.clock_requests()], [keys.clock()], []
+        else:
+            puts = [keys.radio_tx(node), keys.clock_request(node)] + ([keys.control()] if node == RC else [])
+            hears = [keys.radio_rx(node), keys.clock_grant(node), keys.clock(), keys.control()]
+            i = node[4:] if node.startswith("uav/") else None
+            camera = [keys.frames(int(i))] if i is not None else []
+        # Whoever puts also hears of the subscribers of its keys (its publishers' matching status, and
+        # a client's write-side filtering), the router's own on every sender's keys included; whoever
+        # queries, of the queryable.
+        listeners = [*puts, keys.radio_tx_all(), keys.clock_requests()]
+        own = [rule(f"{node}-put", "ingress", ["put"], puts),
+               rule(f"{node}-listeners", "egress", ["declare_subscriber"], listeners),
+               rule(f"{node}-subscribe", "ingress", ["declare_subscriber"], hears),
+               rule(f"{node}-hear", "egress", ["put"], hears)]
+        if node != OBSERVER:
+            own += [rule(f"{node}-presence", "ingress", ["liveliness_token"], [keys.presence(node)]),
+                    rule(f"{node}-watch", "ingress", ["declare_liveliness_subscriber", "liveliness_query"],
+                         [keys.all_presence()]),
+                    rule(f"{node}-others", "egress", ["liveliness_token", "reply"], [keys.all_presence()])]
+        if camera:
+            own += [rule(f"{node}-camera", "ingress", ["query"], camera),
+                    rule(f"{node}-frames", "egress", ["reply", "declare_queryable"], camera)]
+        subjects.append({"id": node, "cert_common_names": [node_common_name(node)]})
+        policies.append({"rules": own, "subjects": [node]})
+    return {"access_control/enabled": True, "access_control/default_permission": "deny",
+            "access_control/rules": rules, "access_control/subjects": subjects, "access_control/policies": policies}
+
+
+def router_tls_spec(port: int, files: TlsFiles, access_control: dict | None = None,
+                    host: str = LOOPBACK) -> SessionSpec:
+    """A router on ``tls/<host>:<port>`` that admits only clients with a certificate of ``files.ca``,
+    filtered by ``access_control`` (``fleet_access_control``) when given."""
+    return SessionSpec(mode="router", listen=(tls_endpoint(port, host),),
+                       extra={**files.router_settings(), **(access_control or {})})
+
+
+def client_tls_spec(port: int, files: TlsFiles, host: str = LOOPBACK, **extra) -> SessionSpec:
+    """A client of the TLS router on ``host:port``, showing ``files.cert``."""
+    spec = client_spec(port, **{**files.client_settings(), **extra})
+    return SessionSpec(mode="client", connect=(tls_endpoint(port, host),), extra=spec.extra)
 
 
 def router_spec(port: int = DEFAULT_PORT, **extra) -> SessionSpec:

@@ -30,7 +30,7 @@ import zenoh
 from .clock import WARN_EVERY_S
 from .keys import Keys, check_node
 from .link import LinkShaper, _publisher
-from .messages import TimeGrant, TimeRequest, guarded
+from .messages import TimeGrant, TimeRequest, drop, guarded
 from .session import watch_presence
 
 log = logging.getLogger("comms.time_master")
@@ -82,7 +82,7 @@ class TimeMaster:
         self._cond = threading.Condition()
         self._thread: threading.Thread | None = None
         self._grant_pub = _publisher(session, keys.clock())
-        self._req_sub = session.declare_subscriber(keys.clock_requests(), guarded(self._on_request, TimeRequest))
+        self._req_sub = session.declare_subscriber(keys.clock_requests(), self._on_request_sample)
         self.on_lost = on_lost
         self.lost: list[str] = []
         self._alive: dict[str, bool] = {}
@@ -126,11 +126,20 @@ class TimeMaster:
         if self.on_lost is not None:
             self.on_lost(pid)
 
-    def _on_request(self, r: TimeRequest) -> None:
+    def _on_request_sample(self, sample) -> None:
+        key = str(sample.key_expr)
+        guarded(lambda r: self._on_request(r, key), TimeRequest, self.keys.clock_requests())(sample)
+
+    def _on_request(self, r: TimeRequest, key: str | None = None) -> None:
+        # A request counts only on its participant's own key, the one an access-control rule can guard.
+        if key is not None and key != f"{self.keys.root}/clock/req/{r.participant}":
+            drop("wrong-sender", f"a request of {r.participant[:40]!r} on {key[:120]}", self.keys.clock_requests())
+            return
         with self._cond:
             if r.participant not in self.participants:
                 if not r.leave:
-                    log.warning("time request from %s, which is not a participant; ignored", r.participant)
+                    drop("not-a-participant", f"time request from {r.participant[:40]!r}; ignored",
+                         self.keys.clock_requests())
                 return
             if r.leave:
                 self.participants.discard(r.participant)

@@ -202,8 +202,9 @@ def summarise(records: Iterable[dict]) -> dict:
     }
 
 
-def write_summary(records: Iterable[dict], path: str | Path) -> dict:
-    summary = summarise(records)
+def write_summary(records: Iterable[dict], path: str | Path, extra: dict | None = None) -> dict:
+    """summarise(records), with ``extra`` (what the writer knows beyond the records), saved to ``path``."""
+    summary = {**summarise(records), **(extra or {})}
     save_summary(summary, path)
     return summary
 

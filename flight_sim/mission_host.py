@@ -57,7 +57,7 @@ from dataclasses import dataclass
 from d3arc.channel import ChannelModel
 from comms.keys import RC, SIM, Keys, uav_index, uav_node
 from comms.link import LinkShaper
-from comms.messages import Frame, MissionControl, OffloadBatch, TimeRequest, decode
+from comms.messages import DROPS, Frame, MissionControl, OffloadBatch, TimeRequest, drop, guarded, of_mission
 from comms.session import declare_presence, open_router, watch_presence
 from comms.time_master import TimeMaster
 
@@ -147,14 +147,16 @@ class MissionHost:
         self.grants = 0
         self.gate_polls = 0         # steps the MAVLink gate held until a vehicle took in what was sent
         try:
-            self.shaper = LinkShaper(self.session, self.keys, ChannelModel.from_config(config), self._positions)
+            self.shaper = LinkShaper(self.session, self.keys, ChannelModel.from_config(config), self._positions,
+                                     nodes=[RC, SIM, *self.nodes])
             self.shaper.attach_local(SIM, lambda d: self._on_control(d.msg), MissionControl)
             self.master = TimeMaster(self.session, self.keys, [RC] + self.nodes, advance_releasing=self._advance,
                                      gate=self._gate, shaper=self.shaper, max_step_s=max_step_s, t0=sim.t,
                                      on_lost=self._on_lost)
             for i in range(self.n):
                 self._entities.append(self.session.declare_queryable(self.keys.frames(i), self._frame_handler(i)))
-            self._entities.append(self.session.declare_subscriber(self.keys.control(), self._on_control_sample))
+            self._entities.append(self.session.declare_subscriber(
+                self.keys.control(), guarded(self._on_control, MissionControl, self.keys.control())))
             self._entities.append(declare_presence(self.session, self.keys.presence(SIM)))
             self._entities.append(watch_presence(self.session, self.keys.all_presence(), self._on_presence))
         except Exception:
@@ -228,7 +230,8 @@ class MissionHost:
                 query.reply(key, batch.encode())
                 self.frames_served += n
             except Exception as e:
-                log.warning("camera %d: window %r refused: %s", i, str(query.parameters), e)
+                # Counted and rate-limited as any rejected message: a flood of bad queries is one line.
+                drop("bad-window", f"window {str(query.parameters)[:80]!r} refused: {e}", key)
                 try:
                     query.reply_err(f"camera {i}: {e}".encode())
                 except Exception:
@@ -286,13 +289,8 @@ class MissionHost:
             self.master.lost.remove(pid)
             self.master.add_participant(pid)
 
-    def _on_control_sample(self, sample) -> None:
-        msg = decode(sample.payload.to_bytes(), str(sample.key_expr), MissionControl)
-        if msg is not None:
-            self._on_control(msg)
-
     def _on_control(self, msg: MissionControl) -> None:
-        if msg.command != "terminate":
+        if msg.command != "terminate" or not of_mission(msg, self.keys.mission, self.keys.control()):
             return
         # The end comes both over the radio and on the control key, on two callback threads: the
         # first one ends the mission, once.
@@ -360,6 +358,7 @@ class MissionHost:
                  "MAVLink gate took in input %d times", self.master.t, wall, self.master.t / max(wall, 1e-9),
                  self.grants, self.physics_wall_s, self.physics_cpu_s, self.master.wait_wall_s, self.frames_served,
                  self.render_wall_s, self.render_cpu_s, self.gate_polls)
+        log.info("flight-sim: %s", DROPS.totals_line())
         return self.master.t
 
     def close(self) -> None:

@@ -26,7 +26,8 @@ import numpy as np
 
 from comms.keys import Keys, uav_index, uav_node
 from comms.link import BROADCAST, Delivery
-from comms.messages import Cfa, LinkNotice, MissionControl, OffloadBatch, ReadinessReport, RobotOut
+from comms.messages import (DROPS, Cfa, LinkNotice, MissionControl, OffloadBatch, ReadinessReport, RobotOut, drop,
+                            guarded, of_mission)
 from comms.session import declare_presence, watch_presence
 from d3arc.config import Config
 from d3arc.decision.rfnn import NETWORKS_DIR
@@ -92,16 +93,15 @@ class RcStation:
 
         self._presence_sub = watch_presence(self.session, self.keys.all_presence(), on_presence)
 
-        def on_control(sample) -> None:
+        def on_control(msg: MissionControl) -> None:
             # An operator's stop (d3arc run on Ctrl-C) may come straight over Zenoh rather than the radio.
-            from comms.messages import decode
-            msg = decode(sample.payload.to_bytes(), str(sample.key_expr), MissionControl)
-            if msg is not None and msg.command == "stop":
+            if msg.command == "stop" and of_mission(msg, self.keys.mission, self.keys.control()):
                 self._stop_requested = True
                 if self._interrupt_main and not self.core.ended:
                     _thread.interrupt_main()
 
-        self._control_sub = self.session.declare_subscriber(self.keys.control(), on_control)
+        self._control_sub = self.session.declare_subscriber(
+            self.keys.control(), guarded(on_control, MissionControl, self.keys.control()))
 
     # -------------------------------------------------------------------------------- the loop
     def run(self) -> dict:
@@ -140,8 +140,12 @@ class RcStation:
                 self.core.end(self.clock.now(), "stopped")
                 self._announce_end()
             self.mission_log.close()
-            self.summary = (write_summary(self.mission_log.records, self.out_dir / "summary.json")
-                            if self.out_dir is not None else summarise(self.mission_log.records))
+            # What this process dropped goes into the summary, not the mission log: a flood of hostile
+            # messages leaves mission.jsonl as it would have been.
+            extra = {"dropped_messages": DROPS.snapshot()}
+            self.summary = (write_summary(self.mission_log.records, self.out_dir / "summary.json", extra)
+                            if self.out_dir is not None else {**summarise(self.mission_log.records), **extra})
+            log.info("rc-station: %s", DROPS.totals_line())
         return self.summary
 
     def _drain_lost(self) -> None:
@@ -158,6 +162,13 @@ class RcStation:
     def _handle(self, d: Delivery) -> None:
         t = self._time_of(d)
         msg = d.msg
+        robot = getattr(msg, "sender" if isinstance(msg, Cfa) else "robot", None)
+        if robot is not None and robot not in self.core.tracks:
+            drop("unknown-robot", f"{type(msg).__name__} of robot {robot} from {d.src[:40]}",
+                 self.keys.radio_rx("rc"))
+            return
+        if isinstance(msg, MissionControl) and not of_mission(msg, self.keys.mission, self.keys.radio_rx("rc")):
+            return
         if isinstance(msg, ReadinessReport):
             self._execute(self.core.on_report(msg, t))
         elif isinstance(msg, OffloadBatch):

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from comms.keys import RC, Keys, uav_node
 from comms.link import BROADCAST, Delivery
 from comms.messages import (Cfa, DetectionResult, LinkNotice, MissionControl, MotionCommand, OffloadBatch,
-                            ReadinessReport, RobotOut, decode)
+                            ReadinessReport, RobotOut, DROPS, guarded, of_mission)
 from comms.session import declare_presence, present, watch_presence
 from d3arc.config import Config
 from d3arc.decision import (ROBOT_ACTIONS, Bounds, CfaCall, CfaTracker, RobotAction, cfa_move, detection_times,
@@ -173,15 +173,15 @@ class Agent:
             self.rc_present.set()
         elif present(self.session, rc_key, timeout_s=RC_QUERY_WALL_S):
             self.rc_present.set()
-        self._control_sub = self.session.declare_subscriber(self.keys.control(), self._on_control_sample)
-        self.clock.on(MissionControl, lambda d: self._on_control(d.msg))
+        control = self.keys.control()
+        self._control_sub = self.session.declare_subscriber(
+            control, guarded(lambda msg: self._on_control(msg, control), MissionControl, control))
+        radio = self.keys.radio_rx(self.node)
+        self.clock.on(MissionControl, lambda d: self._on_control(d.msg, radio))
 
-    def _on_control_sample(self, sample) -> None:
-        msg = decode(sample.payload.to_bytes(), self.keys.control(), MissionControl)
-        if msg is not None:
-            self._on_control(msg)
-
-    def _on_control(self, msg: MissionControl) -> None:
+    def _on_control(self, msg: MissionControl, origin: str = "") -> None:
+        if not of_mission(msg, self.keys.mission, origin):
+            return
         # The same end comes by radio and on the control key, on two Zenoh threads.
         with self._end_lock:
             if msg.command not in ("terminate", "stop") or self.ended.is_set():
@@ -201,6 +201,8 @@ class Agent:
             log.warning("could not tell the RC why robot %d leaves: %s", self.robot, exc)
 
     def close(self) -> None:
+        # The agent's end-of-mission word on what it refused (the RC's summary has only the RC's).
+        log.info("robot %d: %s", self.robot, DROPS.totals_line())
         self._cnn.shutdown(wait=False, cancel_futures=True)
         for entity in (self._control_sub, self._rc_watch, self._token):
             if entity is not None:

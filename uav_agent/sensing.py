@@ -17,7 +17,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from comms.keys import Keys
-from comms.messages import DecodeError, Frame, OffloadBatch, decode_strict
+from comms.messages import Frame, OffloadBatch, decode, drop
 
 log = logging.getLogger("uav_agent.sensing")
 
@@ -71,28 +71,19 @@ class _ZenohWindow:
         frames: list[Frame] = []
         for reply in self._replies:
             if reply.ok is None:
-                log.warning("camera %s: error reply: %s", self._key, reply.err.payload.to_bytes()[:200])
+                drop("error-reply", repr(reply.err.payload.to_bytes()[:200]), self._key)
                 continue
-            frames.extend(_frames_of(reply.ok.payload.to_bytes()))
+            frames.extend(_frames_of(reply.ok.payload.to_bytes(), self._key))
         if not frames:
             raise CameraUnavailable(f"no frames on {self._key} for t0={self._t0:.3f} s, n={self._n} within "
                                     f"{time.monotonic() - self._started:.1f} s (is flight-sim's camera running?)")
         return frames
 
 
-def _frames_of(payload: bytes) -> list[Frame]:
-    try:
-        msg = decode_strict(payload)
-    except DecodeError as exc:
-        log.warning("camera reply not understood: %s", exc)
-        return []
-    if isinstance(msg, OffloadBatch):
-        return list(msg.frames)
-    frames = getattr(msg, "frames", None)
-    if frames is not None:
-        return list(frames)
-    log.warning("camera reply of type %s has no frames", type(msg).__name__)
-    return []
+def _frames_of(payload: bytes, key: str = "") -> list[Frame]:
+    # A reply that is not a window is dropped as any rejected message is (counted, rate-limited line).
+    msg = decode(payload, key, OffloadBatch)
+    return [] if msg is None else list(msg.frames)
 
 
 def decode_frames(frames: Sequence[Frame]) -> list[np.ndarray]:

@@ -5,6 +5,7 @@ is test_lockstep.py)."""
 import dataclasses
 import math
 import threading
+import time
 
 import pytest
 
@@ -318,3 +319,46 @@ def test_early_release_grants_a_part_while_the_rest_steps_and_shapes_its_message
     assert shaped_while_stepping == [False]                            # one message, shaped after its step
     # Sent at 1.0 s from 101 m (where the step that ended at 1.0 s put uav/0).
     assert got == [("w", pytest.approx(1.0 + WINDOW * 8 / hand_rate(101.0)), 1.0)]
+
+
+def test_forged_envelopes_are_refused_before_they_are_counted(zenoh_net):
+    """An envelope on another sender's tx key, from a robot the mission does not have, or on a node's rx
+    key but not addressed to it, is dropped (counted by kind) and never counted: a counted one would make
+    the master, or the node's clock, wait for (or skip) a delivery that never was."""
+    from comms import messages as m
+    from comms.link import Inbox
+    from comms.messages import RadioEnvelope
+
+    router, client = zenoh_net
+    keys = Keys("forged")
+    shaper = LinkShaper(router, keys, fixed_channel(), fixed_positions({"rc": (0, 0, 0), "uav/0": (10, 0, 20)}),
+                        nodes=["rc", "uav/0"])
+    inbox = Inbox(client(), keys, "rc")
+    hostile = client()
+    m.DROPS.clear()
+
+    def env(src, dest, seq=1):
+        payload = MissionControl(command="stop", mission="forged").encode()
+        return RadioEnvelope(src=src, dest=dest, seq=seq, topic="control", payload=payload, sent_at_s=0.0).encode()
+
+    try:
+        wait_matching(hostile, keys.radio_tx("uav/0"))
+        hostile.put(keys.radio_tx("uav/0"), env("uav/3", "rc"))      # another robot's envelope on uav/0's key
+        hostile.put(keys.radio_tx("uav/7"), env("uav/7", "rc"))      # no robot of this mission
+        hostile.put(keys.radio_tx("uav/0"), env("uav/0", "rc"))      # uav/0's own: counted
+        assert shaper.has_received("uav/0", 1, 10.0)
+        assert dict(shaper.received_from) == {"uav/0": 1}
+        wait_matching(hostile, keys.radio_rx("rc"))
+        hostile.put(keys.radio_rx("rc"), env("uav/0", "uav/5"))      # on rc's key, for someone else
+        hostile.put(keys.radio_rx("rc"), env("uav/0", "rc"))         # as the shaper delivers: counted
+        deadline = time.monotonic() + 10
+        while inbox.received < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert inbox.received == 1
+        assert m.DROPS.snapshot() == {f"{keys.radio_tx_all()}: wrong-sender": 1,
+                                      f"{keys.radio_tx_all()}: unknown-robot": 1,
+                                      f"{keys.radio_rx('rc')}: wrong-address": 1}
+    finally:
+        inbox.close()
+        shaper.close()
+        m.DROPS.clear()

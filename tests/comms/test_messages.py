@@ -35,8 +35,10 @@ SAMPLES = [
 @pytest.fixture(autouse=True)
 def clear_counter():
     m.DROPPED.clear()
+    m.DROPS.clear()
     yield
     m.DROPPED.clear()
+    m.DROPS.clear()
 
 
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda x: type(x).__name__)
@@ -90,7 +92,9 @@ def bad_payloads():
         "not an envelope": (msgpack.packb({"a": 1}), "malformed"),
         "unknown type": (msgpack.packb([m.MAGIC, 999, 1, []]), "unknown-type"),
         "wrong version": (msgpack.packb([m.MAGIC, code, version + 1, fields]), "wrong-version"),
-        "missing field": (msgpack.packb([m.MAGIC, code, version, fields[:-1]]), "malformed"),
+        # Trailing fields with defaults may be missing (an older sender); these have none.
+        "missing required field": (msgpack.packb([m.MAGIC, code, version, fields[:6]]), "malformed"),
+        "fields not a list": (msgpack.packb([m.MAGIC, code, version, 7]), "malformed"),
         "wrong field type": (msgpack.packb([m.MAGIC, code, version, ["one", *fields[1:]]]), "malformed"),
         "bad vector": (msgpack.packb([m.MAGIC, code, version, [1, 4, [1.0, 2.0], *fields[3:]]]), "malformed"),
         "bad enum": (msgpack.packb([m.MAGIC, m.MissionControl.TYPE, 1, ["explode", "x", "", 0.0, False]]),
@@ -146,3 +150,127 @@ def test_subscriber_survives_malformed_messages_over_zenoh(zenoh_net):
     assert got == [SAMPLES[5]]
     assert sum(m.DROPPED.values()) == len(bad_payloads())
     sub.undeclare()
+
+
+# -- fleets of mixed versions ---------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class NewerReport(m.ReadinessReport):
+    """ReadinessReport as a newer build has it: one field appended, with a default (the README's rule)."""
+    battery_share: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class NewerFrame(m.Frame):
+    exposure_ms: float = 10.0
+
+
+@dataclasses.dataclass(frozen=True)
+class NewerBatch(m.OffloadBatch):
+    frames: tuple[NewerFrame, ...] = ()
+    codec: str = "jpeg"
+
+
+NewerReport.TYPE, NewerReport.VERSION = m.ReadinessReport.TYPE, m.ReadinessReport.VERSION
+NewerBatch.TYPE, NewerBatch.VERSION = m.OffloadBatch.TYPE, m.OffloadBatch.VERSION
+
+
+def test_an_old_reader_takes_a_newer_senders_message_without_its_appended_fields():
+    old = SAMPLES[1]
+    new = NewerReport(**{f.name: getattr(old, f.name) for f in dataclasses.fields(old)}, battery_share=0.25)
+    assert len(new._wire_fields()) == len(old._wire_fields()) + 1
+    back = m.decode(new.encode())
+    assert type(back) is m.ReadinessReport and back == old and m.DROPPED == {}
+    # Nested records too: each frame of a newer batch carries a field the old Frame does not know.
+    frames = tuple(NewerFrame(**{f.name: getattr(FRAME, f.name) for f in dataclasses.fields(FRAME)},
+                              exposure_ms=2.5) for _ in range(3))
+    batch = NewerBatch(robot=0, timestep=3, frames=frames, charged_bytes=7, sent_at_s=1.5, codec="webp")
+    back = m.decode(batch.encode())
+    assert back == m.OffloadBatch(robot=0, timestep=3, frames=(FRAME,) * 3, charged_bytes=7, sent_at_s=1.5)
+
+
+def test_a_newer_reader_fills_an_older_senders_missing_trailing_fields(monkeypatch):
+    # The newer build's registry decodes ReadinessReport as NewerReport.
+    monkeypatch.setitem(m.REGISTRY, m.ReadinessReport.TYPE, NewerReport)
+    monkeypatch.setitem(m.REGISTRY, m.OffloadBatch.TYPE, NewerBatch)
+    old = SAMPLES[1]
+    back = m.decode(old.encode())
+    assert type(back) is NewerReport and back.battery_share == 1.0
+    assert {f.name: getattr(back, f.name) for f in dataclasses.fields(old)} == dataclasses.asdict(old)
+    back = m.decode(SAMPLES[3].encode())
+    assert back.codec == "jpeg" and [f.exposure_ms for f in back.frames] == [10.0, 10.0]
+    assert back.frames[0].jpeg == FRAME.jpeg and m.DROPPED == {}
+    # An even older sender, before fire_share_max and estimate: both take their defaults (None).
+    code, version, fields = old.TYPE, old.VERSION, old._wire_fields()
+    older = m.decode(msgpack.packb([m.MAGIC, code, version, fields[:-2]]))
+    assert older.fire_share_max is None and older.estimate is None and older.in_cfa is old.in_cfa
+
+
+def test_mixed_versions_keep_refusing_unknown_types_and_versions():
+    code, version, fields = m.ReadinessReport.TYPE, m.ReadinessReport.VERSION, SAMPLES[1]._wire_fields()
+    with pytest.raises(m.DecodeError, match="wrong-version"):
+        m.decode_strict(msgpack.packb([m.MAGIC, code, version + 1, [*fields, 0.5]]))
+    with pytest.raises(m.DecodeError, match="unknown-type"):
+        m.decode_strict(msgpack.packb([m.MAGIC, 250, 1, fields]))
+    # An appended value is ignored, but the known fields are still checked.
+    with pytest.raises(m.DecodeError, match="malformed"):
+        m.decode_strict(msgpack.packb([m.MAGIC, code, version, ["zero", *fields[1:], 0.5]]))
+
+
+# -- hostile floods: one line per kind, rate-limited, counted --------------------------------------------
+def test_drops_log_once_per_kind_then_rate_limited_with_counts(caplog):
+    wall = [100.0]
+    drops = m.Drops(every_s=10.0, now=lambda: wall[0], logger=logging.getLogger("test.drops"))
+    with caplog.at_level(logging.WARNING, logger="test.drops"):
+        for i in range(1000):
+            drops.reject("d3arc/x/control", "malformed", f"junk {i}")
+            drops.reject("d3arc/x/control", "wrong-mission", "stop for 'other'")
+            drops.reject("d3arc/x/radio/rx/rc", "malformed", "junk")
+        assert len(caplog.records) == 3                    # one per kind, however many came
+        wall[0] += 10.5
+        drops.reject("d3arc/x/control", "malformed", "junk last")
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 4 and "1000 messages on d3arc/x/control: malformed" in lines[-1]
+    assert "1001 in all" in lines[-1] and "junk last" in lines[-1]
+    assert drops.snapshot() == {"d3arc/x/control: malformed": 1001, "d3arc/x/control: wrong-mission": 1000,
+                                "d3arc/x/radio/rx/rc: malformed": 1000}
+    assert drops.totals_line().startswith("3001 messages dropped: ")
+    assert m.Drops().totals_line() == "no message dropped"
+
+
+def test_a_flood_on_ever_new_keys_shares_one_kind():
+    drops = m.Drops(logger=logging.getLogger("test.drops"))
+    for i in range(m.MAX_DROP_KINDS + 50):
+        drops.reject(f"d3arc/x/radio/tx/n{i}", "malformed")
+    counts = drops.snapshot()
+    assert len(counts) == m.MAX_DROP_KINDS + 1 and counts["(other keys): malformed"] == 50
+
+
+def test_nan_in_a_lockstep_time_is_dropped_and_other_nans_pass():
+    grant = m.TimeGrant(epoch=10**9, t_s=float("nan"), delivered={})
+    assert m.decode(grant.encode(), "d3arc/x/clock") is None
+    assert m.DROPS.snapshot() == {"d3arc/x/clock: nan": 1} and m.DROPPED == {"nan": 1}
+    req = m.TimeRequest(participant="uav/0", epoch=1, until_s=float("inf"), wake_on_message=True, sent=0, received=0)
+    assert m.decode(req.encode()) == req            # inf is a time ("nothing to do before a message")
+    cfa = m.Cfa(sender=0, timestep=1, position_m=(1.0, float("nan"), 3.0), yaw_deg=0.0, confidence=0.5)
+    assert m.decode(cfa.encode()) is None and m.DROPPED["nan"] == 2
+    # A NaN heading in a command is not a lockstep time: it passes (the agent guards its own use).
+    cmd = dataclasses.replace(SAMPLES[0], yaw_deg=float("nan"))
+    assert m.decode(cmd.encode()) is not None
+
+
+def test_a_control_message_for_another_mission_is_dropped():
+    ok = m.MissionControl(command="stop", mission="mine")
+    assert m.of_mission(ok, "mine", "k") and m.DROPPED == {}
+    assert not m.of_mission(dataclasses.replace(ok, mission="theirs"), "mine", "d3arc/mine/control")
+    assert m.DROPS.snapshot() == {"d3arc/mine/control: wrong-mission": 1}
+
+
+def test_guarded_names_the_kind_by_the_subscribed_pattern():
+    class Sample:
+        def __init__(self, key, data):
+            self.key_expr, self.payload = key, type("P", (), {"to_bytes": lambda s: data})()
+
+    cb = m.guarded(lambda msg: None, m.RadioEnvelope, where="d3arc/x/radio/tx/**")
+    for i in range(20):
+        cb(Sample(f"d3arc/x/radio/tx/uav/{i}", b"junk"))
+    assert m.DROPS.snapshot() == {"d3arc/x/radio/tx/**: malformed": 20}
