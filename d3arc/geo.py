@@ -3,7 +3,8 @@
 Azimuthal equidistant on a 6371 km sphere, both directions as PX4 writes them. The simulator reports
 every MAVLink position through it and the agent places its vehicle's home with it, so both land on the
 same local metres as a PX4-convention autopilot. ENU: x east, y north, z up from the origin's altitude.
-A real deployment passes its own world origin.
+The origin is the scenario's (``world.origin_lat_deg``, ``origin_lon_deg``, ``origin_alt_m``, read with
+:func:`world_origin`); ``WORLD_ORIGIN`` is its default, PX4 SITL's default home.
 """
 
 from __future__ import annotations
@@ -12,6 +13,11 @@ import math
 
 WORLD_ORIGIN = (47.397742, 8.545594, 488.0)   # lat deg, lon deg, alt AMSL m (PX4 SITL's default home)
 EARTH_RADIUS_M = 6371000.0                    # PX4 CONSTANTS_RADIUS_OF_EARTH
+
+
+def world_origin(world) -> tuple[float, float, float]:
+    """The scenario's world origin (lat deg, lon deg, alt AMSL m) from its ``world`` section (WorldConfig)."""
+    return (float(world.origin_lat_deg), float(world.origin_lon_deg), float(world.origin_alt_m))
 
 
 class GeoFrame:

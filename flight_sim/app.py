@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from d3arc.cli_options import log_level, mission_out_dir
+from d3arc.geo import WORLD_ORIGIN, world_origin
 
 from .sim import Ports, Simulation
 from .world.world import CLEARING_RADIUS_M
@@ -61,7 +62,9 @@ def describe_world(sim: Simulation, kind: str) -> list[str]:
                      + "where vehicles spawn without --spawn")
     if sim.standalone:
         lat, lon, alt = sim.geo.to_geodetic(*sim.vehicles[0].origin)
-        lines.append(f"vehicle 0 at PX4's default home {lat:.6f}, {lon:.6f}, {alt:.0f} m AMSL; no geofence but one "
+        where = ("PX4's default home" if world_origin(sim.config.world) == WORLD_ORIGIN
+                 else "the scenario's world origin")
+        lines.append(f"vehicle 0 at {where} {lat:.6f}, {lon:.6f}, {alt:.0f} m AMSL; no geofence but one "
                      "a client uploads (or GF_MAX_*); beyond the modelled land the ground goes on level, treeless")
     return lines
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from d3arc.geo import GeoFrame
+from d3arc.geo import GeoFrame, world_origin
 
 from .autopilot import flavour as F
 from .autopilot.endpoint import MavlinkEndpoint
@@ -118,10 +118,12 @@ class Simulation:
         if tlog_dir is not None:
             Path(tlog_dir).mkdir(parents=True, exist_ok=True)
         salt = int(self.epoch_unix * 1000) & 0xFFFFF
-        # Standalone (no mission), as PX4 SITL: vehicle 0 at PX4's default home, no fence but what a
-        # client uploads or sets. A mission keeps the world's frame (origin at that home) and its box.
+        # Standalone (no mission), as PX4 SITL: vehicle 0 at the scenario's origin (PX4's default home
+        # by default), no fence but what a client uploads or sets. A mission keeps the world's frame
+        # (its origin there) and its box.
         self.standalone = standalone
-        self.geo = AnchoredGeoFrame(pts[0]) if standalone and pts else GeoFrame()
+        origin = world_origin(config.world)
+        self.geo = AnchoredGeoFrame(pts[0], origin) if standalone and pts else GeoFrame(*origin)
         try:
             for i, p in enumerate(pts):
                 vc = VehicleConfig(index=i, sysid=i + 1, spawn=p, yaw_deg=0.0)

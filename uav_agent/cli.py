@@ -5,9 +5,11 @@
     uav-agent --id 0 --autopilot serial:///dev/ttyACM0:921600 --clock wall --rc-position 250,40,12
 
 Exit status: 0 when the mission ended (terminated by the RC, or the mission clock stopped), 1 on a
-configuration error, 2 when the autopilot could not be brought to the mission altitude, 4 when the
-vehicle disarmed in flight on its own (a crash: the robot is out, the mission goes on without it), 3 on
-any other failure (the message says which step and why).
+configuration error (a vehicle whose home is not in the scenario's world included), 2 when the
+autopilot could not be brought to the mission altitude, 4 when the vehicle disarmed in flight on its
+own (a crash: the robot is out, the mission goes on without it), 5 when the vehicle has no gimbal
+(found before arming), 3 on any other failure (no Zenoh router among them; the message says which step
+and why). Each ends with one line saying why (``exits.py``).
 """
 
 from __future__ import annotations
@@ -21,9 +23,11 @@ import sys
 from d3arc.cli_options import add_verbosity_options, add_zenoh_port_option, log_level
 from d3arc.config import ConfigError, add_scenario_options, load
 from d3arc.decision.rfnn import NETWORKS_DIR, NetworkFileError
+from d3arc.geo import world_origin
 
 from . import exits
-from .autopilot import FLAVOURS, AutopilotError, VehicleDown, default_url, open_link
+from .autopilot import FLAVOURS, AutopilotError, NoGimbal, VehicleDown, default_url, open_link
+from .geo import HomeOutsideWorld, LocalFrame, check_home_in_world
 
 log = logging.getLogger("uav_agent")
 
@@ -82,6 +86,18 @@ def main(argv: list[str] | None = None) -> int:
         return exits.OK
 
 
+def _land_if_flying(vehicle, link) -> None:
+    """A start-up that failed after arming (a take-off, a command after it) must not leave the vehicle
+    in the air, hovering in the mode that follows setpoints: it lands where it is."""
+    if not link.armed:
+        return
+    log.warning("landing the vehicle where it is")
+    try:
+        vehicle.call(link.land(timeout_s=120.0), 180.0)
+    except Exception as exc:   # the link may be what failed: say so, the process ends anyway
+        log.error("could not land the vehicle: %s", exc)
+
+
 def run(args, config) -> int:
     # Imported here so that --help and configuration errors answer without loading Zenoh and MAVSDK.
     from comms.clock import ClockStopped, LockstepClock, WallClock
@@ -111,6 +127,15 @@ def run(args, config) -> int:
     runner = LinkRunner()
     link = open_link(args.flavour, url, system_id=sysid,
                      default_half_fov_deg=180.0 / config.sensing.lidar_count)
+    origin = world_origin(config.world)
+    size = (config.world.size_x_m, config.world.size_y_m)
+
+    def home_in_world(lk) -> None:
+        # Before arming (wait_healthy): a vehicle far from the scenario's world would fly to targets
+        # thousands of kilometres off.
+        check_home_in_world(LocalFrame.from_home(lk.home, origin), lk.home, size, origin)
+
+    link.preflight_checks.append(home_in_world)
     session = clock = agent = detectors = None
     try:
         try:
@@ -124,18 +149,29 @@ def run(args, config) -> int:
             log.error("cannot start: %s", exc)
             return exits.FAILURE
         keys = Keys(config.mission.name)
-        session = open_client(args.zenoh_port or DEFAULT_PORT)
+        try:
+            session = open_client(args.zenoh_port or DEFAULT_PORT)
+        except ConnectionError as exc:   # the vehicle is connected, not armed: nothing to undo
+            log.error("cannot start: %s", exc)
+            return exits.FAILURE
         node = uav_node(args.id)
         lockstep = args.clock == "lockstep"
         clock = LockstepClock(session, keys, node) if lockstep else WallClock(session, keys, node)
         vehicle = Vehicle(runner, link, clock, range_period_s=1.0 / config.sensing.lidar_rate_hz)
         agent = Agent(config, args.id, vehicle, clock, session, ZenohCamera(session, keys, args.id),
                       rc_position_m=args.rc_position, models_dir=args.models, detectors=detectors,
-                      lockstep=lockstep)
+                      world_origin=origin, lockstep=lockstep)
         try:
             agent.start(same_clock=lockstep)
-        except AutopilotError as exc:
+        except NoGimbal as exc:
+            log.error("%s: %s", exits.MEANING[exits.NO_GIMBAL], exc)
+            return exits.NO_GIMBAL
+        except HomeOutsideWorld as exc:
+            log.error("%s: %s", exits.MEANING[exits.CONFIG_ERROR], exc)
+            return exits.CONFIG_ERROR
+        except RuntimeError as exc:   # AutopilotError, or no HOME_POSITION
             log.error("could not take off: %s", exc)
+            _land_if_flying(vehicle, link)
             return exits.NO_TAKEOFF
         try:
             reason = agent.run()

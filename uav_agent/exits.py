@@ -6,13 +6,14 @@ roles were started by hand.
 """
 
 OK = 0
-CONFIG_ERROR = 1
-NO_TAKEOFF = 2
-FAILURE = 3
+CONFIG_ERROR = 1    # a bad scenario or option, or a vehicle whose home is not in the scenario's world
+NO_TAKEOFF = 2      # the vehicle could not be brought up (connected, armed, taken off)
+FAILURE = 3         # anything else: weights, networks, no Zenoh router, camera, an autopilot error
 CRASHED = 4
+NO_GIMBAL = 5       # the vehicle has no gimbal: found before arming, the robot never took off
 
 MEANING = {CONFIG_ERROR: "configuration error", NO_TAKEOFF: "could not take off", FAILURE: "agent failure",
-           CRASHED: "crashed (the vehicle disarmed in flight)"}
+           CRASHED: "crashed (the vehicle disarmed in flight)", NO_GIMBAL: "no gimbal (not armed)"}
 
 # The agent's log line when it leaves a mission it was flying; its own words follow the marker.
 OUT_OF_MISSION = "is out of the mission: "

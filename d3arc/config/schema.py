@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from d3arc.geo import WORLD_ORIGIN
+
 
 def param(default: Any, description: str, *, unit: str = "", lo: float | None = None,
           hi: float | None = None, choices: tuple[str, ...] | None = None,
@@ -209,6 +211,14 @@ class WorldConfig:
     fire_sites: int = param(14, "Number of candidate fire sites", lo=1, hi=64)
     base_station_sites: int = param(2, "Number of candidate base-station sites", lo=1, hi=8)
     seed: int = param(7, "Seed of the terrain and forest (the world itself, shared by every mission)", lo=0)
+    # Where the world lies on Earth: flight-sim reports positions about it and each agent places its
+    # vehicle's home with it, so both must read the same one (default: PX4 SITL's default home).
+    origin_lat_deg: float = param(WORLD_ORIGIN[0], "Latitude of the world origin (its south-west corner, at "
+                                  "the floor), WGS84", unit="deg", lo=-89.0, hi=89.0)
+    origin_lon_deg: float = param(WORLD_ORIGIN[1], "Longitude of the world origin, WGS84", unit="deg",
+                                  lo=-180.0, hi=180.0)
+    origin_alt_m: float = param(WORLD_ORIGIN[2], "Altitude of the world origin (the world's floor) above mean "
+                                "sea level", unit="m", lo=-500.0, hi=9000.0)
 
 
 @dataclass(frozen=True)

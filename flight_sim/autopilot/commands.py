@@ -27,6 +27,10 @@ NAN = math.nan
 FORCE_MAGIC = 21196     # COMPONENT_ARM_DISARM param2: arm or disarm whatever the checks say (PX4, ArduPilot)
 
 
+MOUNT_COMMANDS = frozenset((mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
+                            mavlink.MAV_CMD_DO_MOUNT_CONTROL, mavlink.MAV_CMD_DO_MOUNT_CONFIGURE))
+
+
 def _finite(*vals) -> bool:
     return all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals)
 
@@ -63,6 +67,7 @@ class Commands:
             mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval,
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._request_autopilot_capabilities,
+            mavlink.MAV_CMD_CONDITION_YAW: self._condition_yaw,
             mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW: self._gimbal_pitchyaw,
             mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: self._gimbal_configure,
             mavlink.MAV_CMD_DO_MOUNT_CONTROL: self._mount_control,
@@ -122,6 +127,10 @@ class Commands:
         fn = self.table.get(cmd)
         if fn is None:
             self._ack(m, cmd, UNSUPPORTED)
+            return
+        if cmd in MOUNT_COMMANDS and not self.v.has_mount:
+            # ArduPilot without a mount configured (MNT1_TYPE 0) has no backend to hand them to.
+            self._ack(m, cmd, FAILED)
             return
         result = fn(m, p, frame)
         if result is not None:
@@ -341,6 +350,10 @@ class Commands:
             return DENIED
         ep = self.ep
         mid, us = int(p[0]), p[1]
+        if mid in self.v.flavour.never_sends:
+            # ArduPilot answers FAILED for a message it has no sender for (one it only receives,
+            # as OBSTACLE_DISTANCE), and changes no stream.
+            return FAILED
         if mid not in ep.telemetry.senders or mid in ON_REQUEST_ONLY:
             return UNSUPPORTED
         link = ep.rx_link
@@ -367,6 +380,8 @@ class Commands:
     def _request_message(self, m, p, frame):
         if not _finite(p[0]):
             return DENIED
+        if int(p[0]) in self.v.flavour.never_sends:
+            return FAILED
         fn = self.ep.telemetry.senders.get(int(p[0]))
         if fn is None:
             return UNSUPPORTED
@@ -378,6 +393,25 @@ class Commands:
         self._ack(m, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, ACCEPTED)
         self.ep.telemetry.send_autopilot_version()
         return None
+
+    # -- heading ---------------------------------------------------------------------------------
+    def _condition_yaw(self, m, p, frame):
+        """ArduCopter's CONDITION_YAW: param1 the heading (0..360 deg, or an offset with param4 = 1),
+        param2 the rate (deg/s, 0: the default), param3 the direction of an offset (-1 ccw, else cw).
+        It sets a fixed heading that the next target without a yaw undoes (navigator.guided_yaw)."""
+        v = self.v
+        if v.flavour.name != "ardupilot":
+            return UNSUPPORTED       # PX4 takes the heading in the setpoint, not as a command
+        if not _finite(p[0], p[3]) or not 0.0 <= p[0] <= 360.0 or p[3] not in (0.0, 1.0):
+            return FAILED
+        rate = math.radians(p[1]) if _finite(p[1]) and p[1] > 0 else NAN
+        if p[3] == 1.0:
+            sign = -1.0 if _finite(p[2]) and p[2] < 0 else 1.0
+            heading = v.body.state.yaw + sign * math.radians(p[0])
+        else:
+            heading = math.radians(p[0])
+        v.navigator.fix_guided_yaw(heading, rate)
+        return ACCEPTED
 
     # -- the gimbal ------------------------------------------------------------------------------
     def _gimbal_pitchyaw(self, m, p, frame):

@@ -322,7 +322,8 @@ class MavlinkEndpoint:
         groups = DATA_STREAM_GROUPS.keys() if m.req_stream_id == mavlink.MAV_DATA_STREAM_ALL else [m.req_stream_id]
         for g in groups:
             for mid in DATA_STREAM_GROUPS.get(g, ()):
-                self.set_rate(mid, min(MAX_STREAM_HZ, hz), self.rx_link)
+                if mid not in self.v.flavour.never_sends:   # ArduPilot's groups hold only what it sends
+                    self.set_rate(mid, min(MAX_STREAM_HZ, hz), self.rx_link)
 
     # -- outgoing messages -----------------------------------------------------------------------
     def keepalive(self, quiet_s: float = 1.0) -> None:

@@ -73,6 +73,9 @@ class Flavour:
     # counts on PX4's: it puts a DO_CHANGE_SPEED after every waypoint with a speed, and calls the
     # mission finished once the last item is reached.
     reports_every_item_reached: bool = False
+    # Message ids the autopilot never sends (it only receives them, or has no such message):
+    # SET_MESSAGE_INTERVAL and REQUEST_MESSAGE fail for them.
+    never_sends: frozenset[int] = frozenset()
 
     def custom_mode(self, mode: str) -> int:
         return self.modes.get(mode, self.modes[HOLD])
@@ -130,6 +133,10 @@ ARDUPILOT = Flavour(
                   | CAP.SET_POSITION_TARGET_LOCAL_NED | CAP.SET_POSITION_TARGET_GLOBAL_INT | CAP.SET_ATTITUDE_TARGET
                   | CAP.FLIGHT_TERMINATION | CAP.MAVLINK2 | CAP.MISSION_FENCE | CAP.MISSION_RALLY),
     flight_sw_version=(4 << 24) | (5 << 16) | (7 << 8) | 255,
+    # OBSTACLE_DISTANCE and ODOMETRY are what ArduPilot takes in from a companion (proximity, visual
+    # odometry); ORBIT_EXECUTION_STATUS is PX4's. Its proximity sectors go out as DISTANCE_SENSOR.
+    never_sends=frozenset((mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE, mavlink.MAVLINK_MSG_ID_ODOMETRY,
+                           mavlink.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS)),
 )
 
 FLAVOURS = {"px4": PX4, "ardupilot": ARDUPILOT}

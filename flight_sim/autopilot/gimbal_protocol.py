@@ -34,7 +34,7 @@ class GimbalProtocol:
     def _steered(self, m):
         """The gimbal, where ``m`` addresses it and its sender may steer it (else None)."""
         g = self.v.gimbal
-        if is_our_gimbal(m.gimbal_device_id) and g.allowed(m.get_srcSystem(), m.get_srcComponent()):
+        if self.v.has_mount and is_our_gimbal(m.gimbal_device_id) and g.allowed(m.get_srcSystem(), m.get_srcComponent()):
             return g
         return None
 

@@ -11,12 +11,16 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from d3arc.angles import wrap_rad
+
 from ..control import Setpoint
 from . import flavour as F
 from . import frames
 from .mission import MISSION
 
 NAN = math.nan
+# ArduCopter's GUIDED faces the target only while it is this far off (horizontally), then keeps its heading.
+GUIDED_LOOK_AT_TARGET_M = 2.0
 
 # MAV_CMD used in missions
 NAV_WAYPOINT, NAV_LOITER_UNLIM = mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_UNLIM
@@ -61,6 +65,13 @@ class Navigator:
         self.orbit_speed = ORBIT_DEFAULT_SPEED
         self.orbit_yaw_mode = ORBIT_YAW_TO_CENTER
         self._orbit_heading = NAN
+        # ArduCopter's GUIDED heading (its auto_yaw): a fixed one CONDITION_YAW set (NaN: none) and
+        # its slew rate, or else the default behaviour, WP_YAW_BEHAVIOR's; the heading of travel the
+        # default "look at the next waypoint" last took.
+        self._guided_yaw_fixed = NAN
+        self._guided_yaw_rate = NAN
+        self._guided_yaw_cmd = NAN
+        self._travel_yaw = NAN
 
     # -- helpers ---------------------------------------------------------------------------------
     def _pos(self):
@@ -132,6 +143,9 @@ class Navigator:
             if mode == F.GUIDED or unset:
                 self.hold_here()
                 self.offboard = self.sp.copy()
+            if mode == F.GUIDED:    # and its heading starts in the default yaw mode
+                self._guided_yaw_fixed = self._guided_yaw_cmd = NAN
+                self._travel_yaw = s.yaw
         else:   # HOLD and the manual-like modes
             self.hold_here()
 
@@ -178,8 +192,50 @@ class Navigator:
             self._position_sticks(t)
         elif mode in (F.OFFBOARD, F.GUIDED):
             self.sp = self.offboard
+            if mode == F.GUIDED and self.v.flavour.name == "ardupilot":
+                self._guided_heading(dt)
             self._guided_takeoff_check()
         return self.sp
+
+    # -- ArduCopter's GUIDED heading -------------------------------------------------------------
+    def fix_guided_yaw(self, heading: float, rate: float = NAN) -> None:
+        """CONDITION_YAW: hold ``heading`` (rad, NED), slewed at ``rate`` (rad/s; NaN: the yaw-rate
+        limit), until a target without a heading puts the default yaw behaviour back."""
+        self._guided_yaw_fixed = wrap_rad(heading)
+        self._guided_yaw_rate = rate
+        self._guided_yaw_cmd = self.v.controller.yaw_sp if rate == rate else NAN
+
+    def _guided_heading(self, dt: float) -> None:
+        """The GUIDED heading: CONDITION_YAW's since the last target, else the target's, else the default."""
+        o = self.offboard
+        if o.is_attitude:
+            return
+        if self._guided_yaw_fixed == self._guided_yaw_fixed:
+            yaw = self._guided_yaw_fixed
+            if self._guided_yaw_rate == self._guided_yaw_rate:
+                cmd = self._guided_yaw_cmd if self._guided_yaw_cmd == self._guided_yaw_cmd else yaw
+                err = wrap_rad(yaw - cmd)
+                step = self._guided_yaw_rate * dt
+                self._guided_yaw_cmd = yaw = wrap_rad(cmd + max(-step, min(step, err)))
+        elif o.yaw == o.yaw or o.yaw_rate == o.yaw_rate:
+            return                   # the target's own heading
+        elif int(self.v.params.get("WP_YAW_BEHAVIOR", 2)) == 0:
+            return                   # "never change yaw": the heading held
+        else:
+            # Look at the next waypoint: face the way to the target while it is some way off, and
+            # keep that heading once there (the last heading of travel, not one set meanwhile).
+            x, y, _ = self._pos()
+            if o.n == o.n and o.e == o.e:
+                if math.hypot(o.e - x, o.n - y) > GUIDED_LOOK_AT_TARGET_M:
+                    self._travel_yaw = math.atan2(o.e - x, o.n - y)
+            elif o.vn == o.vn and o.ve == o.ve and math.hypot(o.vn, o.ve) > 0.5:
+                self._travel_yaw = math.atan2(o.ve, o.vn)     # a velocity target: along it
+            yaw = self._travel_yaw
+            if yaw != yaw:
+                return
+        sp = o.copy()
+        sp.yaw = yaw
+        self.sp = sp
 
     def _position_sticks(self, t: float) -> None:
         """PX4's position mode on MANUAL_CONTROL sticks: horizontal speed along the heading frame up to
@@ -465,6 +521,10 @@ class Navigator:
         self.v.mission.current = self.mission_index
 
     def set_offboard(self, sp: Setpoint) -> None:
+        if self.v.flavour.name == "ardupilot":
+            # ArduCopter: every target sets the yaw mode, to its own heading or, without yaw or yaw
+            # rate, back to the default (auto_yaw.set_mode_to_default): either undoes a CONDITION_YAW.
+            self._guided_yaw_fixed = self._guided_yaw_cmd = NAN
         self.offboard = sp
 
     def reposition(self, x: float, y: float, z: float, yaw: float, speed: float) -> None:

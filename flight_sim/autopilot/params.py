@@ -137,6 +137,9 @@ def ardupilot_params(cfg) -> list[ParamDef]:
         ParamDef("LAND_SPEED", REAL32, 70.0, 30.0, 200.0),
         ParamDef("ANGLE_MAX", REAL32, 3500.0, 1000.0, 8000.0),                      # centidegrees
         ParamDef("ATC_SLEW_YAW", REAL32, 6000.0, 500.0, 18000.0),
+        # 0 never change yaw, 1 face the next waypoint, 2 the same except in RTL, 3 along the course:
+        # the yaw mode a GUIDED target without a heading puts back (navigator._guided_heading)
+        ParamDef("WP_YAW_BEHAVIOR", INT32, 2, 0, 3),
         ParamDef("RTL_ALT", REAL32, 3000.0, 200.0, 8000.0),                         # cm
         ParamDef("RTL_ALT_FINAL", REAL32, 0.0, 0.0, 1000.0),
         ParamDef("RTL_LOIT_TIME", REAL32, 0.0, 0.0, 60000.0),                       # ms

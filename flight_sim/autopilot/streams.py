@@ -411,6 +411,8 @@ class Telemetry:
 
     # -- gimbal ----------------------------------------------------------------------------------
     def send_gimbal_manager_info(self) -> None:
+        if not self.v.has_mount:
+            return
         g = self.v.gimbal
         self.mav.gimbal_manager_information_send(
             time_boot_ms=self.ep.boot_ms(), cap_flags=GIMBAL_CAPS, gimbal_device_id=GIMBAL_DEVICE_ID,
@@ -418,6 +420,8 @@ class Telemetry:
             yaw_min=math.radians(g.YAW_MIN), yaw_max=math.radians(g.YAW_MAX))
 
     def send_gimbal_device_info(self) -> None:
+        if not self.v.has_mount:
+            return
         g = self.v.gimbal
         self.mav.gimbal_device_information_send(
             time_boot_ms=self.ep.boot_ms(), vendor_name=b"D3ARC", model_name=b"sim 2-axis gimbal", custom_name=b"",
@@ -427,6 +431,8 @@ class Telemetry:
             gimbal_device_id=GIMBAL_DEVICE_ID, cap_flags2=0)
 
     def send_gimbal_manager_status(self) -> None:
+        if not self.v.has_mount:
+            return
         g = self.v.gimbal
         self.mav.gimbal_manager_status_send(
             time_boot_ms=self.ep.boot_ms(), flags=g.device_flags(), gimbal_device_id=GIMBAL_DEVICE_ID,
@@ -434,6 +440,8 @@ class Telemetry:
             secondary_control_sysid=g.secondary[0], secondary_control_compid=g.secondary[1])
 
     def send_gimbal_attitude(self) -> None:
+        if not self.v.has_mount:
+            return
         g = self.v.gimbal
         q = g.quaternion()
         self.mav.gimbal_device_attitude_status_send(

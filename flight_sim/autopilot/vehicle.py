@@ -400,6 +400,12 @@ class Vehicle:
         ox, oy, oz = self.origin
         return y - oy, x - ox, oz - z
 
+    @property
+    def has_mount(self) -> bool:
+        """Whether the autopilot drives a gimbal. ArduPilot only with a mount configured (MNT1_TYPE != 0;
+        Copter SITL's default is 0): without one it fails every mount command, as the firmware does."""
+        return self.flavour.name != "ardupilot" or int(self.params.get("MNT1_TYPE", 1)) != 0
+
     def offboard_setpoint(self, sp: Setpoint) -> None:
         self.navigator.set_offboard(sp)
         self.commander.note_offboard_setpoint()

@@ -66,6 +66,8 @@ def test_show_round_trips_with_overrides(tmp_path):
     ("[mission]\nstrategy = \"greedy\"\n", "mission.strategy", "not one of"),
     ("[d3arc]\neta_cfa = 0.9\n", "d3arc.eta_cfa", "eta_int < eta_cfa < eta_min"),
     ("[mission\nrobots = 2\n", "", "not valid TOML"),
+    ("[world]\norigin_lat_deg = 95.0\n", "world.origin_lat_deg", "above the maximum"),
+    ("[world]\norigin_lon_deg = \"east\"\n", "world.origin_lon_deg", "expected"),
 ])
 def test_bad_scenario_names_file_and_key(tmp_path, body, key, words):
     path = tmp_path / "bad.toml"

@@ -21,6 +21,27 @@ def test_geo_round_trip_and_scale():
     assert lat - g.lat0_deg == pytest.approx(0.001, rel=1e-5)
 
 
+def test_the_world_origin_is_the_scenarios_in_a_mission_and_standalone():
+    """A mission's world origin is ``world.origin_*`` (default PX4's home, so missions stay as they
+    were); standalone, vehicle 0's spawn point is there instead, as SITL starts at its home."""
+    from d3arc.config import load
+    from d3arc.geo import WORLD_ORIGIN
+    from flight_sim.sim import Simulation
+    ardupilot_home = (-35.363261, 149.16523, 584.0)
+    cfg = load(None, [f"world.origin_{k}={v}" for k, v in zip(("lat_deg", "lon_deg", "alt_m"), ardupilot_home)])
+    for config, origin in ((Config(), WORLD_ORIGIN), (cfg, ardupilot_home)):
+        sim = Simulation(config, 1, network=False)
+        try:
+            assert sim.geo.to_geodetic(0.0, 0.0, 0.0) == pytest.approx(origin, abs=1e-9)
+        finally:
+            sim.close()
+        sim = Simulation(config, 1, network=False, standalone=True)
+        try:
+            assert sim.geo.to_geodetic(*sim.vehicles[0].origin) == pytest.approx(origin, abs=1e-9)
+        finally:
+            sim.close()
+
+
 def test_vehicles_spawn_on_the_world_terrain():
     world_mod = pytest.importorskip("flight_sim.world")
     from flight_sim.sim import Simulation

@@ -56,3 +56,74 @@ def test_a_robot_network_of_another_layout_refuses_to_start(tmp_path):
                 "--autopilot", "udpin://127.0.0.1:34599", timeout=30.0)
     assert run.returncode == 3
     assert f"{tmp_path}/rfnn-robot.pt is a robot RFNN of 11 inputs and layers [32]" in run.stdout + run.stderr
+
+
+# The end-to-end start-ups below: a real flight-sim and the agent's own process, on ports of their own.
+E2E_BASE, E2E_LISTEN, E2E_ZENOH = 34585, 34625, 37449
+
+
+def _ardupilot_link_call(port: int, call):
+    import asyncio
+
+    from uav_agent.autopilot import open_link
+
+    async def run():
+        link = open_link("ardupilot", f"udpin://127.0.0.1:{port}", system_id=1)
+        await link.connect()
+        try:
+            return await call(link)
+        finally:
+            await link.close()
+
+    return asyncio.run(run())
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(180)
+def test_a_vehicle_without_a_gimbal_is_refused_before_arming(tmp_path):
+    """Copter SITL has no mount by default (MNT1_TYPE 0): the agent says so in one line and exits 5
+    (exits.NO_GIMBAL) with the vehicle on the ground, never armed; it once took off, failed command
+    205 and left the vehicle hovering in GUIDED."""
+    from comms.session import open_router
+
+    from .agent_simproc import flight_sim
+
+    with flight_sim(tmp_path, "--vehicles", "1", "--flavour", "ardupilot", base_port=E2E_BASE,
+                    listen_port=E2E_LISTEN, speed=2.0):
+        async def no_mount(link):
+            return await link.set_param("MNT1_TYPE", 0)
+
+        assert _ardupilot_link_call(E2E_BASE, no_mount) == 0
+        router = open_router(E2E_ZENOH)
+        try:
+            run = agent("--id", "0", "--flavour", "ardupilot", "--autopilot", f"udpin://127.0.0.1:{E2E_BASE}",
+                        "--sysid", "1", "--clock", "wall", "--zenoh-port", str(E2E_ZENOH),
+                        "--rc-position", "250,40,12", "-q", timeout=150.0)
+        finally:
+            router.close()
+
+        async def state(link):
+            await link.telemetry(timeout_s=20)
+            return link.armed, link.latest().altitude_m
+
+        armed, altitude = _ardupilot_link_call(E2E_BASE, state)
+    assert run.returncode == 5, run.stderr[-2000:]
+    errors = [line for line in run.stderr.splitlines() if " ERROR uav_agent" in line]
+    assert len(errors) == 1 and "no gimbal" in errors[0] and "MNT1_TYPE is 0" in errors[0], run.stderr[-2000:]
+    assert "Traceback" not in run.stderr
+    assert not armed and altitude < 0.5
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(180)
+def test_no_zenoh_router_ends_in_one_line_and_a_documented_status(tmp_path):
+    """No router to reach: exit 3 (exits.FAILURE) with one line naming the router, not a traceback."""
+    from .agent_simproc import flight_sim
+
+    with flight_sim(tmp_path, "--vehicles", "1", base_port=E2E_BASE + 1, listen_port=E2E_LISTEN + 1, speed=2.0):
+        run = agent("--id", "0", "--autopilot", f"udpin://127.0.0.1:{E2E_BASE + 1}", "--sysid", "1",
+                    "--clock", "wall", "--zenoh-port", str(E2E_ZENOH + 1), "-q", timeout=150.0)
+    assert run.returncode == 3, run.stderr[-2000:]
+    assert "Traceback" not in run.stderr
+    errors = [line for line in run.stderr.splitlines() if " ERROR uav_agent" in line]
+    assert len(errors) == 1 and "no Zenoh router" in errors[0], run.stderr[-2000:]

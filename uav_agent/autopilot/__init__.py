@@ -13,7 +13,8 @@ from __future__ import annotations
 from .ardupilot import ArduPilotLink
 from .link import AutopilotLink
 from .px4 import Px4Link
-from .types import AutopilotError, AutopilotTimeout, ObstacleRanges, RangeReading, Telemetry, VehicleDown
+from .types import (AutopilotError, AutopilotTimeout, NoGimbal, ObstacleRanges, RangeReading, Telemetry,
+                    VehicleDown)
 
 FLAVOURS: dict[str, type[AutopilotLink]] = {"px4": Px4Link, "ardupilot": ArduPilotLink}
 
@@ -34,5 +35,5 @@ def open_link(flavour: str, url: str, **kwargs) -> AutopilotLink:
     return cls(url, **kwargs)
 
 
-__all__ = ["AutopilotError", "AutopilotLink", "AutopilotTimeout", "ArduPilotLink", "FLAVOURS", "ObstacleRanges",
-           "Px4Link", "RangeReading", "VehicleDown", "Telemetry", "default_url", "open_link"]
+__all__ = ["AutopilotError", "AutopilotLink", "AutopilotTimeout", "ArduPilotLink", "FLAVOURS", "NoGimbal",
+           "ObstacleRanges", "Px4Link", "RangeReading", "VehicleDown", "Telemetry", "default_url", "open_link"]

@@ -36,10 +36,10 @@ from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from pymavlink.dialects.v20 import common as mavlink
 
 from .lockstep import LockstepBook
-from .requests import RESULT_NAMES, Requests
+from .requests import REQUEST_GUARD_WALL_S, RESULT_NAMES, Requests
 from .telemetry import Next, TelemetryFeed
 from .transport import UdpRawTransport, parse_udpin
-from .types import AutopilotError, AutopilotTimeout, ObstacleRanges, Telemetry
+from .types import AutopilotError, AutopilotTimeout, NoGimbal, ObstacleRanges, Telemetry
 
 log = logging.getLogger("uav_agent.autopilot")
 
@@ -64,6 +64,7 @@ TELEMETRY_ONLY = frozenset(_message_ids(
     "HOME_POSITION", "EXTENDED_SYS_STATE", "GIMBAL_MANAGER_STATUS", "GIMBAL_DEVICE_ATTITUDE_STATUS",
     "OBSTACLE_DISTANCE").values())
 OWN_SYSID, OWN_COMPID = 245, 190   # the link's own MAVLink address
+GIMBAL_DISCOVERY_MS = 2000          # the vehicle's clock a gimbal has to show itself in, once healthy
 # Gimbal-manager flags: roll and pitch held in the earth frame, so that "tilt below the horizon"
 # stays below the horizon while the body pitches to accelerate; yaw follows the body.
 GIMBAL_LOCKS = mavlink.GIMBAL_MANAGER_FLAGS_ROLL_LOCK | mavlink.GIMBAL_MANAGER_FLAGS_PITCH_LOCK
@@ -126,6 +127,8 @@ class AutopilotLink(abc.ABC):
         self._handlers = {**self._feed.handlers(), **self._requests.handlers()}
         self._gimbal_control = False
         self._speed_baseline: dict[str, float] | None = None
+        # Called by wait_healthy, before arming, with the link (the agent's: home inside its world).
+        self.preflight_checks: list[Callable[[AutopilotLink], None]] = []
 
     # ------------------------------------------------------------------ connection
     async def connect(self) -> None:
@@ -272,12 +275,13 @@ class AutopilotLink(abc.ABC):
         deadline = time.monotonic() + timeout_s
         if condition():
             return
+        said = self._feed.status_mark()
         with self._lockstep.waiting():
             while not condition():
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     raise AutopilotTimeout(f"autopilot {self._sysid}: {what} within {timeout_s:.0f} s"
-                                           + self.recent_status())
+                                           + self.recent_status(said))
                 await self.next_message(min(remaining, 1.0))
 
     async def next_message(self, timeout_s: float) -> None:
@@ -345,9 +349,14 @@ class AutopilotLink(abc.ABC):
         """The autopilot's latest STATUSTEXT lines (arming refusals and the like)."""
         return self._feed.status_texts
 
-    def recent_status(self) -> str:
-        """The autopilot's latest STATUSTEXT lines, as " (autopilot said: ...)"; "" when it said nothing."""
-        return self._feed.recent_status()
+    def status_mark(self) -> int:
+        """A mark for :meth:`recent_status`: STATUSTEXT lines from now on come after it."""
+        return self._feed.status_mark()
+
+    def recent_status(self, since: int | None = None) -> str:
+        """What the autopilot said after the mark ``since`` (without one: in the last second of its
+        clock), as " (autopilot said: ...)"; "" when it said nothing."""
+        return self._feed.recent_status(since)
 
     def sensor_healthy(self, bit: int) -> bool:
         """Whether SYS_STATUS says the sensor or check ``bit`` (MAV_SYS_STATUS_SENSOR) is present and healthy."""
@@ -515,10 +524,11 @@ class AutopilotLink(abc.ABC):
 
     async def _command_arm(self) -> str | None:
         """One COMPONENT_ARM_DISARM(1): None when accepted, else the autopilot's answer."""
+        said = self.status_mark()
         result = await self.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, check=False)
         if result == mavlink.MAV_RESULT_ACCEPTED:
             return None
-        return RESULT_NAMES.get(result, str(result)) + self.recent_status()
+        return RESULT_NAMES.get(result, str(result)) + self.recent_status(said)
 
     def _gimbal_params(self, tilt_deg: float) -> tuple[float, ...]:
         tilt = max(0.0, min(90.0, float(tilt_deg)))
@@ -539,9 +549,31 @@ class AutopilotLink(abc.ABC):
         await self.command_long(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, *self._gimbal_params(tilt_deg))
         self._gimbal_control = True
 
+    # ------------------------------------------------------------------ before arming
+    async def wait_healthy(self, timeout_s: float = 90.0) -> None:
+        """Return once the vehicle has a position estimate and would accept arming, and has what the
+        mission needs: a gimbal (:class:`NoGimbal` otherwise) and whatever ``preflight_checks`` ask
+        (each called with the link; it raises :class:`AutopilotError` to stop before arming)."""
+        await self._wait_estimate(timeout_s)
+        await self._check_gimbal()
+        for check in self.preflight_checks:
+            check(self)
+
+    async def _check_gimbal(self) -> None:
+        """Gimbal discovery on the messages already streaming: a gimbal sends its attitude
+        (GIMBAL_DEVICE_ATTITUDE_STATUS) from boot, long before health, so a vehicle that sent none within
+        ``GIMBAL_DISCOVERY_MS`` of its clock has none. Found before arming, never after the take-off."""
+        if not self._feed.gimbal_heard:
+            waited = self._requests.vehicle_timer(GIMBAL_DISCOVERY_MS, GIMBAL_DISCOVERY_MS / 1000.0)
+            await self.until_state(lambda: self._feed.gimbal_heard or waited(),
+                                   REQUEST_GUARD_WALL_S + GIMBAL_DISCOVERY_MS / 1000.0, "gimbal discovery")
+        if not self._feed.gimbal_heard:
+            raise NoGimbal(f"autopilot {self._sysid} has no gimbal: no GIMBAL_DEVICE_ATTITUDE_STATUS within "
+                           f"{GIMBAL_DISCOVERY_MS / 1000:.0f} s; the mission needs a camera gimbal")
+
     # ------------------------------------------------------------------ the flavour's part
     @abc.abstractmethod
-    async def wait_healthy(self, timeout_s: float = 60.0) -> None:
+    async def _wait_estimate(self, timeout_s: float) -> None:
         """Return once the vehicle has a position estimate and would accept arming."""
 
     async def arm(self, timeout_s: float = 60.0) -> None:
@@ -552,8 +584,8 @@ class AutopilotLink(abc.ABC):
             if reason is None:
                 break
             if time.monotonic() > deadline:
-                raise AutopilotError(f"autopilot {self._sysid}: arming refused for {timeout_s:.0f} s: {reason}"
-                                     + self.recent_status())
+                # ``reason`` quotes what the autopilot said to the last try
+                raise AutopilotError(f"autopilot {self._sysid}: arming refused for {timeout_s:.0f} s: {reason}")
             log.info("arming refused (%s); retrying", reason)
             await self.after_vehicle_ms(1000)
         await self.until_state(lambda: self._feed.armed, max(0.0, deadline - time.monotonic()),

@@ -69,7 +69,7 @@ class Px4Link(AutopilotLink):
             "type_mask": TYPE_MASK_POSITION_YAW, "x": n, "y": e, "z": d, "vx": 0.0, "vy": 0.0, "vz": 0.0,
             "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": yaw, "yaw_rate": 0.0})
 
-    async def wait_healthy(self, timeout_s: float = 60.0) -> None:
+    async def _wait_estimate(self, timeout_s: float) -> None:
         # The checks of MAVSDK's health (global position, home, armable), made on the messages this link
         # dispatches rather than asked of MAVSDK: its own view is updated on its threads, a moment
         # apart from ours, and a lockstep agent must see the vehicle healthy in the very step it is.

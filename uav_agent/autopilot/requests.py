@@ -97,6 +97,7 @@ class Requests:
         """
         fields = command_fields(command, params)
         acks, in_progress = self._acks[command], self._acks_in_progress[command]
+        said = self._feed.status_mark()   # only what the autopilot says from here on explains the answer
         await self._exchange(
             lambda attempt: self._link.send_message("COMMAND_LONG", {**fields, "confirmation": attempt}),
             lambda: self._acks[command] > acks, f"command {command}", COMMAND_TRIES,
@@ -104,7 +105,7 @@ class Requests:
         result = self._ack_results[command]
         if check and result != mavlink.MAV_RESULT_ACCEPTED:
             raise AutopilotError(f"autopilot {self._link.sysid}: command {command} {RESULT_NAMES.get(result, result)}"
-                                 + self._feed.recent_status())
+                                 + self._feed.recent_status(said))
         return result
 
     def command_nowait(self, command: int, *params: float) -> None:
@@ -150,6 +151,7 @@ class Requests:
         """Send a request (``send(attempt)``) and wait until ``answered()``, sending it again after
         ``RETRY_VEHICLE_MS`` of the vehicle's clock without an answer (never once ``in_progress()``: the
         vehicle said it is working on it), ``tries`` times in all."""
+        said = self._feed.status_mark()
         for attempt in range(tries):
             lost = self.vehicle_timer(RETRY_VEHICLE_MS, RETRY_WALL_S)
 
@@ -165,7 +167,7 @@ class Requests:
             if answered():
                 return
         raise AutopilotTimeout(f"autopilot {self._link.sysid}: {what} not answered after {tries} tries"
-                               + self._feed.recent_status())
+                               + self._feed.recent_status(said))
 
     def vehicle_timer(self, ms: int, wall_s: float) -> Callable[[], bool]:
         """A check, from now, of whether the vehicle's clock has moved on by ``ms`` (``wall_s`` of the wall

@@ -36,6 +36,7 @@ log = logging.getLogger("uav_agent.autopilot")
 HISTORY = 4096             # telemetry samples kept: at 50 Hz that is over a minute of simulated time
 OBSTACLE_PENDING_MAX = 16  # OBSTACLE_DISTANCE messages with slots of their own kept unread, at most
 STATUS_TEXTS = 20          # STATUSTEXT lines kept
+STATUS_RECENT_MS = 1000    # without a mark, an error quotes what the autopilot said this long before its last message
 
 
 def yaw_error_deg(a_deg: float, b_deg: float) -> float:
@@ -95,7 +96,10 @@ class TelemetryFeed:
         self.sensors_health = 0
         self.home: tuple[float, float, float] | None = None
         self.heartbeat_wall = 0.0  # wall clock (monotonic) of the last heartbeat; 0 before the first
-        self._status_texts: collections.deque[str] = collections.deque(maxlen=STATUS_TEXTS)
+        # (number, the vehicle's clock then, text): the number tells lines that came after a mark.
+        self._status_texts: collections.deque[tuple[int, int | None, str]] = collections.deque(maxlen=STATUS_TEXTS)
+        self._status_count = 0
+        self.gimbal_heard = False   # a GIMBAL_DEVICE_ATTITUDE_STATUS with an attitude came
         self._ranges: dict[int, RangeReading] = {}
         # OBSTACLE_DISTANCE messages not yet turned into readings, oldest first, with the yaw each came
         # at and the slots it uses: built when the ranges are asked for (a check every LiDAR period
@@ -150,17 +154,32 @@ class TelemetryFeed:
 
     def on_statustext(self, _compid: int, f: dict) -> None:
         text = str(f.get("text", "")).rstrip("\x00")
-        self._status_texts.append(text)
+        self._status_texts.append((self._status_count, self.vehicle_ms, text))
+        self._status_count += 1
         log.info("autopilot %d says: %s", self._link.sysid, text)
 
     @property
     def status_texts(self) -> list[str]:
         """The autopilot's latest STATUSTEXT lines (arming refusals and the like)."""
-        return list(self._status_texts)
+        return [text for _, _, text in self._status_texts]
 
-    def recent_status(self) -> str:
-        """The autopilot's latest STATUSTEXT lines, as " (autopilot said: ...)"; "" when it said nothing."""
-        texts = self.status_texts[-3:]
+    def status_mark(self) -> int:
+        """A mark for :meth:`recent_status`: lines that arrive from now on come after it."""
+        return self._status_count
+
+    def recent_status(self, since: int | None = None) -> str:
+        """What the autopilot said with or after a failure, as " (autopilot said: ...)"; "" when nothing.
+
+        ``since`` (a :meth:`status_mark` taken when the request went out): the lines that came after it.
+        Without one: the lines of the last ``STATUS_RECENT_MS`` of the vehicle's clock. Never older lines:
+        "Arming motors" is no reason for a gimbal command that failed after the take-off."""
+        if since is not None:
+            texts = [text for n, _, text in self._status_texts if n >= since]
+        else:
+            now = self.vehicle_ms
+            texts = [text for _, ms, text in self._status_texts
+                     if now is None or ms is None or ms >= now - STATUS_RECENT_MS]
+        texts = texts[-3:]
         return f" (autopilot said: {' | '.join(texts)})" if texts else ""
 
     def on_gimbal_device_attitude_status(self, _compid: int, f: dict) -> None:
@@ -168,6 +187,7 @@ class TelemetryFeed:
         if not q or len(q) != 4 or any(not math.isfinite(float(v)) for v in q):
             return
         w, x, y, z = (float(v) for v in q)
+        self.gimbal_heard = True
         sin_pitch = max(-1.0, min(1.0, 2.0 * (w * y - z * x)))
         self.gimbal_tilt_deg = -math.degrees(math.asin(sin_pitch))
 

@@ -22,6 +22,10 @@ class AutopilotTimeout(AutopilotError):
     """The autopilot did not answer or reach a state in time."""
 
 
+class NoGimbal(AutopilotError):
+    """The vehicle has no gimbal (or none its autopilot drives): found before arming, the robot stays down."""
+
+
 class VehicleDown(AutopilotError):
     """The vehicle disarmed in the air on its own (a crash, a flight termination): this robot is out."""
 

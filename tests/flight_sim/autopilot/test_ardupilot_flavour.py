@@ -5,6 +5,7 @@ request, disarm on landing), flown the way pymavlink/MAVProxy users fly ArduPilo
 from __future__ import annotations
 
 import math
+import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -172,3 +173,112 @@ def test_ardupilot_second_flight_idles_until_takeoff():
         wait_until(lambda: sim.t > t1 + 3.0, 10, "hovering")
         x, y, z = v.position()
         assert abs(z - v.home[2] - 4.0) < 0.5 and math.dist((x, y), landed_at[:2]) < 0.7
+
+
+def _heading_deg(v) -> float:
+    return math.degrees(v.body.state.yaw) % 360.0
+
+
+def _off_deg(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def test_a_target_without_yaw_undoes_condition_yaw_as_arducopter_does():
+    """ArduCopter 4.x: a position-only target (mask 3576) puts the yaw back to its default, facing the
+    way to the target, so a CONDITION_YAW before it is undone; the heading carried in the target
+    (mask 2552) is flown. The agent's link once sent 3576 every 500 ms after a CONDITION_YAW (issue 21)."""
+    with connected_sim(FlatWorld(0.0), PORT, n=1, speed=5.0, flavour="ardupilot") as (sim, c):
+        v = sim.vehicles[0]
+        wait_until(lambda: v.commander.gps_ok, 5, "gps")
+        _guided_takeoff(c, v, 6.0)
+        n0, e0, _ = v.world_to_local(*v.position())
+        start = _heading_deg(v)
+        assert _off_deg(start, 90.0) > 60.0    # the vehicle starts facing north
+
+        def position_only():
+            c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 3576, n0, e0, -6.0,
+                                                     0, 0, 0, 0, 0, 0, 0, 0)
+
+        assert c.command(mavlink.MAV_CMD_CONDITION_YAW, 90.0, 0, 0, 0) == mavlink.MAV_RESULT_ACCEPTED
+        # Alone, CONDITION_YAW turns the hovering vehicle to 90 deg.
+        wait_until(lambda: _off_deg(_heading_deg(v), 90.0) < 3.0, 10, "CONDITION_YAW alone")
+        assert c.command(mavlink.MAV_CMD_CONDITION_YAW, start, 0, 0, 0) == mavlink.MAV_RESULT_ACCEPTED
+        wait_until(lambda: _off_deg(_heading_deg(v), start) < 3.0, 10, "back to the start heading")
+        # With position-only targets every 0.5 s, the same CONDITION_YAW never gets there.
+        t0 = sim.t
+        with streaming(position_only, period_s=0.1):
+            assert c.command(mavlink.MAV_CMD_CONDITION_YAW, 90.0, 0, 0, 0) == mavlink.MAV_RESULT_ACCEPTED
+            closest = 180.0
+            while sim.t < t0 + 5.0:
+                closest = min(closest, _off_deg(_heading_deg(v), 90.0))
+                time.sleep(0.02)
+        assert closest > 45.0, closest
+        assert _off_deg(_heading_deg(v), start) < 5.0
+        # A target that carries the heading reaches it in about 2 s of simulated time.
+        t1 = sim.t
+
+        def with_yaw():
+            c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 2552, n0, e0, -6.0,
+                                                     0, 0, 0, 0, 0, 0, math.radians(90.0), 0)
+
+        with streaming(with_yaw, period_s=0.1):
+            wait_until(lambda: _off_deg(_heading_deg(v), 90.0) < 3.0, 10, "heading in the target")
+        assert sim.t - t1 < 4.0
+        # A position-only target far off: the nose turns to the way there (WP_YAW_BEHAVIOR 2).
+        c.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 3576, n0 - 30, e0, -6.0,
+                                                 0, 0, 0, 0, 0, 0, 0, 0)
+        wait_until(lambda: _off_deg(_heading_deg(v), 180.0) < 5.0, 10, "facing the way south")
+
+
+def test_ardupilot_refuses_intervals_for_what_it_never_sends_and_keeps_the_rates_asked():
+    """SET_MESSAGE_INTERVAL: FAILED (as ArduPilot's set_message_interval answers an unknown message) for
+    OBSTACLE_DISTANCE, which ArduPilot receives and never sends; the rates asked for the others are the
+    rates that arrive, and nothing else streams."""
+    with connected_sim(FlatWorld(0.0), PORT, n=1, speed=5.0, flavour="ardupilot") as (sim, c):
+        interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+        assert c.command(interval, mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE, 1e5) == mavlink.MAV_RESULT_FAILED
+        assert c.command(interval, mavlink.MAVLINK_MSG_ID_ODOMETRY, 1e5) == mavlink.MAV_RESULT_FAILED
+        for mid in (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+            assert c.command(interval, mid, 5e4) == mavlink.MAV_RESULT_ACCEPTED
+        assert c.command(interval, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1e6) == mavlink.MAV_RESULT_ACCEPTED
+        # REQUEST_DATA_STREAM's EXTRA3 group does not turn OBSTACLE_DISTANCE on either.
+        c.mav.request_data_stream_send(1, 1, mavlink.MAV_DATA_STREAM_EXTRA3, 2, 1)
+        c.drain()
+        stamps: dict[str, list[int]] = {}
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            m = c.m.recv_match(blocking=True, timeout=0.2)
+            if m is not None and m.get_srcComponent() == 1:
+                stamps.setdefault(m.get_type(), []).append(getattr(m, "time_boot_ms", 0))
+        for name in ("ATTITUDE", "LOCAL_POSITION_NED"):
+            ts = stamps[name]
+            rate = (len(ts) - 1) / ((ts[-1] - ts[0]) / 1000.0)
+            assert 18.0 < rate < 22.0, (name, rate)
+        assert "SYS_STATUS" in stamps and "EXTENDED_SYS_STATE" in stamps   # asked for, and the group's
+        assert "OBSTACLE_DISTANCE" not in stamps and "ODOMETRY" not in stamps
+        assert "GLOBAL_POSITION_INT" not in stamps and "VFR_HUD" not in stamps   # never asked for
+
+
+def test_ardupilot_without_a_mount_fails_gimbal_commands():
+    """MNT1_TYPE 0 (Copter SITL's default): no mount, so every mount command FAILS and no gimbal
+    message goes out; a mount configured again answers."""
+    with connected_sim(FlatWorld(0.0), PORT, n=1, speed=5.0, flavour="ardupilot") as (sim, c):
+        v = sim.vehicles[0]
+        c.drain()
+        c.mav.param_set_send(1, 1, b"MNT1_TYPE", 0, mavlink.MAV_PARAM_TYPE_INT32)
+        assert c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "MNT1_TYPE").param_value == 0
+        assert not v.has_mount
+        failed = mavlink.MAV_RESULT_FAILED
+        assert c.command(mavlink.MAV_CMD_DO_MOUNT_CONTROL, -30, 0, 0, 0, 0, 0,
+                         mavlink.MAV_MOUNT_MODE_MAVLINK_TARGETING) == failed
+        assert c.command(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, -2, -2, -1, -1) == failed
+        assert c.command(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -30, 0, math.nan, math.nan) == failed
+        interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+        assert c.command(interval, mavlink.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS, 1e5) == \
+            mavlink.MAV_RESULT_ACCEPTED
+        assert c.m.recv_match(type="GIMBAL_DEVICE_ATTITUDE_STATUS", blocking=True, timeout=1.0) is None
+        c.mav.param_set_send(1, 1, b"MNT1_TYPE", 1, mavlink.MAV_PARAM_TYPE_INT32)
+        c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "MNT1_TYPE")
+        assert c.command(mavlink.MAV_CMD_DO_MOUNT_CONTROL, -30, 0, 0, 0, 0, 0,
+                         mavlink.MAV_MOUNT_MODE_MAVLINK_TARGETING) == mavlink.MAV_RESULT_ACCEPTED
+        c.wait("GIMBAL_DEVICE_ATTITUDE_STATUS", 3)

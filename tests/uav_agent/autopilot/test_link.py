@@ -10,8 +10,9 @@ from __future__ import annotations
 import asyncio
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
-from uav_agent.autopilot import AutopilotError, open_link
+from uav_agent.autopilot import AutopilotError, NoGimbal, open_link
 from uav_agent.autopilot.telemetry import yaw_error_deg
 from uav_agent.autopilot.px4 import PX4_OFFBOARD
 
@@ -97,8 +98,21 @@ async def _fly_ardupilot(port: int):
     link = open_link("ardupilot", f"udpin://127.0.0.1:{port}", system_id=1)
     await link.connect()
     try:
-        # ArduPilot streams nothing unasked: the link's requests are what make telemetry flow.
+        # ArduPilot streams nothing unasked: the link's requests are what make telemetry flow, at the
+        # rates asked (20 Hz), though it refuses OBSTACLE_DISTANCE, which it never sends: that refusal
+        # once made the link reset every stream to 10 Hz with REQUEST_DATA_STREAM(ALL).
         await link.wait_healthy(60)
+        first = await link.telemetry()
+        last = await link.telemetry(after_ms=first.time_boot_ms + 2000)
+        stamps = [s.time_boot_ms for s in link._feed._history
+                  if first.time_boot_ms <= s.time_boot_ms <= last.time_boot_ms]
+        rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1000.0)   # 20 Hz on a 50 Hz grid: 40 / 60 ms
+        assert 18.0 <= rate <= 22.0 and max(b - a for a, b in zip(stamps, stamps[1:])) <= 60, stamps
+        attitudes = link.transport.received[1, mavlink.MAVLINK_MSG_ID_ATTITUDE]
+        await link.telemetry(after_ms=last.time_boot_ms + 1000)
+        assert 18 <= link.transport.received[1, mavlink.MAVLINK_MSG_ID_ATTITUDE] - attitudes <= 22
+        assert link.transport.received[1, mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE] == 0
+        assert link.transport.received[1, mavlink.MAVLINK_MSG_ID_VFR_HUD] == 0   # nobody reads it: never on
         await link.arm(timeout_s=60)
         reached = await link.takeoff(8.0, timeout_s=60)
         assert reached.altitude_m >= 7.5
@@ -128,3 +142,23 @@ def test_ardupilot_link_flies_a_flight_sim_vehicle_in_ardupilot_flavour(tmp_path
                     listen_port=LISTEN + 2, speed=SPEED):
         flown_s = asyncio.run(_fly_ardupilot(BASE + 2))
     print(f"GUIDED move of 7.5 m + yaw to -90 deg: {flown_s:.2f} s on the vehicle's clock")
+
+
+async def _no_mount(port: int):
+    link = open_link("ardupilot", f"udpin://127.0.0.1:{port}", system_id=1)
+    await link.connect()
+    try:
+        assert await link.set_param("MNT1_TYPE", 0) == 0     # Copter SITL's default: no mount
+        with pytest.raises(NoGimbal, match="MNT1_TYPE is 0"):
+            await link.wait_healthy(60)
+        assert not link.armed and link.latest().altitude_m < 0.5
+    finally:
+        await link.close()
+
+
+def test_ardupilot_link_finds_a_missing_gimbal_before_arming(tmp_path):
+    """Copter SITL has no mount unless MNT1_TYPE says so, and then fails every gimbal command: the link
+    says so before arming, not with a failed command 205 after the take-off (issue 21)."""
+    with flight_sim(tmp_path, "--vehicles", "1", "--flavour", "ardupilot", base_port=BASE + 3,
+                    listen_port=LISTEN + 3, speed=SPEED):
+        asyncio.run(_no_mount(BASE + 3))

@@ -419,3 +419,44 @@ def test_one_heartbeat_brings_the_link_up_when_the_system_id_is_known():
         runner.call(link.close(), 5.0)
         runner.close()
         vehicle.close()
+
+
+def _statustext(link, text: str) -> None:
+    link._dispatch("STATUSTEXT", link.sysid, 1, f'{{"severity": 6, "text": "{text}"}}')
+
+
+def test_a_failed_command_quotes_only_what_the_autopilot_said_after_it_went_out():
+    """"Arming motors", said at arming, is no reason for a gimbal command that failed after the take-off
+    (issue 21): only lines that came with or after the command are quoted."""
+    from uav_agent.autopilot import AutopilotError
+
+    async def scenario(said_after: str | None):
+        link = _offline_link()
+        link.send_message = lambda name, fields: None
+        _attitude(link, 1000)
+        _statustext(link, "Arming motors")
+        call = asyncio.ensure_future(link.command_long(mavlink.MAV_CMD_DO_MOUNT_CONTROL, -30.0))
+        await _turns()
+        if said_after:
+            _statustext(link, said_after)
+        _ack(link, mavlink.MAV_CMD_DO_MOUNT_CONTROL, mavlink.MAV_RESULT_FAILED)
+        with pytest.raises(AutopilotError) as failed:
+            await asyncio.wait_for(call, 2.0)
+        return str(failed.value), link.recent_status()
+
+    message, _ = asyncio.run(scenario(None))
+    assert message.endswith("command 205 FAILED"), message
+    message, _ = asyncio.run(scenario("Mount: no backend"))
+    assert message.endswith("(autopilot said: Mount: no backend)"), message
+
+
+def test_without_a_mark_only_the_last_second_of_the_vehicles_clock_is_quoted():
+    async def scenario():
+        link = _offline_link()
+        _attitude(link, 1000)
+        _statustext(link, "Arming motors")
+        _attitude(link, 5000)
+        _statustext(link, "Crash: Disarming")
+        return link.recent_status()
+
+    assert asyncio.run(scenario()) == " (autopilot said: Crash: Disarming)"
