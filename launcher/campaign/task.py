@@ -71,6 +71,15 @@ def _worker_stack(python: str):
     return _stack
 
 
+def close_stack() -> None:
+    """End this worker's stack, if it has one, and wait for it (a worker closing normally)."""
+    global _stack
+    with _stack_lock:
+        if _stack is not None:
+            _stack.close()
+            _stack = None
+
+
 def _on_stack(record: dict, out: Path, scenario: Path, *, python: str, flavour: str, wall_limit_s: float,
               models: str | None, verbose: bool) -> tuple[int | None, dict]:
     """Run the mission on the worker's stack: (d3arc run's exit status or None if the stack died, the
