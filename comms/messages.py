@@ -393,14 +393,16 @@ class Frame(Record):
     """One camera frame as JPEG, with what is known of the instant it was taken.
 
     ``attitude_deg`` = body (roll, pitch, yaw); ``gimbal_deg`` = (tilt below horizon, pan from the nose);
-    ``fire_share`` is the ground-truth share of fire/smoke pixels (from the world, for evaluation only).
+    ``fire_share`` is the ground-truth share of fire/smoke pixels (from the world, for evaluation only);
+    None where nobody knows it: a real camera (``uav-camera``). Made optional rather than appended so
+    that simulated frames keep their bytes; a reader older than that refuses a real camera's frames.
     """
     jpeg: bytes
     sim_time_s: float
     position_m: Vec3
     attitude_deg: Vec3
     gimbal_deg: Vec2
-    fire_share: float = 0.0
+    fire_share: float | None = 0.0
 
 
 @message(4)

@@ -11,7 +11,8 @@ Definitions (the paper's metrics table, per mission):
 - ``false_positive``: the mission ended in success while the fire was not in the view of the robot whose
   confidence ended it. Ground truth is the window's largest fire share: the readiness report carries it for
   every window (onboard or offloaded), an offloaded window's ``remote_detection`` too (the frames the RC
-  got); where neither has it (an older agent) the field is None.
+  got); where neither has it (an older agent, or a real camera, whose frames carry no ground truth) the
+  field is None: unknown, never counted as a false positive (``false_positive_word`` says "unknown").
 - ``mscs``: the mission's stable confidence score, read as the highest cooperative SCS eta_k it reached.
 - ``movement_time_s`` / ``computation_time_s`` / ``transmission_time_s``: summed over every robot's tasks,
   as the robots reported them (modelled computation and transmission, measured movement).
@@ -41,13 +42,26 @@ LFA_NETWORKS = ("rc", "robot")
 
 
 def window_fire_share(frames) -> float | None:
-    """The largest ground-truth fire share over a window's frames (``comms.messages.Frame``), None if empty."""
-    return max((float(f.fire_share) for f in frames), default=None)
+    """The largest ground-truth fire share over a window's frames (``comms.messages.Frame``), None if empty
+    or if any frame has none (a real camera's): a maximum over part of a window could call a window that
+    saw the fire one that did not, and so a real success a false positive."""
+    shares = [f.fire_share for f in frames]
+    if not shares or any(s is None for s in shares):
+        return None
+    return max(float(s) for s in shares)
 
 
 def fire_in_view(fire_share_max: float | None) -> bool | None:
     """Whether a window saw the fire at all (any flame pixel in any frame); None where it is unknown."""
     return None if fire_share_max is None else fire_share_max > 0
+
+
+def false_positive_word(summary: dict) -> str:
+    """``summary.json``'s verdict in a word: "yes", "no", or "unknown" (a success without ground truth)."""
+    if not summary.get("success"):
+        return "no"
+    fp = summary.get("false_positive")
+    return "unknown" if fp is None else ("yes" if fp else "no")
 
 
 def read_log(path: str | Path) -> list[dict]:

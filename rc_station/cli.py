@@ -14,6 +14,7 @@ from d3arc.cli_options import add_verbosity_options, add_zenoh_port_option, log_
 from d3arc.config import ConfigError, add_scenario_options, load
 from d3arc.decision import needs_networks, rc_policy
 from d3arc.decision.rfnn import NETWORKS_DIR, NetworkFileError
+from d3arc.metrics import false_positive_word
 
 # The strategy of the default scenario while no trained networks ship.
 DEFAULT_STRATEGY_NOTE = "ch-rbs"
@@ -86,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         session.close()
     if summary:
         print(f"rc-station: mission ended: {summary['end_reason']}, success {summary['success']}, "
-              f"duration {summary['mission_duration_s']:.1f} s; wrote {out_dir}/mission.jsonl and summary.json",
+              f"false positive {false_positive_word(summary)}, duration {summary['mission_duration_s']:.1f} s; wrote {out_dir}/mission.jsonl and summary.json",
               file=sys.stderr)
     return 0
 

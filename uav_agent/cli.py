@@ -158,7 +158,9 @@ def run(args, config) -> int:
         lockstep = args.clock == "lockstep"
         clock = LockstepClock(session, keys, node) if lockstep else WallClock(session, keys, node)
         vehicle = Vehicle(runner, link, clock, range_period_s=1.0 / config.sensing.lidar_rate_hz)
-        agent = Agent(config, args.id, vehicle, clock, session, ZenohCamera(session, keys, args.id),
+        # On the wall clock a real camera (uav-camera) needs the agent's time to place the window's t0.
+        camera = ZenohCamera(session, keys, args.id, now=None if lockstep else clock.now)
+        agent = Agent(config, args.id, vehicle, clock, session, camera,
                       rc_position_m=args.rc_position, models_dir=args.models, detectors=detectors,
                       world_origin=origin, lockstep=lockstep)
         try:

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 import time
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -24,6 +25,44 @@ log = logging.getLogger("uav_agent.sensing")
 
 class CameraUnavailable(RuntimeError):
     """The camera gave no frames for a window: the agent cannot sense, and says so."""
+
+
+MAX_WINDOW_FRAMES = 1000
+
+
+@dataclass(frozen=True)
+class WindowQuery:
+    """A camera query's parameters: ``n`` frames at ``fps`` from ``t0`` on the asker's clock. ``now`` is
+    the asker's clock when it asked (optional; flight-sim ignores it): on the wall clock every process
+    counts from its own start, and ``uav-camera`` aligns the asker's clock with its own by it."""
+    t0: float
+    n: int
+    fps: float
+    now: float | None = None
+
+    def parameters(self) -> str:
+        text = f"t0={self.t0:.6f};n={int(self.n)};fps={self.fps:g}"
+        return text if self.now is None else f"{text};now={self.now:.6f}"
+
+    @classmethod
+    def parse(cls, parameters: str) -> "WindowQuery":
+        """``t0=<s>;n=<frames>;fps=<Hz>[;now=<s>]``; ValueError naming what is wrong."""
+        vals = dict(part.split("=", 1) for part in parameters.split(";") if "=" in part)
+        vals = {k.strip(): v.strip() for k, v in vals.items()}
+        try:
+            q = cls(float(vals["t0"]), int(vals["n"]), float(vals["fps"]),
+                    float(vals["now"]) if "now" in vals else None)
+        except KeyError as e:
+            raise ValueError(f"missing parameter {e.args[0]!r}: expected t0=<s>;n=<frames>;fps=<Hz>") from None
+        except ValueError:
+            raise ValueError(f"bad window parameters {parameters!r}: expected t0=<s>;n=<frames>;fps=<Hz>") from None
+        if not all(math.isfinite(v) for v in (q.t0, q.fps, 0.0 if q.now is None else q.now)):
+            raise ValueError(f"window parameters {parameters!r} are not finite")
+        if not 1 <= q.n <= MAX_WINDOW_FRAMES:
+            raise ValueError(f"n = {q.n} frames is out of range 1..{MAX_WINDOW_FRAMES}")
+        if not 0 < q.fps <= 1000:
+            raise ValueError(f"fps = {q.fps} is out of range (0, 1000]")
+        return q
 
 
 class Camera(Protocol):
@@ -40,15 +79,20 @@ class PendingWindow(Protocol):
 
 
 class ZenohCamera:
-    """The camera of robot ``index``, served by a Zenoh queryable (flight-sim renders the window).
+    """The camera of robot ``index``, served by a Zenoh queryable (flight-sim renders the window; on a
+    drone ``uav-camera`` captures it).
 
-    Query parameters: ``t0`` (mission seconds), ``n`` (frames), ``fps``. The reply is an
+    Query parameters: ``t0`` (mission seconds), ``n`` (frames), ``fps`` (``WindowQuery``). The reply is an
     ``OffloadBatch``-shaped window or a sequence of ``Frame`` records; ``timeout_s`` is wall-clock
-    (rendering 33 frames on a loaded machine may take a while, and costs no mission time).
+    (rendering 33 frames on a loaded machine may take a while, and costs no mission time). ``now``
+    (the asker's clock, ``WallClock.now``) adds ``now=`` to each query, which a real camera needs to
+    place ``t0`` on its own clock; in lockstep it stays None and the query is as it always was.
     """
 
-    def __init__(self, session, keys: Keys, index: int, timeout_s: float = 60.0):
+    def __init__(self, session, keys: Keys, index: int, timeout_s: float = 60.0,
+                 now: Callable[[], float] | None = None):
         self.session, self.key, self.timeout_s = session, keys.frames(index), timeout_s
+        self.now = now
 
     def window(self, t0_s: float, n: int, fps: float) -> list[Frame]:
         return self.request(t0_s, n, fps).frames()
@@ -58,7 +102,7 @@ class ZenohCamera:
         t0, n and fps: flight-sim renders from the pose it recorded at t0 and the fire at each frame's
         time, both functions of mission time), so in lockstep rendering overlaps the mission time the
         window takes instead of holding every clock while it is drawn."""
-        params = f"t0={t0_s:.6f};n={int(n)};fps={fps:g}"
+        params = WindowQuery(t0_s, int(n), fps, None if self.now is None else self.now()).parameters()
         return _ZenohWindow(self.key, t0_s, int(n), self.session.get(f"{self.key}?{params}", timeout=self.timeout_s))
 
 
@@ -69,14 +113,20 @@ class _ZenohWindow:
 
     def frames(self) -> list[Frame]:
         frames: list[Frame] = []
+        refusals: list[str] = []
         for reply in self._replies:
             if reply.ok is None:
-                drop("error-reply", repr(reply.err.payload.to_bytes()[:200]), self._key)
+                text = reply.err.payload.to_bytes()[:200]
+                drop("error-reply", repr(text), self._key)
+                refusals.append(text.decode("utf-8", "replace"))
                 continue
             frames.extend(_frames_of(reply.ok.payload.to_bytes(), self._key))
         if not frames:
+            # The camera's own words when it refused: "window starts before the buffer" says what to fix.
+            why = f"the camera said: {'; '.join(refusals)}" if refusals else \
+                "is flight-sim's camera, or uav-camera, running?"
             raise CameraUnavailable(f"no frames on {self._key} for t0={self._t0:.3f} s, n={self._n} within "
-                                    f"{time.monotonic() - self._started:.1f} s (is flight-sim's camera running?)")
+                                    f"{time.monotonic() - self._started:.1f} s ({why})")
         return frames
 
 

@@ -274,3 +274,15 @@ def test_guarded_names_the_kind_by_the_subscribed_pattern():
     for i in range(20):
         cb(Sample(f"d3arc/x/radio/tx/uav/{i}", b"junk"))
     assert m.DROPS.snapshot() == {"d3arc/x/radio/tx/**: malformed": 20}
+
+
+def test_a_frame_without_ground_truth_travels_and_a_simulated_one_keeps_its_bytes():
+    # Simulated frames: the same positional list as before fire_share could be None, byte for byte.
+    sim = m.Frame(jpeg=b"j", sim_time_s=1.5, position_m=(1.0, 2.0, 3.0), attitude_deg=(0.0, 0.0, 90.0),
+                  gimbal_deg=(30.0, 0.0), fire_share=0.25)
+    batch = m.OffloadBatch(robot=0, timestep=0, frames=(sim,))
+    assert batch.encode() == msgpack.packb([b"D3", 4, 1, [0, 0, [[b"j", 1.5, [1.0, 2.0, 3.0], [0.0, 0.0, 90.0],
+                                                                  [30.0, 0.0], 0.25]], 0, 0.0]], use_bin_type=True)
+    real = dataclasses.replace(sim, fire_share=None)       # uav-camera: nobody knows the fire's share
+    decoded = m.decode(m.OffloadBatch(robot=0, timestep=0, frames=(real,)).encode())
+    assert decoded.frames[0].fire_share is None and decoded.frames[0] == real

@@ -1,4 +1,4 @@
-"""The four commands (``d3arc``, ``flight-sim``, ``rc-station``, ``uav-agent``) spell the shared options
+"""The commands (``d3arc``, ``flight-sim``, ``rc-station``, ``uav-agent``, ``uav-camera``) spell the shared options
 the same way: ``--scenario FILE`` and ``--set``, ``--zenoh-port``, ``-v``/``-q``; a mission's files go to
 ``out/<mission>-<seed>/`` by default; the command lines ``d3arc run`` gives its roles are what the
 roles' own parsers take; the old spellings still work, hidden from ``--help``."""
@@ -18,6 +18,7 @@ from flight_sim.cli import build_parser as flight_sim_parser
 from launcher.cli import build_parser as d3arc_parser
 from launcher.roles import role_commands
 from rc_station.cli import build_parser as rc_station_parser
+from uav_agent.camera.cli import build_parser as uav_camera_parser
 from uav_agent.cli import build_parser as uav_agent_parser
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -28,6 +29,7 @@ COMMANDS = {
     "flight-sim": (flight_sim_parser, []),
     "rc-station": (rc_station_parser, []),
     "uav-agent": (uav_agent_parser, ["--id", "0"]),
+    "uav-camera": (uav_camera_parser, ["--id", "0", "--source", "0"]),
 }
 
 
