@@ -128,10 +128,12 @@ class Commander:
             if mode == F.OFFBOARD and not self.offboard_stream_ok():
                 v.statustext(CRITICAL, "Switching to Offboard is currently not available")
                 return TEMPORARILY_REJECTED
-            if mode == F.ORBIT and (self.landed or not self.armed):
-                v.statustext(CRITICAL, "Orbit: not available on the ground")
+            if mode in (F.ORBIT, F.FOLLOW) and (self.landed or not self.armed):
+                what = "Orbit" if mode == F.ORBIT else "Follow target"
+                v.statustext(CRITICAL, f"{what}: not available on the ground")
                 return TEMPORARILY_REJECTED
-            if mode in (F.RTL, F.MISSION, F.TAKEOFF, F.LAND, F.OFFBOARD, F.GUIDED, F.HOLD, F.ORBIT) and not self.gps_ok:
+            if mode in (F.RTL, F.MISSION, F.TAKEOFF, F.LAND, F.OFFBOARD, F.GUIDED, F.HOLD, F.ORBIT,
+                        F.FOLLOW) and not self.gps_ok:
                 v.statustext(CRITICAL, "No valid position estimate")
                 return TEMPORARILY_REJECTED
             if mode == F.MISSION:

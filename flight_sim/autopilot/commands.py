@@ -21,6 +21,7 @@ from . import navigator as N
 from .commander import (ACCEPTED, CRITICAL, DENIED, ERROR, FAILED, INFO, TEMPORARILY_REJECTED, UNSUPPORTED,
                         WARNING)
 from .gimbal_protocol import is_our_gimbal
+from .roi import apply_roi
 from .streams import MAX_STREAM_HZ, ON_REQUEST_ONLY
 
 NAN = math.nan
@@ -28,7 +29,8 @@ FORCE_MAGIC = 21196     # COMPONENT_ARM_DISARM param2: arm or disarm whatever th
 
 
 MOUNT_COMMANDS = frozenset((mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
-                            mavlink.MAV_CMD_DO_MOUNT_CONTROL, mavlink.MAV_CMD_DO_MOUNT_CONFIGURE))
+                            mavlink.MAV_CMD_DO_MOUNT_CONTROL, mavlink.MAV_CMD_DO_MOUNT_CONFIGURE,
+                            *N.ROI_COMMANDS))
 
 
 def _finite(*vals) -> bool:
@@ -72,6 +74,10 @@ class Commands:
             mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: self._gimbal_configure,
             mavlink.MAV_CMD_DO_MOUNT_CONTROL: self._mount_control,
             mavlink.MAV_CMD_DO_MOUNT_CONFIGURE: self._mount_configure,
+            mavlink.MAV_CMD_DO_SET_ROI_LOCATION: self._roi,
+            mavlink.MAV_CMD_DO_SET_ROI_WPNEXT_OFFSET: self._roi,
+            mavlink.MAV_CMD_DO_SET_ROI_NONE: self._roi,
+            mavlink.MAV_CMD_DO_SET_ROI: self._roi,
             mavlink.MAV_CMD_INJECT_FAILURE: self._inject_failure,
             mavlink.MAV_CMD_PREFLIGHT_CALIBRATION: self._calibration,
             mavlink.MAV_CMD_DO_START_MAG_CAL: self._calibration,
@@ -445,3 +451,6 @@ class Commands:
 
     def _mount_configure(self, m, p, frame):
         return ACCEPTED
+
+    def _roi(self, m, p, frame):
+        return apply_roi(self.v, m.command, p, frame)

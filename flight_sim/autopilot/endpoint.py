@@ -13,6 +13,7 @@ simulated second. Link-side timeouts (mission transfer retries) run on the wall 
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import struct
 import threading
@@ -25,6 +26,7 @@ from .commander import WARNING
 from .commands import Commands
 from .gimbal_protocol import GimbalProtocol
 from .links import Tlog, UdpLink
+from .log_protocol import LogProtocol
 from .mission_protocol import MissionProtocol
 from .offboard import Offboard
 from .packing import FastPacking
@@ -97,12 +99,13 @@ class MavlinkEndpoint:
         self.commands = Commands(self)
         self.offboard = Offboard(self)
         self.gimbal_protocol = GimbalProtocol(self)
+        self.log_protocol = LogProtocol(self)
         self._handlers = {
             "HEARTBEAT": self._on_heartbeat, "PING": self._on_ping, "TIMESYNC": self._on_timesync,
             "REQUEST_DATA_STREAM": self._on_request_data_stream, "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }
         for protocol in (self.commands, self.offboard, self.param_protocol, self.mission_protocol,
-                         self.gimbal_protocol):
+                         self.gimbal_protocol, self.log_protocol, vehicle.follow):
             self._handlers.update(protocol.handlers())
         self.rx_messages = 0
         self.rx_errors = 0
@@ -142,6 +145,16 @@ class MavlinkEndpoint:
             self._holding = False
             for link in self.links:
                 link.flush()
+
+    @contextlib.contextmanager
+    def on_link(self, link: int | None):
+        """Send what is packed inside the block on ``link`` only (None: every link): a reply to the
+        link its request came in on, as PX4 answers on the MAVLink instance that asked."""
+        self._sending.targets = None if link is None else [link]
+        try:
+            yield
+        finally:
+            self._sending.targets = None
 
     def unix_usec(self) -> int:
         return int((self.epoch_unix + self.v.t) * 1e6)
@@ -201,6 +214,7 @@ class MavlinkEndpoint:
         self.rx_link = None
         self.mission_protocol.check_upload_timeout()
         self.param_protocol.send_queued()
+        self.log_protocol.send_queued()
 
     def _count_applied(self, m) -> None:
         """Unwrap the 8-bit MAVLink sequence of each companion source on the API link, so a lockstep

@@ -17,6 +17,7 @@ from . import params as P
 # Internal modes. HOLD-like manual modes exist so a client can select them; without an RC they hold.
 HOLD, TAKEOFF, LAND, RTL, OFFBOARD, MISSION, GUIDED = "HOLD", "TAKEOFF", "LAND", "RTL", "OFFBOARD", "MISSION", "GUIDED"
 ORBIT = "ORBIT"     # PX4's orbit (MAV_CMD_DO_ORBIT): main mode POSCTL, sub mode ORBIT
+FOLLOW = "FOLLOW_TARGET"    # PX4's follow-me (FOLLOW_TARGET messages): main mode AUTO, sub mode FOLLOW_TARGET
 MANUAL_LIKE = ("MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "STABILIZE", "ALT_HOLD", "POSHOLD", "BRAKE")
 
 class CAP:
@@ -110,8 +111,8 @@ PX4 = Flavour(
     name="px4", autopilot=mavlink.MAV_AUTOPILOT_PX4,
     modes={"MANUAL": _px4(1), "ALTCTL": _px4(2), "POSCTL": _px4(3), HOLD: _px4(4, 3), TAKEOFF: _px4(4, 2),
            MISSION: _px4(4, 4), RTL: _px4(4, 5), LAND: _px4(4, 6), OFFBOARD: _px4(6), "STABILIZED": _px4(7),
-           ORBIT: _px4(3, 1)},
-    auto_modes=frozenset({HOLD, TAKEOFF, MISSION, RTL, LAND, ORBIT}),
+           ORBIT: _px4(3, 1), FOLLOW: _px4(4, 8)},
+    auto_modes=frozenset({HOLD, TAKEOFF, MISSION, RTL, LAND, ORBIT, FOLLOW}),
     param_defs=P.px4_params, encode_param=P.encode_px4, decode_param=P.decode_px4,
     # pymavlink's MAV_PROTOCOL_CAPABILITY bits, as PX4 sets them less FTP (MAVFTP is NAKed here).
     capabilities=(CAP.MISSION_FLOAT | CAP.PARAM_FLOAT | CAP.MISSION_INT | CAP.COMMAND_INT | CAP.PARAM_ENCODE_BYTEWISE

@@ -41,12 +41,25 @@ class Gimbal:
         # Manager: who controls it (0 = nobody, anyone may command)
         self.primary = (0, 0)
         self.secondary = (0, 0)
+        # The region of interest (DO_SET_ROI_LOCATION, DO_SET_ROI): a world ENU point the gimbal keeps
+        # pointing at as the vehicle flies, until ROI_NONE or another angle or rate command; with
+        # roi_next the vehicle puts its navigator's target there every tick (ROI_WPNEXT), plus the
+        # pitch/yaw offsets (deg) of DO_SET_ROI_WPNEXT_OFFSET.
+        self.roi: tuple[float, float, float] | None = None
+        self.roi_next = False
+        self.roi_offsets = (0.0, 0.0)
 
     # -- commands --------------------------------------------------------------------------------
     def command_angles(self, pitch: float, yaw: float, lock: bool) -> bool:
-        """Angles in degrees; NaN leaves that axis as it is. False for an unusable value (Inf)."""
+        """Angles in degrees; NaN leaves that axis as it is. False for an unusable value (Inf).
+        The latest input wins, as in PX4's gimbal: an angle command ends a region of interest."""
         if math.isinf(pitch) or math.isinf(yaw):
             return False
+        self.clear_roi()
+        self._set_angles(pitch, yaw, lock)
+        return True
+
+    def _set_angles(self, pitch: float, yaw: float, lock: bool) -> None:
         if pitch == pitch:
             self._pitch_target = max(self.PITCH_MIN, min(self.PITCH_MAX, pitch))
             self._pitch_rate = 0.0
@@ -54,12 +67,12 @@ class Gimbal:
             self.yaw_lock = lock
             self._yaw_target = wrap_deg(yaw)
             self._yaw_rate = 0.0
-        return True
 
     def command_rates(self, pitch_rate: float, yaw_rate: float) -> bool:
         """Rates in deg/s; NaN leaves the axis alone."""
         if math.isinf(pitch_rate) or math.isinf(yaw_rate):
             return False
+        self.clear_roi()
         if pitch_rate == pitch_rate:
             self._pitch_target = None
             self._pitch_rate = max(-self.pitch_rate_max, min(self.pitch_rate_max, pitch_rate))
@@ -67,6 +80,31 @@ class Gimbal:
             self._yaw_target = None
             self._yaw_rate = max(-self.yaw_rate_max, min(self.yaw_rate_max, yaw_rate))
         return True
+
+    # -- region of interest ------------------------------------------------------------------------
+    def set_roi(self, point: tuple[float, float, float] | None, next_waypoint: bool = False,
+                offsets: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Point at ``point`` (world ENU) from now on, or at the navigator's target with ``next_waypoint``."""
+        self.roi, self.roi_next, self.roi_offsets = point, next_waypoint, offsets
+
+    def clear_roi(self) -> None:
+        self.roi, self.roi_next, self.roi_offsets = None, False, (0.0, 0.0)
+
+    def neutral(self) -> None:
+        """ROI_NONE: PX4's gimbal goes back to its neutral attitude (horizon, straight ahead)."""
+        self.clear_roi()
+        self._set_angles(0.0, 0.0, False)
+
+    def aim_at(self, here: tuple[float, float, float], there: tuple[float, float, float],
+               offsets: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Set the angles that look from ``here`` at ``there`` (world ENU): the pitch down to it and an
+        earth-frame yaw (its bearing), as PX4's gimbal computes them for a location. Within 0.5 m
+        horizontally it looks straight down and keeps its yaw."""
+        dx, dy, dz = there[0] - here[0], there[1] - here[1], there[2] - here[2]
+        dist = math.hypot(dx, dy)
+        pitch = math.degrees(math.atan2(dz, dist)) if dist > 0.5 else self.PITCH_MIN
+        yaw = math.degrees(math.atan2(dx, dy)) + offsets[1] if dist > 0.5 else math.nan
+        self._set_angles(pitch + offsets[0], yaw, True)
 
     def allowed(self, sysid: int, compid: int) -> bool:
         if self.primary == (0, 0):
@@ -94,7 +132,10 @@ class Gimbal:
         return True
 
     # -- dynamics --------------------------------------------------------------------------------
-    def step(self, dt: float, vehicle_yaw_deg: float) -> None:
+    def step(self, dt: float, vehicle_yaw_deg: float, position: tuple[float, float, float] | None = None) -> None:
+        """Slew towards the targets; with a region of interest and the vehicle's ``position``, aim first."""
+        if self.roi is not None and position is not None:
+            self.aim_at(position, self.roi, self.roi_offsets)
         old_p, old_y = self.pitch, self.yaw_rel
         if self._pitch_target is not None:
             err = self._pitch_target - self.pitch

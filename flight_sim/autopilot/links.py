@@ -121,6 +121,13 @@ class Tlog:
         if self.f is not None:
             self.f.flush()
 
+    def erase(self) -> None:
+        """Empty the log (LOG_ERASE); what is written next starts it again."""
+        if self.f is not None:
+            self.f.flush()
+            self.f.seek(0)
+            self.f.truncate()
+
     def close(self) -> None:
         if self.f is not None:
             self.f.close()

@@ -17,6 +17,7 @@ from ..control import Setpoint
 from . import flavour as F
 from . import frames
 from .mission import MISSION
+from .roi import apply_roi, item_params
 
 NAN = math.nan
 # ArduCopter's GUIDED faces the target only while it is this far off (horizontally), then keeps its heading.
@@ -28,6 +29,9 @@ NAV_LOITER_TIME, NAV_RTL = mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_
 NAV_LAND, NAV_TAKEOFF, NAV_DELAY = mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_DELAY
 DO_CHANGE_SPEED, DO_SET_ROI = mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_DO_SET_ROI
 DO_MOUNT_CONTROL, DO_GIMBAL_PITCHYAW = mavlink.MAV_CMD_DO_MOUNT_CONTROL, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+# The region-of-interest commands, as mission items too (roi.py).
+ROI_COMMANDS = (mavlink.MAV_CMD_DO_SET_ROI_LOCATION, mavlink.MAV_CMD_DO_SET_ROI_NONE, DO_SET_ROI,
+                mavlink.MAV_CMD_DO_SET_ROI_WPNEXT_OFFSET)
 NAV_LAST = mavlink.MAV_CMD_NAV_LAST   # ids up to it are navigation commands, the rest DO / CONDITION ones
 # The orbit: PX4's radius range (FlightTaskOrbit's minimum, MC_ORBIT_RAD_MAX) and the radius and speed
 # it starts with when entered without a DO_ORBIT; then this simulator's own choices, not PX4's values:
@@ -136,6 +140,10 @@ class Navigator:
                 self.set_orbit(ORBIT_RADIUS_MIN_M, ORBIT_DEFAULT_SPEED, ORBIT_YAW_TO_CENTER,
                                (s.x, s.y + ORBIT_RADIUS_MIN_M), s.z)
             self._orbit_heading = s.yaw
+        elif mode == F.FOLLOW:
+            v.follow.enter()
+            self.hold_here()
+            self.phase = "follow"
         elif mode in (F.OFFBOARD, F.GUIDED):
             o = self.offboard
             # ArduCopter's GUIDED starts from the stopping point: a target of an earlier flight is gone.
@@ -188,6 +196,8 @@ class Navigator:
             self._mission(t)
         elif mode == F.ORBIT:
             self._orbit()
+        elif mode == F.FOLLOW:
+            self._follow(dt)
         elif mode == "POSCTL" and v.flavour.name == "px4":
             self._position_sticks(t)
         elif mode in (F.OFFBOARD, F.GUIDED):
@@ -309,6 +319,24 @@ class Navigator:
             yaw = NAN
         _, _, z = v.fence_clamp(cx, cy, self.orbit_z)
         self.sp = Setpoint(vn=vn, ve=ve, d=-z, yaw=yaw)
+
+    def _follow(self, dt: float) -> None:
+        """AUTO_FOLLOW_TARGET (follow.py); without a target, hold where the target was lost."""
+        sp = self.v.follow.update(dt)
+        if sp is not None:
+            self.sp = sp
+            self.phase = "follow"
+        elif self.phase != "follow_hold":
+            self.phase = "follow_hold"
+            self.hold_here()
+
+    def target_point(self) -> tuple[float, float, float] | None:
+        """Where the vehicle is flying to now (world ENU; PX4's current position setpoint), for the
+        gimbal's ROI_WPNEXT; None while the setpoint has no horizontal position."""
+        sp = self.sp
+        if sp.n != sp.n or sp.e != sp.e:
+            return None
+        return sp.e, sp.n, -sp.d if sp.d == sp.d else self.v.body.state.z
 
     def _guided_takeoff_check(self) -> None:
         v = self.v
@@ -442,6 +470,10 @@ class Navigator:
             elif cmd == DO_CHANGE_SPEED:
                 if it["param2"] > 0:
                     self.speed = it["param2"]
+                self._completed(cmd)
+                return
+            elif cmd in ROI_COMMANDS:
+                apply_roi(v, cmd, item_params(it), it["frame"])
                 self._completed(cmd)
                 return
             elif cmd in (DO_GIMBAL_PITCHYAW, DO_MOUNT_CONTROL):

@@ -94,6 +94,14 @@ def px4_params(cfg) -> list[ParamDef]:
         ParamDef("GF_ACTION", INT32, 2, 0, 5),
         ParamDef("GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0),
         ParamDef("GF_MAX_VER_DIST", REAL32, 0.0, 0.0, 10000.0),
+        # Follow target (AUTO_FOLLOW_TARGET, follow.py): PX4's FlightTaskAutoFollowTarget's names,
+        # defaults and ranges; FLW_TGT_FA has no clamp here because PX4 wraps it (480 -> 120).
+        ParamDef("FLW_TGT_HT", REAL32, 8.0, 8.0, 160.0),
+        ParamDef("FLW_TGT_DST", REAL32, 8.0, 1.0, 500.0),
+        ParamDef("FLW_TGT_FA", REAL32, 180.0),
+        ParamDef("FLW_TGT_RS", REAL32, 0.1, 0.0, 1.0),
+        ParamDef("FLW_TGT_ALT_M", INT32, 0, 0, 2),
+        ParamDef("FLW_TGT_MAX_VEL", REAL32, 5.0, 0.0, 20.0),
         # Gimbal (mount) and sensing
         ParamDef("MNT_MODE_IN", INT32, 4, -1, 4),
         ParamDef("MNT_MODE_OUT", INT32, 2, 0, 2),

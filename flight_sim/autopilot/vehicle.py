@@ -21,6 +21,7 @@ from ..sensors.lidar import SCAN_BINS, sector_minima
 from . import flavour as F
 from .commander import INFO, Commander
 from .failures import Failures
+from .follow import FollowTarget
 from .gimbal import Gimbal
 from .mission import FENCE, MISSION, POSITION_COMMANDS, MissionStore, fence_shapes, shape_contains
 from .navigator import Navigator
@@ -66,6 +67,7 @@ class Vehicle:
         self._fence_cache: tuple = (None, ([], []))    # (the fence list parsed, its shapes)
         self.commander = Commander(self, wall_clock or time.monotonic)
         self.failures = Failures(self)
+        self.follow = FollowTarget(self, wall_clock or time.monotonic)
         self.navigator = Navigator(self)
         self.lidar = lidar
         n_lidar = lidar.count if lidar is not None else config.sensing.lidar_count
@@ -322,7 +324,10 @@ class Vehicle:
             c.update(sdt, self.t)
             self.navigator.update(sdt, c.mode, self.t)
             self.limits.xy_speed = self.navigator.cruise() if self.flavour.name == "px4" else self.limits.xy_speed
-            self.gimbal.step(sdt, math.degrees(s.yaw))
+            g = self.gimbal
+            if g.roi_next:
+                g.roi = self.navigator.target_point()
+            g.step(sdt, math.degrees(s.yaw), (s.x, s.y, s.z) if g.roi is not None else None)
             self.battery.step(sdt, self.body.motors.thrust, c.armed, self.battery_capacity_mah())
         if c.crashed or c.terminated:
             if not self.body.frozen:

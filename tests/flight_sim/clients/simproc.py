@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import os
 import signal
@@ -49,3 +50,14 @@ def stop_process(proc: subprocess.Popen, sig=None, grace: float = 5.0) -> None:
 def log_text(tmp_path) -> str:
     p = tmp_path / "flight-sim.log"
     return p.read_text(errors="replace") if p.exists() else ""
+
+
+def run_client(tmp_path, client, timeout: float, *args: str, **kw):
+    """Start flight-sim (``args``, ``kw`` as ``flight_sim``), run the coroutine ``client()`` against it
+    within ``timeout`` s and return its result; on a failure print the tail of flight-sim's log."""
+    with flight_sim(tmp_path, *args, **kw):
+        try:
+            return asyncio.run(asyncio.wait_for(client(), timeout))
+        except BaseException:
+            print(log_text(tmp_path)[-4000:])
+            raise
