@@ -87,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wall-limit", type=float, default=900.0)
     ap.add_argument("--no-prefork", dest="prefork", action="store_false",
                     help="start the RC and the agents as fresh interpreters (d3arc run --no-prefork)")
+    ap.add_argument("--stack", action="store_true",
+                    help="run the mission as a campaign worker's persistent stack does (launcher/stack.py): every "
+                         "role forked from one launcher that imported everything, after one unmeasured mission on it")
     args = ap.parse_args(argv)
 
     from launcher.mission import MissionRun
@@ -112,8 +115,19 @@ def main(argv: list[str] | None = None) -> int:
         weights = "untrained stub (no shipped weights)"
 
     progress = io.StringIO()
+    launcher = None
+    if args.stack:
+        from launcher.prefork import Launcher
+        from launcher.roles import role_environment
+        from launcher.stack import STACK_PRELOAD
+        from launcher.supervisor import supervised_environment
+
+        launcher = Launcher(sys.executable, supervised_environment(role_environment(env)), preload=STACK_PRELOAD)
+        # The stack's first mission pays for nothing the later ones do not, but the page cache is warm after it.
+        MissionRun(config, Path(tmp.name) / "first", wall_limit_s=args.wall_limit, env=env, stdout=progress,
+                   stderr=progress, launcher=launcher).run()
     run = MissionRun(config, out, wall_limit_s=args.wall_limit, env=env, stdout=progress, stderr=progress,
-                     prefork=args.prefork)
+                     prefork=args.prefork, launcher=launcher)
     cpu: dict[str, float] = {}
     done = threading.Event()
 
@@ -142,8 +156,11 @@ def main(argv: list[str] | None = None) -> int:
     joined = stamp(sim_log, "every participant joined")
     s = run.summary or {}
     dur = s.get("mission_duration_s") or 0.0
+    if launcher is not None:
+        launcher.close()
     print(f"mission: {args.robots} robots, time limit {args.time_limit:g} s, seed {args.seed}, strategy "
-          f"{config.mission.strategy}, weights {weights}; exit status {status}, end {s.get('end_reason')}")
+          f"{config.mission.strategy}, weights {weights}; exit status {status}, end {s.get('end_reason')}"
+          + (" (on a persistent stack)" if args.stack else ""))
     print(f"  wall, first start to last exit      {wall:7.1f} s")
     if joined:
         print(f"  start-up (until every role joined)  {joined - wall0:7.1f} s")

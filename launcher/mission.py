@@ -136,7 +136,14 @@ class MissionRun:
                 self.wall_s = time.monotonic() - wall0
                 for rec in follower.read():
                     progress.feed(rec)
-                sup.close()
+                # A second stop signal (Ctrl-C again, a campaign runner stopping what an earlier one
+                # left) must not cut the roles' stop short: they are in sessions of their own and would
+                # be orphaned, flight-sim waiting for ever for participants that never join.
+                held = _hold_stop_signals()
+                try:
+                    sup.close()
+                finally:
+                    _release_stop_signals(held)
                 if self._clock is not None:
                     self._clock.close()
                 if self._session is not None:
@@ -271,6 +278,18 @@ def say_why_robots_were_lost(summary: dict, agents: list[Role]) -> bool:
 
 def _interrupt(_signum, _frame) -> None:
     raise KeyboardInterrupt
+
+
+def _hold_stop_signals() -> dict:
+    """Ignore SIGINT and SIGTERM for a while (main thread only); returns what to put back."""
+    if not _main_thread():
+        return {}
+    return {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _release_stop_signals(held: dict) -> None:
+    for sig, handler in held.items():
+        signal.signal(sig, handler)
 
 
 def _main_thread() -> bool:

@@ -35,6 +35,8 @@ from pathlib import Path
 
 import setproctitle
 
+from launcher.supervisor import die_with_parent
+
 PRELOAD = ("numpy", "cv2", "torch", "detectors", "pymavlink.dialects.v20.common")
 READY_WALL_S = 60.0
 
@@ -75,6 +77,7 @@ def _say(fd: int, msg: dict) -> None:
 
 
 def _spawn(request: dict, out: int, stdin: int, children: set[int]) -> None:
+    launcher_pid = os.getpid()
     try:
         pid = os.fork()
     except OSError as exc:
@@ -83,7 +86,7 @@ def _spawn(request: dict, out: int, stdin: int, children: set[int]) -> None:
     if pid == 0:
         code = 1
         try:
-            code = _become_role(request, (out, stdin))
+            code = _become_role(request, (out, stdin), launcher_pid)
         except KeyboardInterrupt:
             raise         # the interpreter ends on it as python -m does (killed by SIGINT)
         except BaseException:
@@ -97,10 +100,15 @@ def _spawn(request: dict, out: int, stdin: int, children: set[int]) -> None:
     _say(out, {"pid": pid})
 
 
-def _become_role(request: dict, launcher_fds: tuple[int, ...]) -> int:
+def _become_role(request: dict, launcher_fds: tuple[int, ...], launcher_pid: int) -> int:
     import runpy
 
     os.setsid()
+    # A role stops as on Ctrl-C when its launcher ends (the launcher ends with whoever started it):
+    # nothing of a mission outlives its supervisor, even one killed with SIGKILL.
+    die_with_parent(signal.SIGINT)
+    if os.getppid() != launcher_pid:          # it ended before the line above took effect
+        return 130
     # What ps, top and pgrep -f show: the command a fresh interpreter of the role would have had.
     setproctitle.setproctitle(" ".join([sys.executable, "-m", *request["argv"]]))
     log = os.open(request["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
@@ -152,6 +160,11 @@ def _reap(out: int, children: set[int]) -> None:
             _say(out, {"exit": pid, "returncode": os.waitstatus_to_exitcode(status)})
 
 
+def _launcher_lifeline() -> None:
+    # The launcher ends (and with it every role it forked) when the thread that started it does.
+    die_with_parent(signal.SIGTERM)
+
+
 # ------------------------------------------------------------------------------------------ d3arc's side
 class ForkedProcess:
     """A role forked by the launcher, with the part of ``subprocess.Popen`` the supervisor uses (it
@@ -183,7 +196,7 @@ class Launcher:
         self.python = python
         self.preload = tuple(preload or PRELOAD)
         argv = [python, "-m", "launcher.prefork", *(["--preload", ",".join(preload)] if preload else [])]
-        self._proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        self._proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, preexec_fn=_launcher_lifeline,
                                       env=env, start_new_session=True, cwd=Path(__file__).resolve().parents[1])
         self._lock = threading.Condition()
         self._ready = False

@@ -37,6 +37,21 @@ class Role:
     reported_dead: bool = False
 
 
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(sig: int = signal.SIGINT) -> None:
+    """Have the kernel send ``sig`` to this process when the thread that started it ends (Linux:
+    prctl PR_SET_PDEATHSIG), so that nothing outlives its supervisor, even one killed with SIGKILL.
+    Called in a child before it runs (``preexec_fn``) or first thing in a forked one."""
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, int(sig))
+    except OSError:
+        pass
+
+
 def _tail(path: Path, lines: int = 8) -> str:
     try:
         return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
@@ -100,8 +115,10 @@ class Supervisor:
                 self.launcher = None
         if role.process is None:
             with open(role.log_path, "wb") as log:
+                # A role whose supervisor is killed stops as on Ctrl-C instead of running on, orphaned.
                 role.process = subprocess.Popen(role.argv, stdout=log, stderr=subprocess.STDOUT,
-                                                stdin=subprocess.DEVNULL, env=self.env, start_new_session=True)
+                                                stdin=subprocess.DEVNULL, env=self.env, start_new_session=True,
+                                                preexec_fn=die_with_parent)
         self.roles.append(role)
         return role
 

@@ -33,8 +33,9 @@ from .store import CampaignError, CampaignStore
 ALLOWED_WORKER_DEATHS = 2
 # Wall seconds the runner waits for a worker that can run a mission to join the scheduler.
 WORKER_WAIT_S = 120.0
-# Wall seconds a mission left running by an earlier runner gets to stop after SIGINT.
-ORPHAN_STOP_S = 20.0
+# Wall seconds a mission left running by an earlier runner gets to stop after SIGINT (the RC's
+# summary grace and the roles' stop, launcher.mission) before it is killed.
+ORPHAN_STOP_S = 45.0
 
 
 @dataclass

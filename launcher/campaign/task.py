@@ -7,7 +7,6 @@ becomes a record, and the runner decides what to keep."""
 
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import signal
@@ -18,25 +17,18 @@ import threading
 import time
 from pathlib import Path
 
+from launcher.supervisor import die_with_parent
+
 from .store import METRICS, robot_metrics
 
 # Lines of the mission's console (d3arc run's stdout and stderr) kept in a failed mission's record:
 # d3arc run ends by naming the role that failed, with the tail of that role's log.
 TAIL_LINES = 25
-PR_SET_PDEATHSIG = 1
 # d3arc run's status after SIGINT: the mission was stopped, not failed, and runs again next time.
 INTERRUPTED = 130
 # Marks a folder whose d3arc run is alive: {"host", "pid"}; a runner started again waits for it.
 RUNNING = ".running"
 
-
-def _die_with_parent() -> None:
-    # A worker that is killed (a lost node, the runner's Ctrl-C closing the cluster) takes its
-    # mission with it: d3arc run gets SIGINT and stops every role it started.
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGINT)
-    except OSError:
-        pass
 
 
 def _tail(path: Path, lines: int = TAIL_LINES) -> str:
@@ -67,7 +59,7 @@ def _worker_stack(python: str):
     if _stack is None or not _stack.alive or _stack.python != python:
         if _stack is not None:
             _stack.close()
-        _stack = Stack(python, env={**os.environ, "PYTHONUNBUFFERED": "1"}, die_with=_die_with_parent)
+        _stack = Stack(python, env={**os.environ, "PYTHONUNBUFFERED": "1"}, die_with=die_with_parent)
     return _stack
 
 
@@ -112,7 +104,7 @@ def _alone(record: dict, out: Path, argv: list[str]) -> tuple[int | None, dict]:
         with open(out / "run.log", "wb") as log:
             # Its own session: the terminal's Ctrl-C goes to the runner, which stops the missions.
             proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                    preexec_fn=_die_with_parent, start_new_session=True,
+                                    preexec_fn=die_with_parent, start_new_session=True,
                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
             running.write_text(json.dumps({"host": record["host"], "pid": proc.pid}), encoding="utf-8")
             return proc.wait(), {}
