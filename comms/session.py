@@ -65,6 +65,9 @@ class SessionSpec:
         # Gossip would make clients and peers try every address a router advertises; with explicit
         # endpoints it has nothing to add and could reach beyond loopback.
         conf.insert_json5("scouting/gossip/enabled", "false")
+        # With neither, there is nothing to scout for: without this a router's open waits zenoh's
+        # default 500 ms before it returns (every mission's start-up waited for it).
+        conf.insert_json5("scouting/delay", "0")
         conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         for path, value in self.extra.items():

@@ -7,8 +7,8 @@
 A library: it imports no role package (flight_sim, uav_agent, rc_station). See README.md here.
 """
 
-from .detector import KINDS, WEIGHTS_DIR, Detector, load, preprocess, stable_confidence_score, weights_path
+from .detector import KINDS, WEIGHTS_DIR, Detector, load, preload, preprocess, stable_confidence_score, weights_path
 from .model import FireNet, ModelSpec
 
-__all__ = ["KINDS", "WEIGHTS_DIR", "Detector", "FireNet", "ModelSpec", "load", "preprocess",
+__all__ = ["KINDS", "WEIGHTS_DIR", "Detector", "FireNet", "ModelSpec", "load", "preload", "preprocess",
            "stable_confidence_score", "weights_path"]

@@ -115,10 +115,26 @@ def weights_path(kind: str, weights_dir: str | Path | None = None) -> Path:
     return Path(weights_dir or WEIGHTS_DIR) / f"{kind}.pt"
 
 
+# Detectors loaded ahead by a process that forks roles (launcher/stack.py): each forked role's first
+# load() of that file takes one, so the role does not pay for it; a later load() reads the file again,
+# so no two users in one process ever share a model.
+_preloaded: dict[tuple[str, str], Detector] = {}
+
+
+def preload(kinds=KINDS, weights_dir: str | Path | None = None) -> None:
+    """Load ``kinds`` now for the first ``load()`` of each in this process or its forked children."""
+    for kind in kinds:
+        if weights_path(kind, weights_dir).is_file():
+            _preloaded[(kind, str(weights_path(kind, weights_dir)))] = load(kind, weights_dir)
+
+
 def load(kind: str = "full", weights_dir: str | Path | None = None) -> Detector:
     """The trained detector ``kind`` ("full" or "quantized") from ``weights_dir`` (default: the weights
     shipped in the package). Reads local files only."""
     path = weights_path(kind, weights_dir)
+    ready = _preloaded.pop((kind, str(path)), None)
+    if ready is not None:
+        return ready
     if not path.is_file():
         raise FileNotFoundError(f"no {kind} weights at {path}: train them with `d3arc detector train`")
     with warnings.catch_warnings():

@@ -42,12 +42,15 @@ READY_WALL_S = 60.0
 
 
 # ------------------------------------------------------------------------------------------ the launcher
-def _serve(preload: tuple[str, ...] = PRELOAD) -> int:
+def _serve(preload: tuple[str, ...] = PRELOAD, warm: bool = False) -> int:
     # Set once here, before any fork or change to the environment: it claims the room its children
     # need for their own titles.
     setproctitle.setproctitle(f"{sys.executable} -m launcher.prefork (role launcher)")
     for module in preload:
         __import__(module)
+    if warm:
+        from launcher.stack import warm_up
+        warm_up()
     # The roles' Ctrl-C comes from d3arc run (they are in their own sessions); the launcher ends
     # when its stdin closes.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -192,10 +195,11 @@ class Launcher:
     ``preload``: the modules it imports before forking (default ``PRELOAD``)."""
 
     def __init__(self, python: str = sys.executable, env: dict[str, str] | None = None,
-                 preload: tuple[str, ...] | None = None):
+                 preload: tuple[str, ...] | None = None, warm: bool = False):
         self.python = python
         self.preload = tuple(preload or PRELOAD)
-        argv = [python, "-m", "launcher.prefork", *(["--preload", ",".join(preload)] if preload else [])]
+        argv = [python, "-m", "launcher.prefork", *(["--preload", ",".join(preload)] if preload else []),
+                *(["--warm"] if warm else [])]
         self._proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, preexec_fn=_launcher_lifeline,
                                       env=env, start_new_session=True, cwd=Path(__file__).resolve().parents[1])
         self._lock = threading.Condition()
@@ -294,6 +298,8 @@ class Launcher:
 
 if __name__ == "__main__":
     from d3arc.process_exit import exit_process
-    if sys.argv[1:2] == ["--preload"]:
-        exit_process(_serve(tuple(m for m in sys.argv[2].split(",") if m)))
-    exit_process(_serve())
+    argv = sys.argv[1:]
+    modules = PRELOAD
+    if argv[:1] == ["--preload"]:
+        modules, argv = tuple(m for m in argv[1].split(",") if m), argv[2:]
+    exit_process(_serve(modules, warm=argv[:1] == ["--warm"]))

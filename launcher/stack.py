@@ -2,8 +2,9 @@
 runs it, keeping what is costly to start between them.
 
 What it keeps is a role launcher (``launcher.prefork``) that has imported everything every role of a
-mission imports: torch, the detectors, cv2, pymavlink, JSBSim, Zenoh, MAVSDK, flight-sim, the agent and
-the RC. Each mission's flight-sim, RC and agents are forked from it, so no mission pays for an
+mission imports (torch, the detectors, cv2, pymavlink, JSBSim, Zenoh, MAVSDK, flight-sim, the agent and
+the RC), loaded the CNNs and numba's kernels and built the default world's terrain and forest
+(``warm_up``). Each mission's flight-sim, RC and agents are forked from it, so no mission pays for an
 interpreter's start-up or an import again; each still builds its own world, opens its own Zenoh router
 on fresh ports and connects its own MAVLink. A mission on a stack is therefore the same processes with
 the same inputs as under ``d3arc run``: it writes the same mission.jsonl, byte for byte, and nothing
@@ -39,6 +40,33 @@ from launcher.prefork import PRELOAD
 # which tests/launcher/test_stack.py checks.
 STACK_PRELOAD = (*PRELOAD, "jsbsim", "zenoh", "mavsdk", "flight_sim.app", "flight_sim.mission_host",
                  "uav_agent.cli", "uav_agent.agent", "rc_station.cli", "rc_station.station")
+
+
+def warm_up() -> None:
+    """What the stack's launcher does after its imports, for every role it forks to inherit: the CNNs
+    loaded (``detectors.preload``), numba's kernels loaded, and the default scenario's terrain and
+    forest built (flight-sim, the RC and the agents each build the world; its static part is cached
+    per world seed)."""
+    import cv2
+
+    import detectors
+    from d3arc.config import load
+    from flight_sim.world import World
+
+    from flight_sim.sim import load_kernels
+
+    detectors.preload()
+    load_kernels()         # numba's compiled ray and control loops, loaded from its cache
+    # OpenCV's thread pool does not survive a fork: the world is built on this thread alone, so that
+    # no pool exists yet and each role starts its own on first use (the result is the same).
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        World.from_config(load(None, []))
+    finally:
+        cv2.setNumThreads(threads)
+
+
 # Wall seconds the stack gets to come up (its launcher's imports) and, after a mission, to answer.
 READY_WALL_S = 120.0
 
@@ -53,7 +81,7 @@ def _serve() -> int:
 
     # The roles' environment is fixed for the stack's life, as the launcher's preloaded modules read it.
     env = supervised_environment(role_environment({}))
-    launcher = Launcher(sys.executable, env, preload=STACK_PRELOAD)
+    launcher = Launcher(sys.executable, env, preload=STACK_PRELOAD, warm=True)
     out = sys.stdout
     sys.stdout = sys.stderr           # nothing but the protocol on the protocol's pipe
     _say(out, {"ready": True, "pid": os.getpid()})
@@ -64,7 +92,7 @@ def _serve() -> int:
                 continue
             request = json.loads(line)
             if not launcher.alive:
-                launcher = Launcher(sys.executable, env, preload=STACK_PRELOAD)
+                launcher = Launcher(sys.executable, env, preload=STACK_PRELOAD, warm=True)
             missions += 1
             folder = Path(request["out"])
             folder.mkdir(parents=True, exist_ok=True)

@@ -18,27 +18,31 @@ THREADS_AFTER = """
 import os, sys
 for m in sys.argv[1].split(","):
     __import__(m)
+if sys.argv[2] == "warm":
+    from launcher.stack import warm_up
+    warm_up()
 print(len(os.listdir("/proc/self/task")))
 """
 
 
-def _threads_after(modules) -> int:
-    out = subprocess.run([sys.executable, "-c", THREADS_AFTER, ",".join(modules)], env=ENV, cwd=ROOT, check=True,
-                         capture_output=True, text=True, timeout=120)
+def _threads_after(modules, warm: bool = False) -> int:
+    out = subprocess.run([sys.executable, "-c", THREADS_AFTER, ",".join(modules), "warm" if warm else "cold"],
+                         env=ENV, cwd=ROOT, check=True, capture_output=True, text=True, timeout=120)
     return int(out.stdout.split()[-1])
 
 
-def test_the_stacks_imports_start_no_thread_a_fork_would_lose():
-    # A fork copies only the calling thread: anything the extra imports started would be missing (or
-    # hold a lock for ever) in every role forked after them.
-    assert _threads_after(STACK_PRELOAD) == _threads_after(PRELOAD)
+def test_the_stacks_imports_and_warm_up_start_no_thread_a_fork_would_lose():
+    # A fork copies only the calling thread: anything the extra imports or the CNN loading started
+    # would be missing (or hold a lock for ever) in every role forked after them.
+    assert _threads_after(STACK_PRELOAD, warm=True) == _threads_after(STACK_PRELOAD) == _threads_after(PRELOAD)
 
 
-def test_a_role_forked_from_the_stacks_launcher_computes_what_a_fresh_interpreter_does(tmp_path):
+def test_a_role_forked_from_the_stacks_warm_launcher_computes_what_a_fresh_interpreter_does(tmp_path):
+    # Its CNNs were loaded by the launcher (detectors.preload) and reach the role through the fork.
     fresh, forked = tmp_path / "fresh.json", tmp_path / "forked.json"
     subprocess.run([sys.executable, "-m", "tests.launcher.cnn_probe", str(fresh)], env=ENV, check=True,
                    cwd=ROOT, timeout=120)
-    launcher = Launcher(sys.executable, ENV, preload=STACK_PRELOAD)
+    launcher = Launcher(sys.executable, ENV, preload=STACK_PRELOAD, warm=True)
     try:
         proc = launcher.spawn(["tests.launcher.cnn_probe", str(forked)], ENV, tmp_path / "probe.log", cwd=str(ROOT))
         assert proc.wait(timeout=120) == 0, (tmp_path / "probe.log").read_text()
