@@ -30,7 +30,6 @@ INTERRUPTED = 130
 RUNNING = ".running"
 
 
-
 def _tail(path: Path, lines: int = TAIL_LINES) -> str:
     try:
         return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
@@ -46,55 +45,60 @@ def _worker_name() -> str:
         return ""
 
 
-# This worker process's stack (one per Dask worker process: it runs one mission at a time).
-_stack = None
-_stack_lock = threading.Lock()
+# The worker's stacks: one per thread that runs missions (a worker started with --nthreads N runs N
+# missions at once, each on its own stack; Dask keeps those threads for the worker's life).
+_stacks: dict[int, object] = {}
+_stacks_lock = threading.Lock()
 
 
-def _worker_stack(python: str):
-    """The worker's persistent stack, started on its first mission (or again after one died)."""
-    global _stack
+def _thread_stack(python: str):
+    """This thread's persistent stack, started on its first mission (or again after one died)."""
     from launcher.stack import Stack
 
-    if _stack is None or not _stack.alive or _stack.python != python:
-        if _stack is not None:
-            _stack.close()
-        _stack = Stack(python, env={**os.environ, "PYTHONUNBUFFERED": "1"}, die_with=die_with_parent)
-    return _stack
+    me = threading.get_ident()
+    with _stacks_lock:
+        stack = _stacks.pop(me, None)
+    if stack is not None and (not stack.alive or stack.python != python):
+        stack.close()
+        stack = None
+    if stack is None:
+        stack = Stack(python, env={**os.environ, "PYTHONUNBUFFERED": "1"}, die_with=die_with_parent)
+    with _stacks_lock:
+        _stacks[me] = stack
+    return stack
 
 
 def close_stack() -> None:
-    """End this worker's stack, if it has one, and wait for it (a worker closing normally)."""
-    global _stack
-    with _stack_lock:
-        if _stack is not None:
-            _stack.close()
-            _stack = None
+    """End the worker's stacks and wait for them (a worker closing normally)."""
+    with _stacks_lock:
+        stacks = list(_stacks.values())
+        _stacks.clear()
+    for stack in stacks:
+        stack.close()
 
 
 def _on_stack(record: dict, out: Path, scenario: Path, *, python: str, flavour: str, wall_limit_s: float,
               models: str | None, verbose: bool) -> tuple[int | None, dict]:
-    """Run the mission on the worker's stack: (d3arc run's exit status or None if the stack died, the
-    record's stack fields)."""
+    """Run the mission on this thread's stack: (d3arc run's exit status or None if the stack died,
+    the record's stack fields)."""
     from launcher.stack import StackGone
 
-    global _stack
-    with _stack_lock:
-        try:
-            stack = _worker_stack(python)
-        except StackGone as exc:
-            return None, {"error": str(exc)}
-        (out / RUNNING).write_text(json.dumps({"host": record["host"], "pid": stack.pid}), encoding="utf-8")
-        try:
-            reply = stack.run(out / "scenario.toml", out, flavour=flavour, wall_limit_s=wall_limit_s, models=models,
-                              verbose=verbose)
-        except StackGone as exc:
-            stack.close()
-            _stack = None
-            return None, {"error": f"the worker's mission stack died: {exc}"}
-        finally:
-            (out / RUNNING).unlink(missing_ok=True)
-        return int(reply["status"]), {"stack": {"pid": stack.pid, "mission": int(reply.get("mission", 0))}}
+    try:
+        stack = _thread_stack(python)
+    except StackGone as exc:
+        return None, {"error": str(exc)}
+    (out / RUNNING).write_text(json.dumps({"host": record["host"], "pid": stack.pid}), encoding="utf-8")
+    try:
+        reply = stack.run(out / "scenario.toml", out, flavour=flavour, wall_limit_s=wall_limit_s, models=models,
+                          verbose=verbose)
+    except StackGone as exc:
+        with _stacks_lock:
+            _stacks.pop(threading.get_ident(), None)
+        stack.close()
+        return None, {"error": f"the worker's mission stack died: {exc}"}
+    finally:
+        (out / RUNNING).unlink(missing_ok=True)
+    return int(reply["status"]), {"stack": {"pid": stack.pid, "mission": int(reply.get("mission", 0))}}
 
 
 def _alone(record: dict, out: Path, argv: list[str]) -> tuple[int | None, dict]:

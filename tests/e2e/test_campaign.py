@@ -139,14 +139,18 @@ def test_a_campaign_on_a_scheduler_and_worker_started_apart(tmp_path, stub_env):
     sched = subprocess.Popen([str(bindir / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                               "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     worker = subprocess.Popen([str(bindir / "dask"), "worker", f"tcp://127.0.0.1:{port}", "--host", "127.0.0.1",
-                               "--nthreads", "1", "--resources", "CPU=2", "--no-dashboard"], env=env,
+                               "--nthreads", "2", "--resources", "CPU=4", "--no-dashboard"], env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         out = tmp_path / "c"
-        run = run_campaign(out, stub_env, "--missions", "1", *SMALL, "--address", f"tcp://127.0.0.1:{port}")
+        # One worker with two threads: two missions at once, each on a stack of its own.
+        run = run_campaign(out, stub_env, "--missions", "2", *SMALL, "--set", "mission.robots=1",
+                           "--address", f"tcp://127.0.0.1:{port}")
         assert run.returncode == 0, run.stdout + run.stderr
-        (rec,) = lines(out)
-        assert rec["status"] == "ok" and rec["worker"].startswith("tcp://127.0.0.1:"), rec
+        recs = lines(out)
+        assert len(recs) == 2 and all(r["status"] == "ok" and r["worker"].startswith("tcp://127.0.0.1:")
+                                      for r in recs), recs
+        assert len({r["worker"] for r in recs}) == 1 and len({r["stack"]["pid"] for r in recs}) == 2, recs
     finally:
         for p in (worker, sched):
             p.send_signal(signal.SIGINT)
