@@ -132,8 +132,12 @@ def _engine(options: Options, out: TextIO):
     if options.address:
         client = Client(options.address, timeout="30s")
         return client, None
-    # The scheduler reads this when it starts; a scheduler of one's own sets it in its own config.
-    dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_WORKER_DEATHS})
+    # The scheduler reads this when it starts; a scheduler of one's own sets it in its own config. The
+    # workers' statistical profiler (every 10 ms) and system monitor (every 0.5 s) cost about 0.5 s of
+    # CPU per 20 s mission that the mission's roles want: nobody reads them here.
+    dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_WORKER_DEATHS,
+                     "distributed.worker.profile.enabled": False,
+                     "distributed.admin.system-monitor.interval": "5s"})
     cluster = LocalCluster(n_workers=options.workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                            dashboard_address=None, resources={"CPU": options.cpus_per_mission},
                            memory_limit=0, silence_logs=logging.ERROR,
