@@ -523,3 +523,43 @@ class TransferRecord(Message):
     end_s: float
     delivered: bool
     reason: str = ""
+
+
+# ----------------------------------------------------------------------------------------- the frames query
+MAX_WINDOW_FRAMES = 1000
+
+
+@dataclass(frozen=True)
+class WindowQuery:
+    """The frames query's parameters (``d3arc/<mission>/uav/<i>/frames``; flight-sim and ``uav-camera``
+    answer it): ``n`` frames at ``fps`` from ``t0`` on the asker's clock. ``now`` is
+    the asker's clock when it asked (optional; flight-sim ignores it): on the wall clock every process
+    counts from its own start, and ``uav-camera`` aligns the asker's clock with its own by it."""
+    t0: float
+    n: int
+    fps: float
+    now: float | None = None
+
+    def parameters(self) -> str:
+        text = f"t0={self.t0:.6f};n={int(self.n)};fps={self.fps:g}"
+        return text if self.now is None else f"{text};now={self.now:.6f}"
+
+    @classmethod
+    def parse(cls, parameters: str) -> "WindowQuery":
+        """``t0=<s>;n=<frames>;fps=<Hz>[;now=<s>]``; ValueError naming what is wrong."""
+        vals = dict(part.split("=", 1) for part in parameters.split(";") if "=" in part)
+        vals = {k.strip(): v.strip() for k, v in vals.items()}
+        try:
+            q = cls(float(vals["t0"]), int(vals["n"]), float(vals["fps"]),
+                    float(vals["now"]) if "now" in vals else None)
+        except KeyError as e:
+            raise ValueError(f"missing parameter {e.args[0]!r}: expected t0=<s>;n=<frames>;fps=<Hz>") from None
+        except ValueError:
+            raise ValueError(f"bad window parameters {parameters!r}: expected t0=<s>;n=<frames>;fps=<Hz>") from None
+        if not all(math.isfinite(v) for v in (q.t0, q.fps, 0.0 if q.now is None else q.now)):
+            raise ValueError(f"window parameters {parameters!r} are not finite")
+        if not 1 <= q.n <= MAX_WINDOW_FRAMES:
+            raise ValueError(f"n = {q.n} frames is out of range 1..{MAX_WINDOW_FRAMES}")
+        if not 0 < q.fps <= 1000:
+            raise ValueError(f"fps = {q.fps} is out of range (0, 1000]")
+        return q

@@ -57,7 +57,7 @@ from dataclasses import dataclass
 from d3arc.channel import ChannelModel
 from comms.keys import RC, SIM, Keys, uav_index, uav_node
 from comms.link import LinkShaper
-from comms.messages import DROPS, Frame, MissionControl, OffloadBatch, TimeRequest, drop, guarded, of_mission
+from comms.messages import DROPS, Frame, MissionControl, OffloadBatch, TimeRequest, WindowQuery, drop, guarded, of_mission
 from comms.session import declare_presence, open_router, watch_presence
 from comms.time_master import TimeMaster
 
@@ -67,7 +67,6 @@ from .world.geometry import CameraPose
 
 log = logging.getLogger("flight_sim.mission")
 
-MAX_WINDOW_FRAMES = 1000
 POSE_HISTORY = 20_000            # grants of pose history kept per vehicle (about a minute at 0.1 s ticks)
 CAMERA_CLEARANCE_M = 0.25        # a camera on a landed vehicle still sits above the ground
 PREROLL_HEARTBEAT_S = 0.05       # wall seconds between the vehicles' heartbeats before the clock starts
@@ -92,25 +91,12 @@ def pose_of(vehicle, t: float) -> PoseSample:
 
 
 def parse_window(parameters: str) -> tuple[float, int, float]:
-    """``t0=<s>;n=<frames>;fps=<Hz>`` -> (t0, n, fps); ValueError naming what is wrong."""
-    vals = {}
-    for part in parameters.split(";"):
-        if "=" in part:
-            k, v = part.split("=", 1)
-            vals[k.strip()] = v.strip()
-    try:
-        t0, n, fps = float(vals["t0"]), int(vals["n"]), float(vals["fps"])
-    except KeyError as e:
-        raise ValueError(f"missing parameter {e.args[0]!r}: expected t0=<s>;n=<frames>;fps=<Hz>") from None
-    except ValueError:
-        raise ValueError(f"bad window parameters {parameters!r}: expected t0=<s>;n=<frames>;fps=<Hz>") from None
-    if not (math.isfinite(t0) and t0 >= 0):
-        raise ValueError(f"t0 = {t0} is not a mission time (>= 0 s)")
-    if not 1 <= n <= MAX_WINDOW_FRAMES:
-        raise ValueError(f"n = {n} frames is out of range 1..{MAX_WINDOW_FRAMES}")
-    if not (math.isfinite(fps) and 0 < fps <= 1000):
-        raise ValueError(f"fps = {fps} is out of range (0, 1000]")
-    return t0, n, fps
+    """The frames query's ``t0=<s>;n=<frames>;fps=<Hz>`` -> (t0, n, fps) in mission time; ValueError
+    naming what is wrong."""
+    q = WindowQuery.parse(parameters)
+    if q.t0 < 0:
+        raise ValueError(f"t0 = {q.t0} is not a mission time (>= 0 s)")
+    return q.t0, q.n, q.fps
 
 
 class MissionHost:

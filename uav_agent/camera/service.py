@@ -27,7 +27,7 @@ import time
 
 from comms.messages import Frame, OffloadBatch, drop
 
-from ..sensing import WindowQuery
+from comms.messages import WindowQuery
 from .capture import FrameBuffer
 from .telemetry import NoPose, PoseListener
 

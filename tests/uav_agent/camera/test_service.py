@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from uav_agent.camera.capture import FrameBuffer
 from uav_agent.camera.service import CameraService, WindowRefused
 from uav_agent.camera.telemetry import NoPose, PoseListener, gimbal_angles, parse_udp
-from uav_agent.sensing import WindowQuery
+from comms.messages import WindowQuery
 
 FPS = 10.0
 
