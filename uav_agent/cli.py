@@ -22,6 +22,7 @@ import sys
 
 from d3arc.cli_options import add_verbosity_options, add_zenoh_port_option, log_level
 from d3arc.config import ConfigError, add_scenario_options, load
+from d3arc.config.keys import KEY_FIELD, signing_keys
 from d3arc.decision.rfnn import NETWORKS_DIR, NetworkFileError
 from d3arc.geo import world_origin
 
@@ -77,6 +78,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"uav-agent: --id {args.id} is outside 0..{config.mission.robots - 1} (mission.robots)",
               file=sys.stderr)
         return exits.CONFIG_ERROR
+    try:
+        # Read before anything starts, so that a bad key file is a configuration error; never logged.
+        args.signing_key = _signing_key(config, _sysid(args))
+    except ConfigError as exc:
+        print(f"uav-agent: {exc}", file=sys.stderr)
+        return exits.CONFIG_ERROR
     # SIGTERM (the mission supervisor, Ctrl-C in a terminal) ends the agent through the same path.
     signal.signal(signal.SIGTERM, _interrupt)
     try:
@@ -84,6 +91,21 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         log.info("interrupted")
         return exits.OK
+
+
+def _sysid(args) -> int | None:
+    """The vehicle's system id: --sysid, else robot id + 1 on the default URL (None: found at connect)."""
+    return args.sysid if args.sysid is not None else (args.id + 1 if args.autopilot is None else None)
+
+
+def _signing_key(config, sysid: int | None) -> bytes | None:
+    """This vehicle's MAVLink signing key from the scenario's key file (None: signing off)."""
+    keys = signing_keys(config)
+    if keys is None:
+        return None
+    if sysid is None and not keys.single_key:   # which vehicle's? a single key needs no answer
+        raise ConfigError(keys.path, KEY_FIELD, "a key per vehicle needs the vehicle's system id (--sysid)")
+    return keys.for_sysid(sysid or 0)
 
 
 def _land_if_flying(vehicle, link) -> None:
@@ -123,10 +145,14 @@ def run(args, config) -> int:
     loading = loader.submit(onboard_detectors, config, args.id)
     loader.shutdown(wait=False)
     url = args.autopilot or default_url(args.id)
-    sysid = args.sysid if args.sysid is not None else (args.id + 1 if args.autopilot is None else None)
+    sysid = _sysid(args)
     runner = LinkRunner()
-    link = open_link(args.flavour, url, system_id=sysid,
-                     default_half_fov_deg=180.0 / config.sensing.lidar_count)
+    try:
+        link = open_link(args.flavour, url, system_id=sysid, signing_key=getattr(args, "signing_key", None),
+                         default_half_fov_deg=180.0 / config.sensing.lidar_count)
+    except AutopilotError as exc:   # signing asked for on a URL that cannot sign
+        log.error("%s", exc)
+        return exits.CONFIG_ERROR
     origin = world_origin(config.world)
     size = (config.world.size_x_m, config.world.size_y_m)
 

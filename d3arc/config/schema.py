@@ -232,6 +232,14 @@ class CampaignConfig:
 
 
 @dataclass(frozen=True)
+class SecurityConfig:
+    # Empty by default: no signing, so every mission's bytes stay what they were (d3arc/config/keys.py).
+    mavlink_key_file: str = param(
+        "", "File of MAVLink 2 signing keys (64 hex digits: one key, or one 'SYSID KEY' line per vehicle); "
+            "empty: MAVLink unsigned. Relative to the working directory")
+
+
+@dataclass(frozen=True)
 class Config:
     mission: MissionConfig = field(default_factory=MissionConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
@@ -244,6 +252,7 @@ class Config:
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
     campaign: CampaignConfig = field(default_factory=CampaignConfig)
+    security: SecurityConfig = field(default_factory=SecurityConfig)
 
 
 # Pairs (section, low field, high field) that must satisfy low <= high, and strict orderings.

@@ -21,6 +21,8 @@ import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from d3arc.config.keys import signing_keys
+
 from . import flavour as F
 from .commander import WARNING
 from .commands import Commands
@@ -31,6 +33,7 @@ from .mission_protocol import MissionProtocol
 from .offboard import Offboard
 from .packing import FastPacking
 from .param_protocol import ParamProtocol
+from .signing import advance_clock, sign_and_check
 from .streams import ARDUPILOT_RATES, DATA_STREAM_GROUPS, MAX_STREAM_HZ, PX4_RATES, Telemetry
 
 log = logging.getLogger("flight_sim")
@@ -60,7 +63,7 @@ class _Wire:
 
 class MavlinkEndpoint:
     def __init__(self, vehicle, links: list[UdpLink], tlog: Tlog | None = None, epoch_unix: float | None = None,
-                 uid_salt: int = 0):
+                 uid_salt: int = 0, signing_key: bytes | None = None):
         self.v = vehicle
         vehicle.endpoint = self
         self.links = links
@@ -74,6 +77,17 @@ class MavlinkEndpoint:
             p = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPID)
             p.robust_parsing = True
             self.parsers.append(p)
+        # MAVLink 2 signing (signing.py), with the key the scenario's key file gives this vehicle; no
+        # key file, the default, leaves every byte on the wire as it was.
+        if signing_key is None:
+            keys = signing_keys(vehicle.config)
+            signing_key = keys.for_sysid(self.sysid) if keys is not None else None
+        self.signing = signing_key is not None
+        if self.signing:
+            sign_and_check(self.mav, signing_key, sign_outgoing=True)
+            for p in self.parsers:
+                sign_and_check(p, signing_key, sign_outgoing=False)
+            log.info("vehicle %d: MAVLink 2 signing on; unsigned messages refused", self.sysid)
         self.uid = ((0xD3A2C << 20) ^ (uid_salt & 0xFFFFF)) << 8 | (self.sysid & 0xFF)
         # AUTOPILOT_VERSION's 18-byte hardware uid: the 64-bit uid (per vehicle and run) and the sysid.
         self.uid2 = self.uid.to_bytes(8, "big") + b"D3ARC-SIM" + bytes([self.sysid & 0xFF])
@@ -194,7 +208,10 @@ class MavlinkEndpoint:
     def poll(self, t: float) -> None:
         for index, (link, parser) in enumerate(zip(self.links, self.parsers)):
             self.rx_link = index
-            for data in link.recv():
+            datagrams = link.recv()
+            if self.signing and datagrams:
+                advance_clock(parser)
+            for data in datagrams:
                 try:
                     msgs = parser.parse_buffer(data)
                 except Exception:   # pymavlink raises on some malformed frames even in robust mode
@@ -212,6 +229,8 @@ class MavlinkEndpoint:
                     if link is self.links[0]:
                         self._count_applied(m)
         self.rx_link = None
+        if self.signing:
+            advance_clock(self.mav)
         self.mission_protocol.check_upload_timeout()
         self.param_protocol.send_queued()
         self.log_protocol.send_queued()

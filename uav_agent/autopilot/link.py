@@ -104,8 +104,12 @@ class AutopilotLink(abc.ABC):
     flavour: str = "abstract"
 
     def __init__(self, url: str, *, system_id: int | None = None, default_half_fov_deg: float = 30.0,
-                 connect_timeout_s: float = 30.0):
+                 connect_timeout_s: float = 30.0, signing_key: bytes | None = None):
         self.url = url
+        # MAVLink 2 signing of everything sent: done by the link's own transport, so udpin only.
+        if signing_key is not None and parse_udpin(url) is None:
+            raise AutopilotError(f"{url}: MAVLink signing needs a udpin:// URL (the link's own transport)")
+        self._signing_key = signing_key
         self.system_id = system_id
         self.connect_timeout_s = connect_timeout_s
         self._mavsdk: Mavsdk | None = None
@@ -139,7 +143,7 @@ class AutopilotLink(abc.ABC):
         udpin = parse_udpin(self.url)
         if udpin is not None:
             # Our own socket under MAVSDK, so that the packets it sends can be counted (lockstep gate).
-            self._transport = UdpRawTransport(self._mavsdk._mavsdk, *udpin)
+            self._transport = UdpRawTransport(self._mavsdk._mavsdk, *udpin, signing_key=self._signing_key)
             if self.system_id is not None:
                 # The system is known: its messages are taken in from the first datagram, so that the
                 # heartbeat by which MAVSDK finds it is also the one the wait below looks for, not the

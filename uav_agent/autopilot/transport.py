@@ -34,6 +34,7 @@ from __future__ import annotations
 import array
 import collections
 import fcntl
+import hashlib
 import logging
 import select
 import socket
@@ -42,6 +43,8 @@ import threading
 from typing import Callable, Iterable
 
 from pymavlink.dialects.v20 import common as mavlink_common
+
+from d3arc.config.keys import signing_time
 
 log = logging.getLogger("uav_agent.autopilot")
 
@@ -140,9 +143,31 @@ def _x25(buf, begin: int, end: int, extra: int) -> int:
     return mavlink_common.x25crc(bytes(buf[begin:end]) + bytes((extra,))).crc
 
 
+class Signer:
+    """MAVLink 2 signing of the frames one transport sends, MAVSDK's and the link's alike: one stream
+    (link id 0, the link's system and component), so its timestamps must only increase; each is the
+    wall clock's present or, for packets sent faster than 10 µs apart, one past the last."""
+
+    def __init__(self, key: bytes, link_id: int = 0):
+        self._key, self._link_id, self._last = bytes(key), link_id, 0
+
+    def __repr__(self) -> str:   # never the key
+        return "Signer()"
+
+    def sign(self, frame: bytearray, crc_at: int, extra: int) -> bytes:
+        """``frame`` (one unsigned MAVLink 2 frame) flagged signed, its checksum again, and signed."""
+        frame[2] |= 0x01   # MAVLINK_IFLAG_SIGNED: part of the header, so of the checksum
+        crc = _x25(frame, 1, crc_at, extra)
+        frame[crc_at], frame[crc_at + 1] = crc & 0xFF, crc >> 8
+        self._last = max(self._last + 1, signing_time())
+        head = bytes(frame[:crc_at + 2]) + bytes((self._link_id,)) + self._last.to_bytes(6, "little")
+        return head + hashlib.sha256(self._key + head).digest()[:6]
+
+
 class UdpRawTransport:
-    def __init__(self, mavsdk_raw, host: str, port: int):
+    def __init__(self, mavsdk_raw, host: str, port: int, signing_key: bytes | None = None):
         self._mavsdk = mavsdk_raw
+        self._signer = Signer(signing_key) if signing_key is not None else None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind((host, port))
@@ -227,7 +252,24 @@ class UdpRawTransport:
             self._next_seq += 1
             crc = _x25(out, start + 1, crc_at, extra)
             out[crc_at], out[crc_at + 1] = crc & 0xFF, crc >> 8
-        return bytes(out)
+        return bytes(out) if self._signer is None else self._sign(bytes(out))
+
+    def _sign(self, data: bytes) -> bytes:
+        """Every frame of ``data`` signed (after numbering: the signature covers the sequence number).
+        A frame that cannot be (MAVLink 1, a message without a known CRC_EXTRA) goes unsigned, and a
+        vehicle with signing on drops it."""
+        out = []
+        for start, end, _seq, _sysid, msgid in frames(data):
+            frame = bytearray(data[start:end])
+            crc_at = 10 + frame[1] if frame[0] == MAVLINK_V2_STX else -1
+            entry = mavlink_common.mavlink_map.get(msgid)
+            extra = entry.crc_extra if entry is not None else self._crc_extras.get(msgid)
+            if crc_at < 0 or frame[2] & 0x01 or extra is None or end > len(data):
+                log.debug("MAVLink message %d sent unsigned", msgid)
+                out.append(bytes(frame))
+                continue
+            out.append(self._signer.sign(frame, crc_at, extra))
+        return b"".join(out)
 
     def _crc_extra(self, msgid: int, buf: bytearray, start: int, crc_at: int) -> int | None:
         """The CRC_EXTRA of ``msgid``: from the common dialect, or, for a message it lacks (MAVSDK may
