@@ -11,8 +11,8 @@ Units and frames (flight_sim's conventions): positions ENU metres in the world f
 heading in degrees (0 = north, clockwise); gimbal tilt is degrees below the horizon (0..90);
 times are seconds on the mission clock (the simulation clock in SITL).
 
-``decode`` never raises on bad input: a malformed, unknown, wrong-version or NaN-carrying payload is
-dropped and counted. Every role rejects what it will not take through ``drop`` (``DROPS``): counted by
+``decode`` never raises on bad input: a malformed, unknown, wrong-version, NaN- or infinity-carrying
+payload is dropped and counted. Every role rejects what it will not take through ``drop`` (``DROPS``): counted by
 kind (the key it came on and what was wrong), logged once per kind and then at most one line per
 ``DROP_LOG_EVERY_S`` wall seconds per kind, saying how many were dropped since, so that a flood of
 hostile messages costs a handful of log lines. ``DROPPED`` keeps the counts by reason alone.
@@ -42,7 +42,7 @@ Vec3 = tuple[float, float, float]
 
 _lock = threading.Lock()
 DROPPED: Counter = Counter()
-"""Messages dropped since start, by reason (``malformed``, ``unknown-type``, ``wrong-version``, ``nan``,
+"""Messages dropped since start, by reason (``malformed``, ``unknown-type``, ``wrong-version``, ``nan``, ``non-finite``,
 ``unexpected-type``, ``wrong-mission``, ``handler-error``, ...). Tests reset it with ``DROPPED.clear()``;
 ``DROPS`` has the same drops by kind."""
 
@@ -176,6 +176,10 @@ class Record:
     """A dataclass that travels as a positional list of its fields (nested records included)."""
 
     _hints: ClassVar[dict[str, Any]]
+    # Fields (floats, tuples of them, nested records) that no sender ever means a NaN or an infinity in:
+    # positions, targets, times and confidences a receiver acts on. A message with one is dropped at decode
+    # (``non-finite``), before a NaN target reaches an autopilot or a NaN position the RC's planner.
+    FINITE: ClassVar[tuple[str, ...]] = ()
 
     @classmethod
     def _field_hints(cls) -> list[tuple[str, Any]]:
@@ -212,8 +216,8 @@ class Record:
 class Message(Record):
     TYPE: ClassVar[int]
     VERSION: ClassVar[int] = 1
-    # Fields a NaN in which no sender ever means (a message carrying one is dropped as ``nan``): times
-    # the lockstep orders by, where a NaN would compare false with everything.
+    # Fields that may be infinite but never NaN (a message carrying one is dropped as ``nan``): a time
+    # request's ``until_s`` is inf for "nothing before a message", and a NaN would compare false with everything.
     NOT_NAN: ClassVar[tuple[str, ...]] = ()
 
     def encode(self) -> bytes:
@@ -248,6 +252,7 @@ def decode_strict(payload: bytes) -> Message:
         raise DecodeError("wrong-version", f"{cls.__name__} v{version!r}, this build speaks v{cls.VERSION}")
     msg = cls._from_wire(values)
     _check_not_nan(msg)
+    _check_finite(msg, cls.__name__)
     return msg
 
 
@@ -264,6 +269,18 @@ def _check_not_nan(msg: "Message") -> None:
         v = getattr(msg, name)
         if any(isinstance(x, float) and math.isnan(x) for x in (v if isinstance(v, tuple) else (v,))):
             raise DecodeError("nan", f"{type(msg).__name__}.{name} is NaN")
+
+
+def _check_finite(rec: Record, where: str) -> None:
+    """Raise ``non-finite`` (a ValueError naming the field) if a ``FINITE`` field holds a NaN or an infinity."""
+    for name in rec.FINITE:
+        v = getattr(rec, name)
+        for i, x in (enumerate(v) if isinstance(v, tuple) else ((None, v),)):
+            at = f"{where}.{name}" if i is None else f"{where}.{name}[{i}]"
+            if isinstance(x, Record):
+                _check_finite(x, at)
+            elif isinstance(x, float) and not math.isfinite(x):
+                raise DecodeError("non-finite", f"{at} is {x}")
 
 
 def decode(payload: bytes, origin: str = "", expect: type | tuple[type, ...] | None = None) -> Message | None:
@@ -326,6 +343,8 @@ class MotionCommand(Message):
     robot state S_k,r that only the RC knows, as it knew them when it issued the command; None where a
     sender does not know them (the robot then uses its own last SCS and task time).
     """
+    FINITE = ("position_m", "yaw_deg", "gimbal_tilt_deg", "speed_factor", "issued_at_s", "eta_prev",
+              "timestep_prev_s")
     robot: int
     timestep: int
     position_m: Vec3
@@ -353,6 +372,11 @@ class ReadinessReport(Message):
     ``estimate`` is the robot RFNN's estimate of the reward of the action it executed, for the look-forward
     accuracy (evaluation only); None where no network decided (the heuristic strategies, take-off).
     """
+    # All but ``estimate``: the robot's own network output, evaluation only (logged as null if not finite),
+    # where refusing the report would stall the RC's timestep on a sender's numerical accident.
+    FINITE = ("position_m", "yaw_deg", "gimbal_tilt_deg", "cpu_freq_ratio", "distance_to_rc_m", "bandwidth_hz",
+              "rate_bps", "prev_scs", "prev_elapsed_s", "scs", "motion_s", "sensing_s", "computation_s",
+              "transmission_s", "ready_at_s", "fire_share_max")
     robot: int
     timestep: int
     position_m: Vec3
@@ -379,7 +403,7 @@ class ReadinessReport(Message):
 @message(3)
 class Cfa(Message):
     """Call-for-aid broadcast: the sender's position and body rotation at its best confidence."""
-    NOT_NAN = ("position_m", "confidence", "sent_at_s")
+    FINITE = ("position_m", "yaw_deg", "confidence", "sent_at_s")
     sender: int
     timestep: int
     position_m: Vec3
@@ -397,6 +421,7 @@ class Frame(Record):
     None where nobody knows it: a real camera (``uav-camera``). Made optional rather than appended so
     that simulated frames keep their bytes; a reader older than that refuses a real camera's frames.
     """
+    FINITE = ("sim_time_s", "position_m", "fire_share")   # not attitude, gimbal: a real telemetry's NaN is "unknown"
     jpeg: bytes
     sim_time_s: float
     position_m: Vec3
@@ -409,6 +434,7 @@ class Frame(Record):
 class OffloadBatch(Message):
     """Robot -> RC: one sensing window for remote detection. ``charged_bytes`` is what the channel
     model charges for it (33 x 519 KB by default; 0 charges the encoded size)."""
+    FINITE = ("frames", "sent_at_s")
     robot: int
     timestep: int
     frames: tuple[Frame, ...]
@@ -419,6 +445,7 @@ class OffloadBatch(Message):
 @message(5)
 class DetectionResult(Message):
     """The confidences of one window and its SCS; ``source`` is ``rc`` or ``onboard``."""
+    FINITE = ("confidences", "scs", "computed_at_s")
     robot: int
     timestep: int
     source: str
@@ -431,7 +458,7 @@ class DetectionResult(Message):
 @message(6)
 class MissionControl(Message):
     """Mission lifecycle: ``command`` is one of MISSION_COMMANDS."""
-    NOT_NAN = ("at_s",)
+    FINITE = ("at_s",)
     command: str
     mission: str
     reason: str = ""
@@ -446,6 +473,7 @@ class MissionControl(Message):
 @message(7)
 class LinkNotice(Message):
     """Radio -> sender: a transfer that could not be delivered (``reason``, e.g. ``no-path``)."""
+    FINITE = ("at_s",)
     seq: int
     dest: str
     topic: str
@@ -458,6 +486,7 @@ class RobotOut(Message):
     """Robot -> RC: this robot leaves the mission, and why (its agent's own words: a crash with what
     the autopilot said, a camera that stopped answering). Sent before its presence token goes, so
     that the RC's summary says why even when nobody watched the agent's process end."""
+    FINITE = ("at_s",)
     robot: int
     reason: str
     at_s: float
@@ -484,7 +513,7 @@ class TimeRequest(Message):
 class TimeGrant(Message):
     """Time master -> everyone: the mission clock is now ``t_s``. ``delivered`` counts, per node, the
     radio envelopes handed over so far, so a participant knows what it must have seen first."""
-    NOT_NAN = ("t_s",)
+    FINITE = ("t_s",)   # the master never grants inf (it waits instead): a forged one would end time
     epoch: int
     t_s: float
     delivered: dict[str, int]
@@ -497,7 +526,7 @@ class RadioEnvelope(Message):
 
     ``dest`` is a node id or ``*`` (CFA broadcast); ``seq`` numbers a sender's envelopes from 1;
     ``charged_bytes`` (0 = ``len(payload)``) is what the channel model charges."""
-    NOT_NAN = ("sent_at_s", "delivered_at_s")
+    FINITE = ("sent_at_s", "delivered_at_s")
     src: str
     dest: str
     seq: int

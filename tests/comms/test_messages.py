@@ -245,17 +245,73 @@ def test_a_flood_on_ever_new_keys_shares_one_kind():
     assert len(counts) == m.MAX_DROP_KINDS + 1 and counts["(other keys): malformed"] == 50
 
 
-def test_nan_in_a_lockstep_time_is_dropped_and_other_nans_pass():
+def test_a_time_request_may_wait_forever_but_no_lockstep_time_is_nan():
     grant = m.TimeGrant(epoch=10**9, t_s=float("nan"), delivered={})
     assert m.decode(grant.encode(), "d3arc/x/clock") is None
-    assert m.DROPS.snapshot() == {"d3arc/x/clock: nan": 1} and m.DROPPED == {"nan": 1}
+    assert m.DROPS.snapshot() == {"d3arc/x/clock: non-finite": 1} and m.DROPPED == {"non-finite": 1}
     req = m.TimeRequest(participant="uav/0", epoch=1, until_s=float("inf"), wake_on_message=True, sent=0, received=0)
     assert m.decode(req.encode()) == req            # inf is a time ("nothing to do before a message")
-    cfa = m.Cfa(sender=0, timestep=1, position_m=(1.0, float("nan"), 3.0), yaw_deg=0.0, confidence=0.5)
-    assert m.decode(cfa.encode()) is None and m.DROPPED["nan"] == 2
-    # A NaN heading in a command is not a lockstep time: it passes (the agent guards its own use).
-    cmd = dataclasses.replace(SAMPLES[0], yaw_deg=float("nan"))
-    assert m.decode(cmd.encode()) is not None
+    req_nan = dataclasses.replace(req, until_s=float("nan"))
+    assert m.decode(req_nan.encode()) is None and m.DROPPED == {"nan": 1, "non-finite": 1}
+
+
+NAN, INF = float("nan"), float("inf")
+REPORT, CFA, BATCH, DETECTION, CONTROL, NOTICE, GRANT = (SAMPLES[i] for i in (1, 2, 3, 4, 5, 6, 8))
+ENVELOPE = m.RadioEnvelope(src="uav/0", dest="rc", seq=1, topic="state", payload=b"x", sent_at_s=1.0,
+                           delivered_at_s=2.0)
+OUT = m.RobotOut(robot=0, reason="crashed", at_s=3.0)
+# (message, field, a value with a NaN or an infinity in it, the field as the error names it)
+NON_FINITE = [
+    (SAMPLES[0], "position_m", (5.0, NAN, 1.0), "MotionCommand.position_m[1]"),
+    (SAMPLES[0], "yaw_deg", NAN, "MotionCommand.yaw_deg"),
+    (SAMPLES[0], "gimbal_tilt_deg", -INF, "MotionCommand.gimbal_tilt_deg"),
+    (SAMPLES[0], "speed_factor", INF, "MotionCommand.speed_factor"),
+    (SAMPLES[0], "issued_at_s", NAN, "MotionCommand.issued_at_s"),
+    (SAMPLES[0], "eta_prev", NAN, "MotionCommand.eta_prev"),
+    (SAMPLES[0], "timestep_prev_s", INF, "MotionCommand.timestep_prev_s"),
+    *[(REPORT, f, INF if i % 2 else NAN, f"ReadinessReport.{f}") for i, f in enumerate(m.ReadinessReport.FINITE)
+      if f != "position_m"],
+    (REPORT, "position_m", (INF, 2.0, 3.0), "ReadinessReport.position_m[0]"),
+    (CFA, "position_m", (1.0, 2.0, NAN), "Cfa.position_m[2]"),
+    (CFA, "confidence", INF, "Cfa.confidence"),
+    (CFA, "yaw_deg", NAN, "Cfa.yaw_deg"),
+    (BATCH, "sent_at_s", INF, "OffloadBatch.sent_at_s"),
+    (BATCH, "frames", (FRAME, dataclasses.replace(FRAME, position_m=(NAN, 0.0, 0.0))),
+     "OffloadBatch.frames[1].position_m[0]"),
+    (BATCH, "frames", (dataclasses.replace(FRAME, sim_time_s=INF),), "OffloadBatch.frames[0].sim_time_s"),
+    (DETECTION, "confidences", (0.1, NAN), "DetectionResult.confidences[1]"),
+    (DETECTION, "scs", INF, "DetectionResult.scs"),
+    (CONTROL, "at_s", NAN, "MissionControl.at_s"),
+    (NOTICE, "at_s", INF, "LinkNotice.at_s"),
+    (OUT, "at_s", NAN, "RobotOut.at_s"),
+    (GRANT, "t_s", INF, "TimeGrant.t_s"),
+    (ENVELOPE, "sent_at_s", NAN, "RadioEnvelope.sent_at_s"),
+    (ENVELOPE, "delivered_at_s", INF, "RadioEnvelope.delivered_at_s"),
+]
+
+
+@pytest.mark.parametrize("msg,name,value,where", NON_FINITE, ids=lambda x: x if isinstance(x, str) else "")
+def test_a_nan_or_an_infinity_in_a_position_target_time_or_confidence_is_refused(msg, name, value, where):
+    bad = dataclasses.replace(msg, **{name: value})
+    with pytest.raises(ValueError, match=r"non-finite: " + where.replace("[", r"\[").replace("]", r"\]")):
+        m.decode_strict(bad.encode())
+    assert m.decode(bad.encode(), "d3arc/x/radio/rx/rc") is None
+    assert m.DROPS.snapshot() == {"d3arc/x/radio/rx/rc: non-finite": 1} and m.DROPPED == {"non-finite": 1}
+
+
+def test_the_finite_check_leaves_valid_messages_and_their_bytes_alone():
+    # What every sender sends today: same bytes as before the check (the encoder is untouched), and decoded.
+    assert SAMPLES[0].encode() == msgpack.packb([m.MAGIC, 1, 1, SAMPLES[0]._wire_fields()], use_bin_type=True)
+    for msg in [*SAMPLES, ENVELOPE, OUT, dataclasses.replace(REPORT, estimate=NAN)]:
+        back = m.decode(msg.encode())
+        assert back is not None and back.encode() == msg.encode(), msg
+    # None stays "unknown", and a real camera's unknown attitude (NaN) is not a position or a time.
+    real = dataclasses.replace(FRAME, fire_share=None, attitude_deg=(NAN, 0.0, 0.0), gimbal_deg=(NAN, 0.0))
+    assert m.decode(dataclasses.replace(BATCH, frames=(real,)).encode()) is not None
+    # A transfer record's NaN distance (no path) and infinite rate (a message that takes no time) are meant.
+    rec = m.TransferRecord(src="rc", dest="uav/0", seq=1, topic="cmd", charged_bytes=0, distance_m=NAN,
+                           rate_bps=INF, start_s=0.0, end_s=0.0, delivered=True)
+    assert m.decode(rec.encode()) is not None and m.DROPPED == {}
 
 
 def test_a_control_message_for_another_mission_is_dropped():

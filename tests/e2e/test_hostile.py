@@ -52,6 +52,7 @@ def hostile_messages(mission: str) -> list[tuple[str, bytes, str]]:
     stop_other = m.MissionControl(command="stop", mission="intruder", reason="hostile").encode()
     end_other = m.MissionControl(command="terminate", mission="intruder", reason="hostile").encode()
     stop_nan = m.MissionControl(command="stop", mission=mission, at_s=math.nan).encode()
+    stop_inf = m.MissionControl(command="stop", mission=mission, at_s=math.inf).encode()
     nan_grant = m.TimeGrant(epoch=10**9, t_s=math.nan, delivered={}).encode()
     out = []
     for node in ("rc", "uav/0"):
@@ -63,12 +64,13 @@ def hostile_messages(mission: str) -> list[tuple[str, bytes, str]]:
                                                    sent_at_s=0.0)), f"{rx}: wrong-version"),
                 (rx, env("uav/0", "uav/5", report.encode()), f"{rx}: wrong-address"),
                 (rx, env("rc" if node != "rc" else "uav/0", node, (cmd if node != "rc" else report).encode(), math.nan),
-                 f"{rx}: nan"),
-                (k.clock_grant(node), nan_grant, f"{k.clock_grant(node)}: nan")]
+                 f"{rx}: non-finite"),
+                (k.clock_grant(node), nan_grant, f"{k.clock_grant(node)}: non-finite")]
     out += [(k.control(), b"\xc1", f"{k.control()}: malformed"),
             (k.control(), stop_other, f"{k.control()}: wrong-mission"),
             (k.control(), end_other, f"{k.control()}: wrong-mission"),
-            (k.control(), stop_nan, f"{k.control()}: nan"),
+            (k.control(), stop_nan, f"{k.control()}: non-finite"),
+            (k.control(), stop_inf, f"{k.control()}: non-finite"),
             (k.control(), cmd.encode(), f"{k.control()}: unexpected-type"),
             (k.clock(), b"garbage", f"{k.clock()}: malformed"),
             # flight-sim's keys: a robot this mission does not have, a sender on another's key.
@@ -151,7 +153,7 @@ def test_a_hostile_flood_leaves_the_mission_and_its_record_alone(tmp_path, stub_
         assert all(n <= LINES_PER_KIND for n in lines.values()), (name, lines.most_common(5))
     agent = logs["uav-agent-0.log"]
     assert re.search(r"robot 0: \d+ messages dropped: .*control: wrong-mission x\d+", agent), agent[-2000:]
-    assert f"{mission}/radio/rx/uav/0: wrong-address" in agent and "clock/grant/uav/0: nan" in agent
+    assert f"{mission}/radio/rx/uav/0: wrong-address" in agent and "clock/grant/uav/0: non-finite" in agent
     sim = logs["flight-sim.log"]
     for kind in ("radio/tx/**: unknown-robot", "radio/tx/**: wrong-sender", "clock/req/**: not-a-participant",
                  "clock/req/**: wrong-sender"):
