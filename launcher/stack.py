@@ -128,8 +128,12 @@ def _serve() -> int:
 
 
 def _say(out, msg: dict) -> None:
-    out.write(json.dumps(msg) + "\n")
-    out.flush()
+    try:
+        out.write(json.dumps(msg) + "\n")
+        out.flush()
+    except (BrokenPipeError, ValueError):
+        # Whoever asked is gone (its worker was stopped): nobody to answer, and the stack ends.
+        raise KeyboardInterrupt from None
 
 
 # ------------------------------------------------------------------------------------------ its user
