@@ -117,12 +117,10 @@ def main(argv: list[str] | None = None) -> int:
     progress = io.StringIO()
     launcher = None
     if args.stack:
-        from launcher.prefork import Launcher
-        from launcher.roles import role_environment
-        from launcher.stack import STACK_PRELOAD
-        from launcher.supervisor import supervised_environment
+        from launcher.stack import stack_launcher
 
-        launcher = Launcher(sys.executable, supervised_environment(role_environment(env)), preload=STACK_PRELOAD)
+        # Warmed as a campaign worker's stack is (its imports, the CNNs, numba's kernels, the world).
+        launcher = stack_launcher(env)
         # The stack's first mission pays for nothing the later ones do not, but the page cache is warm after it.
         MissionRun(config, Path(tmp.name) / "first", wall_limit_s=args.wall_limit, env=env, stdout=progress,
                    stderr=progress, launcher=launcher).run()

@@ -72,16 +72,22 @@ READY_WALL_S = 120.0
 
 
 # ------------------------------------------------------------------------------------------ the stack
-def _serve() -> int:
-    from d3arc.config import ConfigError, load
-    from launcher.mission import MissionRun
+def stack_launcher(extra_env: dict[str, str] | None = None):
+    """The stack's warm role launcher, with the environment its roles get (``MissionRun(env=extra_env)``'s):
+    fixed for the launcher's life, as its preloaded modules read it."""
     from launcher.prefork import Launcher
     from launcher.roles import role_environment
     from launcher.supervisor import supervised_environment
 
-    # The roles' environment is fixed for the stack's life, as the launcher's preloaded modules read it.
-    env = supervised_environment(role_environment({}))
-    launcher = Launcher(sys.executable, env, preload=STACK_PRELOAD, warm=True)
+    return Launcher(sys.executable, supervised_environment(role_environment(extra_env or {})),
+                    preload=STACK_PRELOAD, warm=True)
+
+
+def _serve() -> int:
+    from d3arc.config import ConfigError, load
+    from launcher.mission import MissionRun
+
+    launcher = stack_launcher()
     out = sys.stdout
     sys.stdout = sys.stderr           # nothing but the protocol on the protocol's pipe
     _say(out, {"ready": True, "pid": os.getpid()})
@@ -92,7 +98,7 @@ def _serve() -> int:
                 continue
             request = json.loads(line)
             if not launcher.alive:
-                launcher = Launcher(sys.executable, env, preload=STACK_PRELOAD, warm=True)
+                launcher = stack_launcher()
             missions += 1
             folder = Path(request["out"])
             folder.mkdir(parents=True, exist_ok=True)

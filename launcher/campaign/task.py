@@ -8,7 +8,6 @@ becomes a record, and the runner decides what to keep."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -17,7 +16,7 @@ import threading
 import time
 from pathlib import Path
 
-from launcher.supervisor import die_with_parent
+from launcher.supervisor import die_with_parent, supervised_environment
 
 from .store import METRICS, robot_metrics
 
@@ -62,7 +61,7 @@ def _thread_stack(python: str):
         stack.close()
         stack = None
     if stack is None:
-        stack = Stack(python, env={**os.environ, "PYTHONUNBUFFERED": "1"}, die_with=die_with_parent)
+        stack = Stack(python, env=supervised_environment(None), die_with=die_with_parent)
     with _stacks_lock:
         _stacks[me] = stack
     return stack
@@ -109,7 +108,7 @@ def _alone(record: dict, out: Path, argv: list[str]) -> tuple[int | None, dict]:
             # Its own session: the terminal's Ctrl-C goes to the runner, which stops the missions.
             proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                                     preexec_fn=die_with_parent, start_new_session=True,
-                                    env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                                    env=supervised_environment(None))
             running.write_text(json.dumps({"host": record["host"], "pid": proc.pid}), encoding="utf-8")
             return proc.wait(), {}
     except OSError as exc:
