@@ -276,10 +276,11 @@ def _check_finite(rec: Record, where: str) -> None:
     for name in rec.FINITE:
         v = getattr(rec, name)
         for i, x in (enumerate(v) if isinstance(v, tuple) else ((None, v),)):
-            at = f"{where}.{name}" if i is None else f"{where}.{name}[{i}]"
+            # Every message of every handler passes here: the field's name is spelled only when needed.
             if isinstance(x, Record):
-                _check_finite(x, at)
+                _check_finite(x, f"{where}.{name}" if i is None else f"{where}.{name}[{i}]")
             elif isinstance(x, float) and not math.isfinite(x):
+                at = f"{where}.{name}" if i is None else f"{where}.{name}[{i}]"
                 raise DecodeError("non-finite", f"{at} is {x}")
 
 
